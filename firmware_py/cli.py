@@ -1,0 +1,139 @@
+"""The ``pss`` command: one console script with subcommands.
+
+Library code raises :class:`~firmware_py.errors.PssError`; only :func:`main` turns errors into
+messages and exit codes (0 ok, 1 a check failed, 2 bad input or configuration).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from firmware_py.errors import PssError
+
+EXIT_OK = 0
+EXIT_CHECK_FAILED = 1
+EXIT_BAD_INPUT = 2
+
+
+def _triple(text: str) -> tuple[float, float, float]:
+    parts = text.split(",")
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError(f"expected three comma-separated numbers, got {text!r}")
+    try:
+        a, b, c = (float(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not numbers: {text!r}") from None
+    return a, b, c
+
+
+def _add_study_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    study = sub.add_parser("study", help="offline (lock-step, faster than real time) studies")
+    ssub = study.add_subparsers(dest="study", required=True, metavar="STUDY")
+
+    lin = ssub.add_parser(
+        "linear-example",
+        help="the linear example of eq. 3.46 (Figs 3.2-3.3)",
+        description=(
+            "Run the pole-shift controller with on-line FLN identification on the unstable "
+            "third-order plant of eq. 3.46 with 2 %% white noise and a ±1 square-wave "
+            "reference (50-sample half period), 1000 steps. Prints the metrics; exit 1 if "
+            "the closed loop is unstable or the RMS tracking error after step 100 exceeds "
+            "0.15."
+        ),
+    )
+    lin.add_argument("--json", metavar="PATH", help="write the metrics as JSON")
+    lin.add_argument("--plot", metavar="DIR", help="write PNG figures into DIR")
+    lin.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
+    lin.add_argument("--steps", type=int, default=1000, help="number of steps (default 1000)")
+
+    arma = ssub.add_parser(
+        "arma",
+        help="the controller on any third-order ARMA plant",
+        description=(
+            "Plant y(t) = −a1 y(t−1) − a2 y(t−2) − a3 y(t−3) + b1 u(t−1) + b2 u(t−2) + "
+            "b3 u(t−3) + e(t), controlled by FLN + pole shift."
+        ),
+    )
+    arma.add_argument("--a", type=_triple, required=True, metavar="A1,A2,A3")
+    arma.add_argument("--b", type=_triple, required=True, metavar="B1,B2,B3")
+    arma.add_argument("--noise", type=float, default=0.02, help="noise std (default 0.02)")
+    arma.add_argument(
+        "--reference",
+        default="square:50",
+        help="'zero' or 'square:HALF_PERIOD' (default square:50)",
+    )
+    arma.add_argument("--steps", type=int, default=1000)
+    arma.add_argument("--seed", type=int, default=0)
+    arma.add_argument("--json", metavar="PATH")
+    arma.add_argument("--plot", metavar="DIR")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``pss``."""
+    parser = argparse.ArgumentParser(
+        prog="pss",
+        description="FLN adaptive power system stabilizer: studies, plant emulator, controller.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _add_study_parsers(sub)
+    return parser
+
+
+def _run_study(args: argparse.Namespace) -> int:
+    from sim_hil.models.arma import LINEAR_EXAMPLE_A, LINEAR_EXAMPLE_B
+    from sim_hil.studies.arma import Reference, run_arma_study, write_json
+    from sim_hil.studies.report import print_arma_metrics
+
+    if args.study == "linear-example":
+        a, b, noise, ref, stem = (
+            LINEAR_EXAMPLE_A,
+            LINEAR_EXAMPLE_B,
+            0.02,
+            Reference(),
+            "linear-example",
+        )
+    else:
+        if args.noise < 0:
+            raise PssError("--noise must be ≥ 0")
+        a, b, noise, ref, stem = args.a, args.b, args.noise, Reference.parse(args.reference), "arma"
+    result = run_arma_study(a, b, noise, ref, args.steps, args.seed)
+    print_arma_metrics(result, title=f"pss study {args.study} (seed {args.seed})")
+    if args.json:
+        write_json(result, args.json)
+    if args.plot:
+        from sim_hil.studies.arma_plots import plot_arma_study
+
+        for p in plot_arma_study(result, args.plot, stem):
+            print(f"wrote {p}")
+    m = result.metrics
+    if args.study == "linear-example" and not (
+        m["closed_loop_stable"] and m["rms_tracking_error"] <= 0.15
+    ):
+        return EXIT_CHECK_FAILED
+    return EXIT_OK
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``pss`` console script."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "study":
+            return _run_study(args)
+    except PssError as exc:
+        print(f"pss: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except OSError as exc:
+        print(f"pss: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("pss: interrupted", file=sys.stderr)
+        return 130
+    parser.error(f"unknown command {args.command!r}")  # pragma: no cover
+    return EXIT_BAD_INPUT  # pragma: no cover
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

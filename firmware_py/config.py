@@ -1,0 +1,310 @@
+"""Typed, validated controller configuration.
+
+Every section is a frozen dataclass whose fields carry their unit, range and meaning in
+``field(metadata=...)``. :func:`from_mapping` builds a section from a plain mapping (YAML),
+rejecting unknown keys, wrong types and out-of-range values with a
+:class:`~firmware_py.errors.ConfigError` that names the field by its dotted path. The same
+checks run when a dataclass is built directly in code (``__post_init__``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+import types
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+
+from firmware_py.errors import ConfigError
+
+C = TypeVar("C")
+
+
+def _f(
+    default: Any,
+    doc: str,
+    lo: float | None = None,
+    hi: float | None = None,
+    lo_open: bool = False,
+    hi_open: bool = False,
+) -> Any:
+    return field(
+        default=default,
+        metadata={"doc": doc, "lo": lo, "hi": hi, "lo_open": lo_open, "hi_open": hi_open},
+    )
+
+
+def _check_ranges(obj: object, prefix: str = "") -> None:
+    for fld in dataclasses.fields(obj):  # type: ignore[arg-type]
+        value = getattr(obj, fld.name)
+        name = f"{prefix}{fld.name}"
+        lo, hi = fld.metadata.get("lo"), fld.metadata.get("hi")
+        values: tuple[Any, ...] = value if isinstance(value, tuple) else (value,)
+        for v in values:
+            if isinstance(v, bool) or not isinstance(v, int | float):
+                continue
+            if not math.isfinite(v) and not (v == math.inf and hi is None):
+                raise ConfigError(name, f"must be finite, got {v!r}")
+            if lo is not None and (v < lo or (fld.metadata["lo_open"] and v == lo)):
+                op = ">" if fld.metadata["lo_open"] else "≥"
+                raise ConfigError(name, f"must be {op} {lo}, got {v!r}")
+            if hi is not None and (v > hi or (fld.metadata["hi_open"] and v == hi)):
+                op = "<" if fld.metadata["hi_open"] else "≤"
+                raise ConfigError(name, f"must be {op} {hi}, got {v!r}")
+
+
+class OutputMode(enum.Enum):
+    """What the controller puts out (operator selectable)."""
+
+    APSS = "apss"
+    CPSS = "cpss"
+    OFF = "off"
+
+
+class WarmupOutput(enum.Enum):
+    """Output while the identifier warms up."""
+
+    ZERO = "zero"
+    CPSS = "cpss"
+
+
+@dataclass(frozen=True)
+class IdentifierConfig:
+    """FLN identifier: RLS with variable forgetting factor (eqs. 2.25-2.31)."""
+
+    lambda0: float = _f(0.99, "λ0 of eq. 2.28: memory of the forgetting-factor recursion", 0, 1)
+    sigma0: float = _f(
+        1e-3, "Σ0 of eq. 2.30, in (units of y)²: error energy that drives λ down", 0, None, True
+    )
+    lambda_min: float = _f(0.95, "λ_min of eq. 2.31", 0, 1, True)
+    lambda_max: float = _f(0.995, "λ_max of eq. 2.31", 0, 1, True)
+    p0: float = _f(1e3, "initial covariance P(0) = p0·Π", 0, None, True)
+    p_max: float = _f(
+        1e5,
+        "bound on P's eigenvalues in quiet operation (EFRA term, see identifier.py)",
+        0,
+        None,
+        True,
+    )
+    beta: float = _f(1e-6, "β: floor term added to P each step", 0, None)
+    a0: tuple[float, float, float] = _f((0.0, 0.0, 0.0), "initial a1, a2, a3")
+    b0: tuple[float, float, float] = _f((0.0, 0.0, 0.0), "initial b1, b2, b3")
+
+    def __post_init__(self) -> None:
+        _check_ranges(self, "identifier.")
+        if self.lambda_min > self.lambda_max:
+            raise ConfigError("identifier.lambda_min", "must be ≤ identifier.lambda_max")
+        if self.p0 > self.p_max:
+            raise ConfigError("identifier.p0", "must be ≤ identifier.p_max")
+
+    @property
+    def delta(self) -> float:
+        """δ of the bound term: an unexcited eigenvalue settles at p_max when λ = λ_max."""
+        lam = self.lambda_max if self.lambda_max < 1.0 else self.lambda_min
+        return (1.0 / lam - 1.0) / self.p_max
+
+    @property
+    def p_trace_limit(self) -> float:
+        """Hard bound on trace(P): an update beyond it counts as divergence."""
+        return 1e3 * 10 * self.p_max
+
+
+@dataclass(frozen=True)
+class PoleShiftConfig:
+    """Self-optimising pole-shift control (eqs. 4.11-4.27)."""
+
+    sigma: float = _f(0.1, "security coefficient σ of eq. 3.27", 0, 1, False, True)
+    alpha_cap: float = _f(
+        1.0,
+        "upper bound on |α| besides eq. 3.27 (1.0: never less damped than open loop; "
+        "inf: the thesis's full range)",
+        0,
+        None,
+        True,
+    )
+    optimizer: str = _f("exact", "'exact' (candidate set) or 'newton' (eq. 4.27)")
+    newton_alpha0: float = _f(0.7, "α0 of eq. 4.27", -1e3, 1e3)
+    newton_eta: float = _f(1e-6, "η of eq. 4.27 (regularising gradient term)", 0, None)
+    newton_tol: float = _f(1e-7, "Newton stopping tolerance on |Δα|", 0, None, True)
+    newton_max_iter: int = _f(20, "Newton iteration limit", 1, 1000)
+    max_condition: float = _f(1e8, "largest acceptable 1-norm condition number of M", 1, None)
+    b1_min: float = _f(1e-6, "|b1| below this: MV criterion undefined, fixed α used", 0, None)
+    alpha_fallback: float = _f(0.7, "α used when the criterion is undefined (b1 ≈ 0)", -1, 1)
+    reference_feedforward: bool = _f(True, "add H·y_r with H = A(α)|z=1 / B(1)")
+
+    def __post_init__(self) -> None:
+        _check_ranges(self, "pole_shift.")
+        if self.optimizer not in ("exact", "newton"):
+            raise ConfigError(
+                "pole_shift.optimizer", f"must be 'exact' or 'newton', got {self.optimizer!r}"
+            )
+
+
+@dataclass(frozen=True)
+class CpssConfig:
+    """Digital PSS1A (Appendix B.4/B.5 data by default), input ΔP in pu, output Vs in pu."""
+
+    KS: float = _f(0.02, "stabilizer gain K_S", -1e3, 1e3)
+    T1: float = _f(0.1, "lead-lag 1 numerator time constant, s", 0)
+    T2: float = _f(0.01, "lead-lag 1 denominator time constant, s", 0)
+    T3: float = _f(0.1, "lead-lag 2 numerator time constant, s", 0)
+    T4: float = _f(0.01, "lead-lag 2 denominator time constant, s", 0)
+    T5: float = _f(2.85, "washout time constant, s", 0, None, True)
+    T6: float = _f(0.005, "input transducer lag, s", 0)
+    A1: float = _f(0.0, "filter 1/(1 + A1 s + A2 s²): A1, s", 0)
+    A2: float = _f(0.0, "filter 1/(1 + A1 s + A2 s²): A2, s²", 0)
+    VSTMAX: float = _f(0.1, "output upper limit, pu", -10, 10)
+    VSTMIN: float = _f(-0.1, "output lower limit, pu", -10, 10)
+    prewarp_hz: float = _f(1.0, "Tustin pre-warping frequency, Hz (0: none)", 0)
+
+    def __post_init__(self) -> None:
+        _check_ranges(self, "cpss.")
+        if self.VSTMIN > self.VSTMAX:
+            raise ConfigError("cpss.VSTMIN", "must be ≤ cpss.VSTMAX")
+        for num, den in (("T1", "T2"), ("T3", "T4")):
+            if getattr(self, den) == 0.0 and getattr(self, num) != 0.0:
+                raise ConfigError(f"cpss.{den}", f"is 0 while cpss.{num} is not (improper lead)")
+        if self.A2 == 0.0 and self.A1 != 0.0:
+            pass  # a first-order filter 1/(1 + A1 s): proper, allowed
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """The whole controller: rates, limits, state machine and the three algorithms."""
+
+    rate_hz: float = _f(20.0, "sampling (control) rate, Hz", 0, 10_000, True)
+    washout_s: float = _f(3.0, "washout time constant on the measured ΔP, s (0: none)", 0)
+    u_max: float = _f(0.1, "output upper limit, pu", -100, 100)
+    u_min: float = _f(-0.1, "output lower limit, pu", -100, 100)
+    rate_limit: float = _f(2.0, "output rate limit, pu/s (inf: none)", 0, None, True)
+    failsafe_rate: float = _f(4.0, "ramp rate towards 0 in FAILSAFE, pu/s", 0, None, True)
+    input_limit: float = _f(10.0, "|measurement| beyond this is invalid, pu", 0, None, True)
+    warmup_samples: int = _f(40, "identifier updates before APSS output is used", 0, 10**9)
+    warmup_output: WarmupOutput = _f(WarmupOutput.CPSS, "output during warm-up: cpss or zero")
+    mode: OutputMode = _f(OutputMode.APSS, "initial output mode: apss, cpss or off")
+    max_invalid: int = _f(3, "consecutive invalid samples tolerated before FAILSAFE", 0, 10**6)
+    recovery_samples: int = _f(10, "consecutive valid samples to leave FAILSAFE", 1, 10**6)
+    identifier: IdentifierConfig = field(default_factory=IdentifierConfig)
+    pole_shift: PoleShiftConfig = field(default_factory=PoleShiftConfig)
+    cpss: CpssConfig = field(default_factory=CpssConfig)
+
+    def __post_init__(self) -> None:
+        _check_ranges(self, "")
+        if self.u_min > 0.0 or self.u_max < 0.0:
+            raise ConfigError("u_min", "limits must bracket 0 (fail-safe output is 0)")
+        if self.u_min >= self.u_max:
+            raise ConfigError("u_min", "must be < u_max")
+
+    @property
+    def period_s(self) -> float:
+        """Sampling period h = 1/rate, s."""
+        return 1.0 / self.rate_hz
+
+
+# -- building from mappings (YAML) ------------------------------------------------------------
+
+
+def _convert(tp: Any, value: Any, name: str) -> Any:
+    origin = typing.get_origin(tp)
+    if dataclasses.is_dataclass(tp) and isinstance(tp, type):
+        if not isinstance(value, Mapping):
+            raise ConfigError(name, f"must be a mapping, got {type(value).__name__}")
+        return from_mapping(tp, value, prefix=f"{name}.")
+    if isinstance(tp, type) and issubclass(tp, enum.Enum):
+        allowed = [m.value for m in tp]
+        if isinstance(value, tp):
+            return value
+        if value not in allowed:
+            raise ConfigError(name, f"must be one of {allowed}, got {value!r}")
+        return tp(value)
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(name, f"must be true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(name, f"must be an integer, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, str) and value.strip().lower() in ("inf", ".inf", "infinity"):
+            return math.inf
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(name, f"must be a number, got {value!r}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(name, f"must be a string, got {value!r}")
+        return value
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(value, list | tuple) or len(value) != len(args):
+            raise ConfigError(name, f"must be a list of {len(args)} values, got {value!r}")
+        return tuple(
+            _convert(a, v, f"{name}[{i}]") for i, (a, v) in enumerate(zip(args, value, strict=True))
+        )
+    if origin in (types.UnionType, typing.Union):
+        members = [a for a in typing.get_args(tp) if a is not type(None)]
+        if value is None:
+            return None
+        return _convert(members[0], value, name)
+    raise ConfigError(name, f"unsupported field type {tp!r}")  # pragma: no cover
+
+
+def from_mapping(cls: type[C], data: Mapping[str, Any], prefix: str = "") -> C:
+    """Build dataclass ``cls`` from ``data``; unknown keys and bad values raise ConfigError."""
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    for key in data:
+        if key not in names:
+            raise ConfigError(
+                f"{prefix}{key}", f"unknown setting (known: {', '.join(sorted(names))})"
+            )
+    kwargs = {k: _convert(hints[k], v, f"{prefix}{k}") for k, v in data.items()}
+    try:
+        return cls(**kwargs)
+    except ConfigError as exc:
+        if prefix and not exc.field.startswith(prefix):
+            raise ConfigError(f"{prefix}{exc.field.split('.')[-1]}", exc.message) from None
+        raise
+
+
+def to_mapping(obj: object) -> dict[str, Any]:
+    """The inverse of :func:`from_mapping`: plain data for YAML/JSON (enums as values)."""
+    out: dict[str, Any] = {}
+    for fld in dataclasses.fields(obj):  # type: ignore[arg-type]
+        v = getattr(obj, fld.name)
+        if dataclasses.is_dataclass(v):
+            out[fld.name] = to_mapping(v)
+        elif isinstance(v, enum.Enum):
+            out[fld.name] = v.value
+        elif isinstance(v, tuple):
+            out[fld.name] = list(v)
+        elif isinstance(v, float) and math.isinf(v):
+            out[fld.name] = "inf"
+        else:
+            out[fld.name] = v
+    return out
+
+
+def load_yaml(path: str | Path) -> dict[str, Any]:
+    """Read a YAML mapping from ``path``; a missing file or non-mapping raises ConfigError."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(str(p), f"cannot read: {exc.strerror or exc}") from exc
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError(str(p), f"not valid YAML: {exc}") from exc
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(str(p), "top level must be a mapping")
+    return data

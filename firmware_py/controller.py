@@ -1,0 +1,374 @@
+"""The controller: one pure object, no I/O and no clock, stepped once per sampling period.
+
+``Controller.step(measurement)`` takes the newest ΔP sample (pu) and returns the output Vs (pu)
+with a status. Per step, in order:
+
+1. **Input check.** A sample flagged invalid by the caller, non-finite, or beyond
+   ``input_limit`` is replaced by the last valid one (held) and flagged.
+2. **Washout** of the measured ΔP (T = ``washout_s``): y = washout(ΔP). A torque step moves
+   the steady state; without it a regulator with y_r = 0 would fight the new operating point.
+3. **Identifier update** (:mod:`firmware_py.identifier`), only when the regressor φ(t) and
+   the target y(t) hold no held sample (that is, the last four samples were valid) and the
+   controller is not in FAILSAFE.
+4. **Output law** by mode: APSS (pole shift, :mod:`firmware_py.poleshift`), CPSS
+   (:mod:`firmware_py.cpss`, always stepped so a switch is bumpless) or OFF (0).
+5. **Clamp** to [u_min, u_max] and **rate limit**; a final guard makes the output finite.
+
+States: WARMUP (the identifier has fewer than ``warmup_samples`` updates; output per
+``warmup_output``) → ACTIVE; DEGRADED while the pole-shift result is unusable (ill-conditioned
+M, non-finite) or an external degrade (overruns) is set: the CPSS output is used;
+FAILSAFE (more than ``max_invalid`` consecutive invalid samples, an identifier divergence,
+or an external fail-safe request): ramp to 0 at ``failsafe_rate``, identifier frozen,
+left after ``recovery_samples`` consecutive valid samples.
+"""
+
+from __future__ import annotations
+
+import enum
+import hashlib
+import json
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from firmware_py.config import ControllerConfig, OutputMode, WarmupOutput, to_mapping
+from firmware_py.cpss import DigitalPSS1A
+from firmware_py.dsp import washout
+from firmware_py.errors import SnapshotError
+from firmware_py.identifier import FlnIdentifier, enhanced_inputs
+from firmware_py.poleshift import PoleShiftController, PsFlag
+
+
+class ControllerState(enum.Enum):
+    """Health of the controller (independent of the operator's output mode)."""
+
+    WARMUP = "warmup"
+    ACTIVE = "active"
+    DEGRADED = "degraded"
+    FAILSAFE = "failsafe"
+
+
+class Status(enum.IntFlag):
+    """Per-step status bits (0: nothing to report)."""
+
+    NONE = 0
+    INVALID_INPUT = 1 << 0
+    """The caller flagged the sample invalid (E2E, stale, repeated)."""
+    NONFINITE_INPUT = 1 << 1
+    INPUT_OUT_OF_RANGE = 1 << 2
+    HELD_SAMPLE = 1 << 3
+    """The last valid sample was used in place of this one."""
+    IDENT_SKIPPED = 1 << 4
+    """No identifier update this step (held sample in the regressor, or FAILSAFE)."""
+    IDENT_DIVERGED = 1 << 5
+    """An update was rejected as non-finite or out of bound; the identifier was reset."""
+    PS_ILL_CONDITIONED = 1 << 6
+    PS_B1_SMALL = 1 << 7
+    PS_NONFINITE = 1 << 8
+    OUTPUT_LIMITED = 1 << 9
+    RATE_LIMITED = 1 << 10
+    INPUT_LOST = 1 << 11
+    """FAILSAFE reason: too many consecutive invalid samples."""
+    EXTERNAL_FAILSAFE = 1 << 12
+    """FAILSAFE reason: requested by the caller (e.g. E2E state INVALID)."""
+    EXTERNAL_DEGRADE = 1 << 13
+    """DEGRADED reason: requested by the caller (e.g. repeated deadline overruns)."""
+    FALLBACK_CPSS = 1 << 14
+    """The output came from the CPSS because the APSS result was unusable."""
+    OUTPUT_NONFINITE = 1 << 15
+    """The computed output was non-finite and was replaced (never sent)."""
+    BAD_REFERENCE = 1 << 16
+    """A non-finite reference was replaced by 0."""
+
+
+_INPUT_BAD = Status.INVALID_INPUT | Status.NONFINITE_INPUT | Status.INPUT_OUT_OF_RANGE
+_FAILSAFE_REASONS = Status.INPUT_LOST | Status.IDENT_DIVERGED | Status.EXTERNAL_FAILSAFE
+_PS_UNUSABLE = PsFlag.ILL_CONDITIONED | PsFlag.NONFINITE
+
+SNAPSHOT_FORMAT = "fln-apss-controller/1"
+
+
+@dataclass(frozen=True, slots=True)
+class StepResult:
+    """Output and status of one :meth:`Controller.step`.
+
+    Attributes
+    ----------
+    cycle:
+        Step counter (1 for the first step).
+    u:
+        Output Vs, pu: finite, within [u_min, u_max].
+    state, mode:
+        Controller health and the operator's output mode.
+    flags:
+        :class:`Status` bits of this step (FAILSAFE reasons included while they last).
+    y:
+        Washed-out measurement used by the identifier and the control law, pu.
+    alpha:
+        Pole-shift factor α* (NaN when the pole shift did not run).
+    lam:
+        Forgetting factor λ.
+    error:
+        A-priori prediction error of the identifier (NaN without update), pu.
+    arma:
+        Identified (a1, a2, a3, b1, b2, b3).
+    u_cpss:
+        What the CPSS would output, pu.
+    """
+
+    cycle: int
+    u: float
+    state: ControllerState
+    mode: OutputMode
+    flags: Status
+    y: float
+    alpha: float
+    lam: float
+    error: float
+    arma: tuple[float, float, float, float, float, float]
+    u_cpss: float
+
+
+def _config_hash(obj: object) -> str:
+    text = json.dumps(to_mapping(obj), sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+class Controller:
+    """FLN + pole-shift adaptive PSS with CPSS fallback (see module docstring).
+
+    Parameters
+    ----------
+    config:
+        The whole controller configuration; :attr:`config.period_s` is the sampling period.
+
+    Examples
+    --------
+    >>> ctl = Controller(ControllerConfig())
+    >>> r = ctl.step(0.0)
+    >>> r.u, r.state.value
+    (0.0, 'warmup')
+    """
+
+    def __init__(self, config: ControllerConfig) -> None:
+        self.config = config
+        h = config.period_s
+        self.identifier = FlnIdentifier(config.identifier)
+        self.pole_shift = PoleShiftController(config.pole_shift, config.u_min, config.u_max)
+        self.cpss = DigitalPSS1A(config.cpss, h)
+        self._washout = washout(config.washout_s, h)
+        self._du_max = config.rate_limit * h
+        self._du_failsafe = config.failsafe_rate * h
+        self.mode = config.mode
+        self.cycle = 0
+        self._primed = False
+        self._raw = 0.0
+        self._y = [0.0, 0.0, 0.0, 0.0]  # y(t), y(t−1), y(t−2), y(t−3)
+        self._u = [0.0, 0.0, 0.0]  # u(t−1), u(t−2), u(t−3)
+        self._clean = 0  # consecutive valid samples (identifier needs 4)
+        self._n_invalid = 0
+        self._n_valid = 0
+        self._failsafe = Status.NONE
+        self._external_degrade = False
+        self.counters: dict[str, int] = {
+            "invalid_input": 0,
+            "held_samples": 0,
+            "ident_diverged": 0,
+            "ps_unusable": 0,
+            "failsafe_entries": 0,
+            "output_nonfinite": 0,
+        }
+
+    # -- operator and supervisor hooks -------------------------------------------------------
+    def set_mode(self, mode: OutputMode) -> OutputMode:
+        """Select APSS, CPSS or OFF; the rate limiter makes the transfer bumpless."""
+        old, self.mode = self.mode, mode
+        return old
+
+    def set_external_failsafe(self, active: bool) -> None:
+        """Hold (or release) FAILSAFE on the caller's request, e.g. E2E state INVALID."""
+        self._set_failsafe(Status.EXTERNAL_FAILSAFE, active)
+
+    def set_external_degrade(self, active: bool) -> None:
+        """Hold (or release) DEGRADED (CPSS output), e.g. after repeated overruns."""
+        self._external_degrade = active
+
+    @property
+    def output(self) -> float:
+        """The last output u(t−1), pu."""
+        return self._u[0]
+
+    def _set_failsafe(self, reason: Status, active: bool) -> None:
+        if active and not self._failsafe:
+            self.counters["failsafe_entries"] += 1
+        self._failsafe = (self._failsafe | reason) if active else (self._failsafe & ~reason)
+
+    # -- the step ----------------------------------------------------------------------------
+    def step(self, measurement: float, valid: bool = True, y_ref: float = 0.0) -> StepResult:
+        """Advance one sampling period with the newest ΔP sample (pu); never raises.
+
+        Parameters
+        ----------
+        measurement:
+            Newest measured ΔP, pu (or y of a test plant).
+        valid:
+            False when the caller knows the sample is bad (E2E error, stale, repeated).
+        y_ref:
+            Output reference y_r(t+1); 0 for a PSS.
+        """
+        cfg = self.config
+        self.cycle += 1
+        flags = Status.NONE
+        try:
+            x = float(measurement)
+        except (TypeError, ValueError):
+            x, flags = math.nan, Status.INVALID_INPUT
+        if not valid:
+            flags |= Status.INVALID_INPUT
+        if not math.isfinite(x):
+            flags |= Status.NONFINITE_INPUT
+        elif abs(x) > cfg.input_limit:
+            flags |= Status.INPUT_OUT_OF_RANGE
+        try:
+            y_ref = float(y_ref)
+        except (TypeError, ValueError):
+            y_ref = math.nan
+        if not math.isfinite(y_ref):
+            y_ref, flags = 0.0, flags | Status.BAD_REFERENCE
+
+        ok = not flags & _INPUT_BAD
+        if ok:
+            if not self._primed:  # start from steady state: no kick from the first sample
+                self._primed = True
+                if self._washout is not None:
+                    self._washout.reset(x)
+                self.cpss.reset(x)
+            self._raw = x
+            self._n_invalid = 0
+            self._n_valid += 1
+            self._clean += 1
+        else:
+            flags |= Status.HELD_SAMPLE
+            self.counters["invalid_input"] += 1
+            self.counters["held_samples"] += 1
+            self._n_invalid += 1
+            self._n_valid = 0
+            self._clean = 0
+        raw = self._raw
+
+        # Fail-safe reasons that this object owns.
+        if self._n_invalid > cfg.max_invalid:
+            self._set_failsafe(Status.INPUT_LOST, True)
+        elif self._n_valid >= cfg.recovery_samples:
+            self._set_failsafe(Status.INPUT_LOST | Status.IDENT_DIVERGED, False)
+
+        y = self._washout.step(raw) if self._washout is not None else raw
+        u_cpss = self.cpss.step(raw)
+        yh, uh = self._y, self._u
+        yh[3], yh[2], yh[1], yh[0] = yh[2], yh[1], yh[0], y
+
+        ident = self.identifier
+        error = math.nan
+        if self._clean >= 4 and not self._failsafe:
+            res = ident.update(enhanced_inputs(yh[1], yh[2], yh[3], uh[0], uh[1], uh[2]), y)
+            error = res.error
+            if res.diverged:
+                flags |= Status.IDENT_DIVERGED
+                self.counters["ident_diverged"] += 1
+                ident.reset()
+                self._n_valid = 0
+                self._set_failsafe(Status.IDENT_DIVERGED, True)
+        else:
+            flags |= Status.IDENT_SKIPPED
+        arma = ident.arma()
+
+        # Output law.
+        alpha = math.nan
+        warm = ident.updates >= cfg.warmup_samples
+        if self._failsafe:
+            state, target = ControllerState.FAILSAFE, 0.0
+            flags |= self._failsafe
+        else:
+            state = ControllerState.ACTIVE if warm else ControllerState.WARMUP
+            if self._external_degrade:
+                state = ControllerState.DEGRADED
+                flags |= Status.EXTERNAL_DEGRADE
+            if self.mode is OutputMode.OFF:
+                target = 0.0
+            elif self.mode is OutputMode.CPSS:
+                target = u_cpss
+            elif not warm:
+                target = u_cpss if cfg.warmup_output is WarmupOutput.CPSS else 0.0
+            elif self._external_degrade:
+                target, flags = u_cpss, flags | Status.FALLBACK_CPSS
+            else:
+                ps = self.pole_shift.compute(
+                    (arma[0], arma[1], arma[2]),
+                    (arma[3], arma[4], arma[5]),
+                    yh[0],
+                    yh[1],
+                    yh[2],
+                    uh[0],
+                    uh[1],
+                    y_ref,
+                )
+                alpha = ps.alpha
+                if ps.flags & PsFlag.B1_SMALL:
+                    flags |= Status.PS_B1_SMALL
+                if ps.flags & (PsFlag.LIMITED | PsFlag.UNREACHABLE):
+                    flags |= Status.OUTPUT_LIMITED
+                if ps.flags & _PS_UNUSABLE:
+                    self.counters["ps_unusable"] += 1
+                    if ps.flags & PsFlag.ILL_CONDITIONED:
+                        flags |= Status.PS_ILL_CONDITIONED
+                    if ps.flags & PsFlag.NONFINITE:
+                        flags |= Status.PS_NONFINITE
+                    state = ControllerState.DEGRADED
+                    target, flags = u_cpss, flags | Status.FALLBACK_CPSS
+                else:
+                    target = ps.u
+
+        # Clamp, rate limit, finite guard.
+        u_prev = uh[0]
+        if not math.isfinite(target):
+            flags |= Status.OUTPUT_NONFINITE
+            self.counters["output_nonfinite"] += 1
+            target = 0.0
+        u = min(cfg.u_max, max(cfg.u_min, target))
+        if u != target:
+            flags |= Status.OUTPUT_LIMITED
+        du_max = self._du_failsafe if self._failsafe else self._du_max
+        if u - u_prev > du_max:
+            u, flags = u_prev + du_max, flags | Status.RATE_LIMITED
+        elif u_prev - u > du_max:
+            u, flags = u_prev - du_max, flags | Status.RATE_LIMITED
+        if not math.isfinite(u):  # unreachable while u_prev is finite; kept as the last guard
+            u, flags = 0.0, flags | Status.OUTPUT_NONFINITE
+        uh[2], uh[1], uh[0] = uh[1], uh[0], u
+        return StepResult(
+            self.cycle, u, state, self.mode, flags, y, alpha, ident.lam, error, arma, u_cpss
+        )
+
+    # -- snapshot ----------------------------------------------------------------------------
+    def snapshot(self) -> dict[str, Any]:
+        """Identifier state (θ, P, λ) with the hash of the identifier configuration."""
+        return {
+            "format": SNAPSHOT_FORMAT,
+            "identifier_config_hash": _config_hash(self.config.identifier),
+            "identifier": self.identifier.snapshot(),
+        }
+
+    def restore(self, snap: dict[str, Any]) -> None:
+        """Restore a :meth:`snapshot`; raises :class:`SnapshotError` and changes nothing if bad."""
+        if not isinstance(snap, dict) or snap.get("format") != SNAPSHOT_FORMAT:
+            raise SnapshotError(f"not a controller snapshot of format {SNAPSHOT_FORMAT!r}")
+        want = _config_hash(self.config.identifier)
+        if snap.get("identifier_config_hash") != want:
+            raise SnapshotError(
+                "snapshot was taken with a different identifier configuration "
+                f"(hash {snap.get('identifier_config_hash')!r}, now {want!r})"
+            )
+        inner = snap.get("identifier")
+        if not isinstance(inner, dict):
+            raise SnapshotError("controller snapshot has no identifier section")
+        self.identifier.restore(inner)

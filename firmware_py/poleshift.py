@@ -1,0 +1,280 @@
+"""Self-optimising pole-shift control of a third-order ARMA plant (thesis Chapter 3 and 4.2.4).
+
+With F = 1 + f1 z⁻¹ + f2 z⁻² and G = g0 + g1 z⁻¹ + g2 z⁻², the pole-shift identity
+A F + B G = A(α z⁻¹) (eq. 4.10) is the 5×5 linear system M w = L(α) of eq. 4.11 for
+w = [f1 f2 g0 g1 g2]ᵀ. The control u(t) = Xᵀ M⁻¹ L(α) (eq. 4.13), with
+X = [−u(t−1), −u(t−2), −y(t), −y(t−1), −y(t−2)]ᵀ (eq. 4.14), is a cubic in α (eq. 4.15)::
+
+    u(α) = k0 + k1 α + k2 α² + k3 α³,   k0 = Xᵀ M⁻¹ L(0),  kj = r_j a_j,  r = M⁻ᵀ X
+
+An optional reference feed-forward H y_r with H = A(α)|_{z=1} / B(1) (standard pole-placement
+reference term; not in the thesis, see ``shared/notes/identifier-and-pole-shift.md``) keeps
+u cubic in α: k0 += y_r/B(1), kj += a_j y_r/B(1).
+
+The one-step prediction ŷ(t+1) = Xᵀβ + b1 u (eq. 4.17, β = [−b2, −b3, a1, a2, a3]ᵀ) makes the
+criterion J(α) = (ŷ(t+1) − y_r)² (eq. 4.20) equal to b1² (u(α) − u_mv)² with the
+minimum-variance control u_mv = (y_r − Xᵀβ)/b1.
+
+Constraints: |α| ≤ α_s = (1 − σ)/λ (eqs. 4.21 and 3.27, λ the largest pole modulus of A),
+further capped by ``alpha_cap``; u_min ≤ u ≤ u_max (eq. 4.22).
+
+Exact optimiser (default)
+    u(α) is continuous on [−α_s, α_s], so the reachable controls form an interval
+    [U_lo, U_hi] whose ends lie at the interval ends or at real roots of u'(α) (a quadratic).
+    The constrained optimum is u* = clamp(u_mv, max(U_lo, u_min), min(U_hi, u_max)) and α* a
+    root of u(α) = u* (one cubic, found on monotone pieces): J(α*) is the global minimum of
+    eq. 4.20 under eqs. 4.21-4.22. If no α meets the limits, the nearer limit is the output
+    (section 3.2.6.2). Root tolerance: :data:`firmware_py.poly.ROOT_XTOL` in α.
+Newton (``optimizer: newton``)
+    The damped iteration of eq. 4.27 from α0, projected onto the stability interval; the
+    result is then limited as in section 3.2.6.2. It can stop at a local minimum.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from firmware_py.config import PoleShiftConfig
+from firmware_py.poly import critical_points, max_root_modulus, polyval3, real_roots_in
+
+FloatArray = npt.NDArray[np.float64]
+
+
+class PsFlag(enum.IntFlag):
+    """Why a pole-shift result is degraded (0: all good)."""
+
+    NONE = 0
+    ILL_CONDITIONED = 1
+    """M singular or its condition number above the limit (A, B nearly share a root)."""
+    B1_SMALL = 2
+    """|b1| too small: the MV criterion is undefined, the fixed fallback α was used."""
+    NONFINITE = 4
+    """A non-finite number appeared; the output is 0."""
+    LIMITED = 8
+    """The optimum lay outside [u_min, u_max]; the limit is the output (sec. 3.2.6.2)."""
+    UNREACHABLE = 16
+    """No α in the stability interval reaches the limits: u is the limit, not u(α)."""
+    NO_FEEDFORWARD = 32
+    """|B(1)| too small for the reference feed-forward; it was left out."""
+
+
+@dataclass(frozen=True, slots=True)
+class PoleShiftResult:
+    """One pole-shift computation.
+
+    Attributes
+    ----------
+    u:
+        Control u(t) within [u_min, u_max], units of u.
+    alpha:
+        Chosen pole-shift factor α*.
+    alpha_bound:
+        α_s: the stability interval is [−α_s, α_s].
+    pole_radius:
+        λ of eq. 4.21, the largest pole modulus of the identified A.
+    J:
+        Criterion (ŷ(t+1) − y_r)² at the output, units of y².
+    u_mv:
+        Unconstrained minimum-variance control (NaN when b1 ≈ 0).
+    flags:
+        :class:`PsFlag` bits.
+    """
+
+    u: float
+    alpha: float
+    alpha_bound: float
+    pole_radius: float
+    J: float
+    u_mv: float
+    flags: PsFlag
+
+
+def sylvester_matrix(a: tuple[float, float, float], b: tuple[float, float, float]) -> FloatArray:
+    """M of eq. 4.11 for A = 1 + a1 z⁻¹ + a2 z⁻² + a3 z⁻³, B = b1 z⁻¹ + b2 z⁻² + b3 z⁻³."""
+    a1, a2, a3 = a
+    b1, b2, b3 = b
+    return np.array(
+        [
+            [1.0, 0.0, b1, 0.0, 0.0],
+            [a1, 1.0, b2, b1, 0.0],
+            [a2, a1, b3, b2, b1],
+            [a3, a2, 0.0, b3, b2],
+            [0.0, a3, 0.0, 0.0, b3],
+        ]
+    )
+
+
+def shift_vector(a: tuple[float, float, float], alpha: float) -> FloatArray:
+    """L(α) of eq. 4.11: [a1(α − 1), a2(α² − 1), a3(α³ − 1), 0, 0]."""
+    a1, a2, a3 = a
+    return np.array([a1 * (alpha - 1.0), a2 * (alpha**2 - 1.0), a3 * (alpha**3 - 1.0), 0.0, 0.0])
+
+
+def solve_fg(
+    a: tuple[float, float, float], b: tuple[float, float, float], alpha: float
+) -> tuple[FloatArray, FloatArray]:
+    """F = [1, f1, f2] and G = [g0, g1, g2] solving A F + B G = A(α z⁻¹) (eqs. 4.10-4.12).
+
+    Raises ``numpy.linalg.LinAlgError`` when M is singular (A and B share a root).
+    """
+    w = np.linalg.solve(sylvester_matrix(a, b), shift_vector(a, alpha))
+    return np.array([1.0, w[0], w[1]]), np.array([w[2], w[3], w[4]])
+
+
+class PoleShiftController:
+    """Computes u(t) each period from the identified a, b and the recent signals.
+
+    Parameters
+    ----------
+    config:
+        Security coefficient, optimiser choice and numerical guards.
+    u_min, u_max:
+        Control limits of eq. 4.22, units of u.
+    """
+
+    def __init__(self, config: PoleShiftConfig, u_min: float, u_max: float) -> None:
+        self.config = config
+        self.u_min = u_min
+        self.u_max = u_max
+        self._alpha_prev = config.newton_alpha0
+        self.last_w: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
+
+    def compute(
+        self,
+        a: tuple[float, float, float],
+        b: tuple[float, float, float],
+        y0: float,
+        y1: float,
+        y2: float,
+        u1: float,
+        u2: float,
+        y_ref: float = 0.0,
+    ) -> PoleShiftResult:
+        """Control for time t from y(t)=y0, y(t−1)=y1, y(t−2)=y2, u(t−1)=u1, u(t−2)=u2.
+
+        ``y_ref`` is y_r(t+1). Never raises: numerical trouble gives u = 0 and a flag.
+        """
+        cfg = self.config
+        flags = PsFlag.NONE
+        a1, a2, a3 = a
+        b1, b2, b3 = b
+        vals = (a1, a2, a3, b1, b2, b3, y0, y1, y2, u1, u2, y_ref)
+        if not math.isfinite(math.fsum(abs(v) for v in vals)):
+            return self._safe(PsFlag.NONFINITE)
+        M = sylvester_matrix(a, b)
+        try:
+            Minv = np.linalg.inv(M)
+        except np.linalg.LinAlgError:
+            return self._safe(PsFlag.ILL_CONDITIONED)
+        cond = float(np.abs(M).sum(axis=0).max() * np.abs(Minv).sum(axis=0).max())
+        if not (math.isfinite(cond) and cond <= cfg.max_condition):
+            return self._safe(PsFlag.ILL_CONDITIONED)
+
+        X = np.array([-u1, -u2, -y0, -y1, -y2])
+        r = Minv.T @ X  # r_j: j-th term of Xᵀ M⁻¹ (eq. 4.15)
+        r1, r2, r3 = float(r[0]), float(r[1]), float(r[2])
+        k = [-(r1 * a1 + r2 * a2 + r3 * a3), r1 * a1, r2 * a2, r3 * a3]
+        if cfg.reference_feedforward and y_ref != 0.0:
+            b_sum = b1 + b2 + b3
+            if abs(b_sum) > cfg.b1_min:
+                h = y_ref / b_sum
+                k = [k[0] + h, k[1] + a1 * h, k[2] + a2 * h, k[3] + a3 * h]
+            else:
+                flags |= PsFlag.NO_FEEDFORWARD
+
+        rho = max_root_modulus(a1, a2, a3)
+        alpha_s = min((1.0 - cfg.sigma) / rho if rho > 0.0 else math.inf, cfg.alpha_cap)
+        # Xᵀβ of eq. 4.17 = b2 u(t−1) + b3 u(t−2) − a1 y(t) − a2 y(t−1) − a3 y(t−2)
+        c = b2 * u1 + b3 * u2 - a1 * y0 - a2 * y1 - a3 * y2
+
+        if abs(b1) < cfg.b1_min:
+            flags |= PsFlag.B1_SMALL
+            alpha = max(-alpha_s, min(alpha_s, cfg.alpha_fallback))
+            u = polyval3(k, alpha)
+            u_mv = math.nan
+            if u > self.u_max or u < self.u_min:
+                u = min(self.u_max, max(self.u_min, u))
+                flags |= PsFlag.LIMITED
+        else:
+            u_mv = (y_ref - c) / b1
+            if cfg.optimizer == "newton":
+                u, alpha, f = self._newton(k, b1, c, y_ref, alpha_s)
+            else:
+                u, alpha, f = self._exact(k, u_mv, alpha_s)
+            flags |= f
+
+        J = (c + b1 * u - y_ref) ** 2
+        if not (math.isfinite(u) and math.isfinite(alpha) and math.isfinite(J)):
+            return self._safe(flags | PsFlag.NONFINITE)
+        self._alpha_prev = alpha
+        w = Minv @ shift_vector(a, alpha)
+        self.last_w = (float(w[0]), float(w[1]), float(w[2]), float(w[3]), float(w[4]))
+        return PoleShiftResult(u, alpha, alpha_s, rho, J, u_mv, flags)
+
+    # -- optimisers ------------------------------------------------------------------------
+    def _exact(self, k: list[float], u_mv: float, alpha_s: float) -> tuple[float, float, PsFlag]:
+        lo, hi = -alpha_s, alpha_s
+        pts = [lo, *critical_points(k, lo, hi), hi]
+        vals = [polyval3(k, x) for x in pts]
+        reach_lo, reach_hi = min(vals), max(vals)
+        feas_lo, feas_hi = max(reach_lo, self.u_min), min(reach_hi, self.u_max)
+        flags = PsFlag.NONE
+        if feas_lo <= feas_hi:
+            u_star = min(feas_hi, max(feas_lo, u_mv))
+            if u_mv > self.u_max or u_mv < self.u_min:
+                flags |= PsFlag.LIMITED
+            target = u_star
+        else:
+            # No α reaches the limits: the nearer limit is the output (sec. 3.2.6.2).
+            flags |= PsFlag.UNREACHABLE | PsFlag.LIMITED
+            u_star = self.u_max if reach_lo > self.u_max else self.u_min
+            target = reach_lo if reach_lo > self.u_max else reach_hi
+        shifted = [k[0] - target, k[1], k[2], k[3]]
+        roots = real_roots_in(shifted, lo, hi)
+        if roots:
+            alpha = min(roots, key=lambda x: abs(x - self._alpha_prev))
+        else:  # target is an interval end or extremum value, matched to rounding
+            alpha = pts[min(range(len(pts)), key=lambda i: abs(vals[i] - target))]
+        return u_star, alpha, flags
+
+    def _newton(
+        self, k: list[float], b1: float, c: float, y_ref: float, alpha_s: float
+    ) -> tuple[float, float, PsFlag]:
+        cfg = self.config
+        alpha0 = cfg.newton_alpha0
+        alpha = max(-alpha_s, min(alpha_s, alpha0))
+        eta = cfg.newton_eta
+        for _ in range(cfg.newton_max_iter):
+            q0 = polyval3(k, alpha)  # u(α)                         (eq. 4.24)
+            q1 = b1 * (c + b1 * q0 - y_ref)  # ½ ∂J/∂u
+            q2 = k[1] + (2.0 * k[2] + 3.0 * k[3] * alpha) * alpha  # ∂u/∂α
+            q3 = 2.0 * k[2] + 6.0 * k[3] * alpha  # ∂²u/∂α²
+            den = b1 * b1 * q2 * q2 + q1 * q3 + eta
+            if not den > 0.0:
+                break  # not locally convex: stop where we are (thesis gives no rule)
+            step = (q2 * q1 + eta * (alpha - alpha0)) / den  # eq. 4.27
+            new = max(-alpha_s, min(alpha_s, alpha - step))
+            done = abs(new - alpha) < cfg.newton_tol
+            alpha = new
+            if done:
+                break
+        u = polyval3(k, alpha)
+        flags = PsFlag.NONE
+        if u > self.u_max or u < self.u_min:
+            flags |= PsFlag.LIMITED
+            limit = self.u_max if u > self.u_max else self.u_min
+            roots = real_roots_in([k[0] - limit, k[1], k[2], k[3]], -alpha_s, alpha_s)
+            if roots:
+                alpha = min(roots, key=lambda x: abs(x - alpha))
+            else:
+                flags |= PsFlag.UNREACHABLE
+            u = limit
+        return u, alpha, flags
+
+    def _safe(self, flags: PsFlag) -> PoleShiftResult:
+        return PoleShiftResult(0.0, math.nan, math.nan, math.nan, math.nan, math.nan, flags)

@@ -1,0 +1,1 @@
+"""Plant models, one module per model."""

@@ -1,0 +1,1 @@
+"""Offline (lock-step, faster than real time) studies."""
