@@ -115,10 +115,26 @@ def _run_study(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+_VALUE_OPTIONS = ("--a", "--b")
+"""Options whose value often starts with '-' (a1 < 0); argparse would read it as an option."""
+
+
+def _join_negative_values(argv: Sequence[str]) -> list[str]:
+    out: list[str] = []
+    it = iter(argv)
+    for tok in it:
+        if tok in _VALUE_OPTIONS:
+            nxt = next(it, None)
+            out.append(tok if nxt is None else f"{tok}={nxt}")
+        else:
+            out.append(tok)
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``pss`` console script."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_join_negative_values(sys.argv[1:] if argv is None else argv))
     try:
         if args.command == "study":
             return _run_study(args)

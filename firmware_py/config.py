@@ -93,6 +93,9 @@ class IdentifierConfig:
         True,
     )
     beta: float = _f(1e-6, "β: floor term added to P each step", 0, None)
+    theta_limit: float = _f(
+        1e6, "‖θ‖ beyond this counts as divergence (the update is rejected)", 0, None, True
+    )
     a0: tuple[float, float, float] = _f((0.0, 0.0, 0.0), "initial a1, a2, a3")
     b0: tuple[float, float, float] = _f((0.0, 0.0, 0.0), "initial b1, b2, b3")
 

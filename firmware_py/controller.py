@@ -28,6 +28,7 @@ import enum
 import hashlib
 import json
 import math
+import numbers
 from dataclasses import dataclass
 from typing import Any
 
@@ -219,9 +220,9 @@ class Controller:
         cfg = self.config
         self.cycle += 1
         flags = Status.NONE
-        try:
-            x = float(measurement)
-        except (TypeError, ValueError):
+        if isinstance(measurement, numbers.Real) and not isinstance(measurement, bool):
+            x = float(measurement)  # float, int and numpy scalars
+        else:
             x, flags = math.nan, Status.INVALID_INPUT
         if not valid:
             flags |= Status.INVALID_INPUT
@@ -229,12 +230,11 @@ class Controller:
             flags |= Status.NONFINITE_INPUT
         elif abs(x) > cfg.input_limit:
             flags |= Status.INPUT_OUT_OF_RANGE
-        try:
-            y_ref = float(y_ref)
-        except (TypeError, ValueError):
+        if not isinstance(y_ref, numbers.Real) or isinstance(y_ref, bool):
             y_ref = math.nan
         if not math.isfinite(y_ref):
             y_ref, flags = 0.0, flags | Status.BAD_REFERENCE
+        y_ref = float(y_ref)
 
         ok = not flags & _INPUT_BAD
         if ok:

@@ -146,6 +146,7 @@ class FlnIdentifier:
         self._delta = config.delta
         self._beta = config.beta
         self._p_trace_max = config.p_trace_limit
+        self._theta_sq_max = config.theta_limit**2
         self.reset()
 
     # -- state -----------------------------------------------------------------------------
@@ -188,9 +189,11 @@ class FlnIdentifier:
         P_new = PROJECTOR @ P_new @ PROJECTOR
         P_new = 0.5 * (P_new + P_new.T)
         trace = float(np.trace(P_new))
+        theta_sq = float(theta_new @ theta_new)
         if not (
-            math.isfinite(trace + float(theta_new.sum()) + float(P_new.sum()))
+            math.isfinite(trace + theta_sq + float(P_new.sum()))
             and 0.0 < trace <= self._p_trace_max
+            and theta_sq <= self._theta_sq_max
         ):
             return UpdateResult(e, self.lam, True)
         self.theta = theta_new

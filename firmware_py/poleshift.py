@@ -44,6 +44,10 @@ from firmware_py.poly import critical_points, max_root_modulus, polyval3, real_r
 
 FloatArray = npt.NDArray[np.float64]
 
+ALPHA_CEILING = 100.0
+"""Hard bound on |α| whatever λ and ``alpha_cap`` say: with A ≈ 1 (λ → 0) eq. 4.21 allows any
+α, but L(α) and u(α) grow as α³ and nothing useful lies out there."""
+
 
 class PsFlag(enum.IntFlag):
     """Why a pole-shift result is degraded (0: all good)."""
@@ -112,7 +116,8 @@ def sylvester_matrix(a: tuple[float, float, float], b: tuple[float, float, float
 def shift_vector(a: tuple[float, float, float], alpha: float) -> FloatArray:
     """L(α) of eq. 4.11: [a1(α − 1), a2(α² − 1), a3(α³ − 1), 0, 0]."""
     a1, a2, a3 = a
-    return np.array([a1 * (alpha - 1.0), a2 * (alpha**2 - 1.0), a3 * (alpha**3 - 1.0), 0.0, 0.0])
+    a_sq = alpha * alpha  # products, not **: an overflow gives inf instead of raising
+    return np.array([a1 * (alpha - 1.0), a2 * (a_sq - 1.0), a3 * (a_sq * alpha - 1.0), 0.0, 0.0])
 
 
 def solve_fg(
@@ -188,7 +193,9 @@ class PoleShiftController:
                 flags |= PsFlag.NO_FEEDFORWARD
 
         rho = max_root_modulus(a1, a2, a3)
-        alpha_s = min((1.0 - cfg.sigma) / rho if rho > 0.0 else math.inf, cfg.alpha_cap)
+        alpha_s = min(
+            (1.0 - cfg.sigma) / rho if rho > 0.0 else math.inf, cfg.alpha_cap, ALPHA_CEILING
+        )
         # Xᵀβ of eq. 4.17 = b2 u(t−1) + b3 u(t−2) − a1 y(t) − a2 y(t−1) − a3 y(t−2)
         c = b2 * u1 + b3 * u2 - a1 * y0 - a2 * y1 - a3 * y2
 
