@@ -82,7 +82,7 @@ class IdentifierConfig:
     sigma0: float = _f(
         1e-3, "Σ0 of eq. 2.30, in (units of y)²: error energy that drives λ down", 0, None, True
     )
-    lambda_min: float = _f(0.95, "λ_min of eq. 2.31", 0, 1, True)
+    lambda_min: float = _f(0.98, "λ_min of eq. 2.31", 0, 1, True)
     lambda_max: float = _f(0.995, "λ_max of eq. 2.31", 0, 1, True)
     p0: float = _f(1e3, "initial covariance P(0) = p0·Π", 0, None, True)
     p_max: float = _f(
@@ -129,6 +129,15 @@ class PoleShiftConfig:
         "inf: the thesis's full range)",
         0,
         None,
+        True,
+    )
+    alpha_min_ratio: float = _f(
+        0.5,
+        "lower end of the α interval as a fraction of α_s: −1 is the thesis's (−α_s, α_s); "
+        "0.5 keeps the closed-loop poles at ≥ half the open-loop radius (see README)",
+        -1,
+        1,
+        False,
         True,
     )
     optimizer: str = _f("exact", "'exact' (candidate set) or 'newton' (eq. 4.27)")

@@ -27,13 +27,15 @@ rank 6 and plain RLS with λ < 1 inflates P without bound along the four directi
 sees, and along every direction during quiet operation (covariance wind-up). Two measures:
 
 1. **Projection.** P is kept in the column space of T: P ← Π P Π with Π = T (TᵀT)⁻¹ Tᵀ
-   (and θ ← Π θ). Predictions and a, b depend on θ only through Tᵀθ, so this changes no
-   output; it removes the four directions that can never be excited.
+   (and θ ← Π θ), every 32 updates (in exact arithmetic the update never leaves it).
+   Predictions and a, b depend on θ only through Tᵀθ, so this changes no output; it
+   removes the four directions that can never be excited.
 2. **Eigenvalue bound (EFRA-style, Salgado, Goodwin & Middleton 1988).** After the RLS update
    of eq. 2.26, P ← P + β Π − δ P². Along an unexcited direction an eigenvalue p then evolves
-   as p/λ − δ p² and settles at p* ≈ (1/λ − 1)/δ, so every eigenvalue stays below
-   ``p_max`` ≈ (1/λ_min − 1)/δ; along excited directions δ P² is negligible and the update
-   is the thesis's. β keeps P from collapsing to zero under persistent excitation.
+   as p/λ − δ p² and settles at p* = (1/λ − 1)/δ. δ is set so that p* = ``p_max`` at
+   λ = λ_max (quiet operation, where λ sits at λ_max); the worst case, λ held at λ_min, is
+   p_max·(1/λ_min − 1)/(1/λ_max − 1). Along excited directions δ P² is negligible and the
+   update is the thesis's. β keeps P from collapsing to zero under persistent excitation.
 
 The forgetting factor follows eqs. 2.28-2.31: λ(t) = min{λ0 λ(t−1) + (1 − λ0), 1 − e²/Σ0},
 clamped to [λ_min, λ_max].
@@ -56,6 +58,10 @@ FloatArray = npt.NDArray[np.float64]
 N_WEIGHTS = 10
 N_ARMA = 6
 SNAPSHOT_FORMAT = "fln-apss-identifier/1"
+_PROJECT_EVERY = 32
+"""Re-projection period, in updates. In exact arithmetic P stays in range(T) by itself (φ
+always lies there); the projection only sweeps out rounding leaks, which the δP² term
+bounds anyway, so it need not cost two matrix products every step."""
 
 # φ = T ψ, ψ = [y1, y2, y3, u1, u2, u3]  (eq. 2.24)
 _T = np.zeros((N_WEIGHTS, N_ARMA))
@@ -186,7 +192,9 @@ class FlnIdentifier:
         theta_new = theta + gain * e
         P_new = (P - np.outer(gain, Pphi)) / lam
         P_new += self._beta * PROJECTOR - self._delta * (P_new @ P_new)
-        P_new = PROJECTOR @ P_new @ PROJECTOR
+        if self.updates % _PROJECT_EVERY == 0:
+            P_new = PROJECTOR @ P_new @ PROJECTOR
+            theta_new = PROJECTOR @ theta_new
         P_new = 0.5 * (P_new + P_new.T)
         trace = float(np.trace(P_new))
         theta_sq = float(theta_new @ theta_new)

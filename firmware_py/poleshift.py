@@ -16,7 +16,11 @@ criterion J(α) = (ŷ(t+1) − y_r)² (eq. 4.20) equal to b1² (u(α) − u_mv)�
 minimum-variance control u_mv = (y_r − Xᵀβ)/b1.
 
 Constraints: |α| ≤ α_s = (1 − σ)/λ (eqs. 4.21 and 3.27, λ the largest pole modulus of A),
-further capped by ``alpha_cap``; u_min ≤ u ≤ u_max (eq. 4.22).
+further capped by ``alpha_cap``; u_min ≤ u ≤ u_max (eq. 4.22). The interval's lower end is
+``alpha_min_ratio``·α_s: −1 gives the thesis's symmetric interval. On a lightly damped
+PSS-like plant with |u| ≤ 0.1 the symmetric interval let the exact one-step optimum drive
+the loop into a limit cycle at the output limits (y RMS 0.70 against 0.002 open loop,
+``sim_hil/studies/quiet.py``'s plant); α ≥ 0.5·α_s removed it, hence the PSS default 0.5.
 
 Exact optimiser (default)
     u(α) is continuous on [−α_s, α_s], so the reachable controls form an interval
@@ -168,15 +172,17 @@ class PoleShiftController:
         flags = PsFlag.NONE
         a1, a2, a3 = a
         b1, b2, b3 = b
-        vals = (a1, a2, a3, b1, b2, b3, y0, y1, y2, u1, u2, y_ref)
-        if not math.isfinite(math.fsum(abs(v) for v in vals)):
+        # one sum: any NaN or ±inf (or an overflow) makes it non-finite
+        if not math.isfinite(a1 + a2 + a3 + b1 + b2 + b3 + y0 + y1 + y2 + u1 + u2 + y_ref):
             return self._safe(PsFlag.NONFINITE)
         M = sylvester_matrix(a, b)
         try:
             Minv = np.linalg.inv(M)
         except np.linalg.LinAlgError:
             return self._safe(PsFlag.ILL_CONDITIONED)
-        cond = float(np.abs(M).sum(axis=0).max() * np.abs(Minv).sum(axis=0).max())
+        # 1-norm condition number; M's column sums are 1 + Σ|a| (columns 1-2) and Σ|b|
+        norm_m = max(1.0 + abs(a1) + abs(a2) + abs(a3), abs(b1) + abs(b2) + abs(b3))
+        cond = norm_m * float(np.abs(Minv).sum(axis=0).max())
         if not (math.isfinite(cond) and cond <= cfg.max_condition):
             return self._safe(PsFlag.ILL_CONDITIONED)
 
@@ -201,7 +207,7 @@ class PoleShiftController:
 
         if abs(b1) < cfg.b1_min:
             flags |= PsFlag.B1_SMALL
-            alpha = max(-alpha_s, min(alpha_s, cfg.alpha_fallback))
+            alpha = max(cfg.alpha_min_ratio * alpha_s, min(alpha_s, cfg.alpha_fallback))
             u = polyval3(k, alpha)
             u_mv = math.nan
             if u > self.u_max or u < self.u_min:
@@ -225,7 +231,7 @@ class PoleShiftController:
 
     # -- optimisers ------------------------------------------------------------------------
     def _exact(self, k: list[float], u_mv: float, alpha_s: float) -> tuple[float, float, PsFlag]:
-        lo, hi = -alpha_s, alpha_s
+        lo, hi = self.config.alpha_min_ratio * alpha_s, alpha_s
         pts = [lo, *critical_points(k, lo, hi), hi]
         vals = [polyval3(k, x) for x in pts]
         reach_lo, reach_hi = min(vals), max(vals)
@@ -254,7 +260,8 @@ class PoleShiftController:
     ) -> tuple[float, float, PsFlag]:
         cfg = self.config
         alpha0 = cfg.newton_alpha0
-        alpha = max(-alpha_s, min(alpha_s, alpha0))
+        lo = cfg.alpha_min_ratio * alpha_s
+        alpha = max(lo, min(alpha_s, alpha0))
         eta = cfg.newton_eta
         for _ in range(cfg.newton_max_iter):
             q0 = polyval3(k, alpha)  # u(α)                         (eq. 4.24)
@@ -265,7 +272,7 @@ class PoleShiftController:
             if not den > 0.0:
                 break  # not locally convex: stop where we are (thesis gives no rule)
             step = (q2 * q1 + eta * (alpha - alpha0)) / den  # eq. 4.27
-            new = max(-alpha_s, min(alpha_s, alpha - step))
+            new = max(lo, min(alpha_s, alpha - step))
             done = abs(new - alpha) < cfg.newton_tol
             alpha = new
             if done:
@@ -275,7 +282,7 @@ class PoleShiftController:
         if u > self.u_max or u < self.u_min:
             flags |= PsFlag.LIMITED
             limit = self.u_max if u > self.u_max else self.u_min
-            roots = real_roots_in([k[0] - limit, k[1], k[2], k[3]], -alpha_s, alpha_s)
+            roots = real_roots_in([k[0] - limit, k[1], k[2], k[3]], lo, alpha_s)
             if roots:
                 alpha = min(roots, key=lambda x: abs(x - alpha))
             else:

@@ -30,7 +30,7 @@ import numpy as np
 import numpy.typing as npt
 
 from firmware_py import fileio
-from firmware_py.config import ControllerConfig, IdentifierConfig, WarmupOutput
+from firmware_py.config import ControllerConfig, IdentifierConfig, PoleShiftConfig, WarmupOutput
 from firmware_py.controller import Controller
 from firmware_py.errors import ConfigError
 from sim_hil.models.arma import LINEAR_EXAMPLE_A, LINEAR_EXAMPLE_B, ArmaPlant
@@ -93,6 +93,7 @@ def arma_study_controller_config() -> ControllerConfig:
         identifier=IdentifierConfig(
             b0=(0.1, 0.0, 0.0), sigma0=1.0, lambda_min=0.98, lambda_max=0.999, p0=10.0
         ),
+        pole_shift=PoleShiftConfig(alpha_min_ratio=-1.0),  # the thesis's symmetric interval
     )
 
 

@@ -93,7 +93,7 @@ def test_exact_never_worse_than_newton_and_within_limits(
 
 
 @settings(max_examples=200, deadline=None)
-@given(par, par, par, sig, sig, sig, signals, st.floats(0.01, 2.0))
+@given(par, par, par, sig, sig, sig, signals, st.floats(0.01, 2.0), st.sampled_from([-1.0, 0.5]))
 def test_exact_is_the_global_constrained_minimum(
     a1: float,
     a2: float,
@@ -103,11 +103,12 @@ def test_exact_is_the_global_constrained_minimum(
     b3: float,
     s5: list[float],
     umax: float,
+    ratio: float,
 ) -> None:
     """A dense grid over α never finds a feasible point with a lower criterion."""
     a, b = (a1, a2, a3), (b1, b2, b3)
     assume(_coprime(a, b))
-    ctl = PoleShiftController(PoleShiftConfig(), -umax, umax)
+    ctl = PoleShiftController(PoleShiftConfig(alpha_min_ratio=ratio), -umax, umax)
     r = ctl.compute(a, b, *s5)
     assume(not r.flags & PsFlag.UNREACHABLE)
     # rebuild u(α) independently from F, G at each grid α (eqs. 4.11-4.13)
@@ -115,7 +116,8 @@ def test_exact_is_the_global_constrained_minimum(
     X = np.array([-u1, -u2, -y0, -y1, -y2])
     M = sylvester_matrix(a, b)
     best = math.inf
-    for alpha in np.linspace(-r.alpha_bound, r.alpha_bound, 801):
+    lo = ctl.config.alpha_min_ratio * r.alpha_bound
+    for alpha in np.linspace(lo, r.alpha_bound, 801):
         L = np.array([a1 * (alpha - 1), a2 * (alpha**2 - 1), a3 * (alpha**3 - 1), 0, 0])
         u = float(X @ np.linalg.solve(M, L))
         if -umax <= u <= umax:
