@@ -1,0 +1,1 @@
+"""Excitation system models (IEEE Std 421.5)."""

@@ -1,0 +1,1 @@
+"""Speed governor models."""

@@ -1,0 +1,1 @@
+"""Power system stabilizer models (IEEE Std 421.5)."""

@@ -1,0 +1,488 @@
+"""Single machine infinite bus plant of thesis §4.3 and Appendix B.
+
+The seventh-order machine (:mod:`~sim_hil.models.machine.seventh_order`) with its ST1A
+exciter, the eq. B.8 governor, an optional continuous PSS1A (the CPSS) and an input for an
+external supplementary signal V_s (the digital controller's output, added to the CPSS output
+at the AVR summing junction), connected by two parallel lines with line transients
+(:mod:`~sim_hil.models.network.two_line`) to an infinite bus.
+
+State vector (one NumPy array at the API; Python floats inside the integrator)::
+
+    δ, ω, λ_d, λ_q, λ_f, λ_kd, λ_kq | i_a_d, i_a_q, i_b_d, i_b_q | v_c, x_ll1, x_ll2, v_a, x_f
+    | x_g | x6, xw, xa1, xa2, xl1, xl2 (only with a CPSS)
+
+Integration: classical RK4 with a fixed step ``h ≤ SmibParams.max_step`` (default 2.5 ms;
+:meth:`SmibPlant.step` splits its ``dt`` into equal sub-steps no longer than that). The
+stiffest dynamics are the stator and line transients, seen in the rotor frame as modes at
+the fundamental frequency: the machine-and-network DC offset (about ``−72 ± j369`` s⁻¹) and,
+stiffer, the current circulating between the two parallel lines, ``−ω0 r/x ± jω0 =
+−314 ± j377`` s⁻¹ (in the faulted network too, whose sections keep the same r/x). RK4 is
+stable for ``|R(hλ)| ≤ 1``, which for that mode means ``h ≤ 5.4`` ms; at 5 ms the
+amplification is 0.998, with no margin, and at 2.5 ms it is 0.46. The electromechanical
+mode (about 1.7-1.9 Hz) is integrated with ``ωh ≈ 0.03``: against a 0.2 ms reference, the
+default step's rotor angle error is below 1e-9 rad for a torque step and about 1e-4 rad for
+the fault scenario (fault-current transients are where the error is). Pass a smaller
+``max_step`` for accurate fault currents. The constructor checks the step against the
+linearised plant in every topology and raises if RK4 would be unstable.
+
+Divergence (any non-finite state) raises :class:`~firmware_py.errors.SimulationError`
+naming the simulated time and the state.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+import numpy as np
+
+from firmware_py.errors import ConfigError, SimulationError
+from sim_hil.blocks import FloatArray
+from sim_hil.models.exciter.st1a import ST1A, THESIS_ST1A, ST1AParams
+from sim_hil.models.governor.thesis_governor import (
+    THESIS_GOVERNOR,
+    ThesisGovernor,
+    ThesisGovernorParams,
+)
+from sim_hil.models.machine.seventh_order import (
+    THESIS_MACHINE,
+    SeventhOrderMachine,
+    SeventhOrderMachineParams,
+)
+from sim_hil.models.network.two_line import (
+    THESIS_NETWORK,
+    FaultSpec,
+    LineTopology,
+    TwoLineNetwork,
+    TwoLineNetworkParams,
+    phasor_to_dq,
+)
+from sim_hil.models.operating_point import OperatingPoint, solve_power_flow
+from sim_hil.models.pss.pss1a import PSS1A, PSS1AParams
+from sim_hil.models.small_signal import numerical_jacobian
+
+MAX_STEP_LIMIT = 0.005
+"""Upper bound on :attr:`SmibParams.max_step`, s (RK4 is unstable above 5.4 ms on B.5 data)."""
+
+
+class PssInput(StrEnum):
+    """Input signal of the continuous PSS1A.
+
+    ``SPEED``: dδ/dt = ω0 Δω in electrical rad/s (the unit of the eq. B.8 governor input).
+    ``POWER``: ΔP_e, the terminal active-power deviation from the initial value, pu.
+
+    The thesis does not say which signal its single-machine CPSS uses. On the linearised
+    plant the thesis PSS1A data (two lead stages, ≈ +83° at the 1.8 Hz mode, against an
+    exciter-to-torque lag of ≈ −91°) turns a *speed* input into damping torque: K_S = +0.02
+    on dδ/dt raises the mode's damping ratio from 0.19 to 0.26 at normal load. On ΔP_e
+    (which is in phase with Δδ) the same block gives synchronising torque only (Δζ < 0.001
+    for either sign of K_S). ``SPEED`` is therefore the default.
+    """
+
+    SPEED = "speed"
+    POWER = "power"
+
+
+@dataclass(frozen=True)
+class SmibParams:
+    """Data of the single-machine plant; defaults are thesis B.5 with no CPSS.
+
+    Attributes
+    ----------
+    machine, exciter, governor, network:
+        Component data.
+    pss:
+        Continuous PSS1A in the loop, or ``None`` for none.
+    pss_input:
+        The PSS1A input signal (:class:`PssInput`).
+    max_step:
+        Largest RK4 step, s, ``0 < max_step ≤ 0.005`` (see the module docstring); the plant
+        also checks it against the linearised plant's eigenvalues when it is built.
+    """
+
+    machine: SeventhOrderMachineParams = THESIS_MACHINE
+    exciter: ST1AParams = THESIS_ST1A
+    governor: ThesisGovernorParams = THESIS_GOVERNOR
+    network: TwoLineNetworkParams = THESIS_NETWORK
+    pss: PSS1AParams | None = None
+    pss_input: PssInput = PssInput.SPEED
+    max_step: float = 0.0025
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.max_step) and 0.0 < self.max_step <= MAX_STEP_LIMIT):
+            raise ConfigError(
+                "plant.max_step", f"must be in (0, {MAX_STEP_LIMIT}] s, got {self.max_step}")
+        try:
+            PssInput(self.pss_input)
+        except ValueError:
+            raise ConfigError(
+                "plant.pss_input", f"must be one of {[m.value for m in PssInput]},"
+                f" got {self.pss_input!r}") from None
+        if self.exciter.TR <= 0.0:
+            raise ConfigError(
+                "exciter.TR",
+                "must be > 0 in the SMIB plant: the transducer lag breaks the algebraic loop"
+                " V_C = V_T -> E_FD -> V_T",
+            )
+        if self.pss is not None and self.pss.T6 <= 0.0 and self.pss_input == PssInput.POWER:
+            raise ConfigError(
+                "pss.T6",
+                "must be > 0 with a power input: the transducer lag breaks the algebraic loop"
+                " V_S -> E_FD -> V_T -> P_e",
+            )
+
+
+@dataclass(frozen=True)
+class SmibOutputs:
+    """Plant signals at one instant (pu on the machine base, angles in rad, time in s)."""
+
+    t: float
+    Pe: float
+    """Terminal active power."""
+    Qe: float
+    """Terminal reactive power."""
+    Te: float
+    """Air-gap torque."""
+    domega: float
+    """Speed deviation Δω."""
+    Vt: float
+    """Terminal voltage magnitude."""
+    delta: float
+    """Rotor angle of the q axis ahead of the infinite bus."""
+    Efd: float
+    """Exciter output E_FD."""
+    Ifd: float
+    """Field current x_md·i_f (exciter base)."""
+    Vs: float
+    """Total supplementary signal at the AVR summing junction (CPSS + external)."""
+
+
+@dataclass(frozen=True)
+class SmibEquilibrium:
+    """Initial steady state: the operating point solved, in pu and rad."""
+
+    Tm: float
+    Vref: float
+    V_inf: float
+    Pe: float
+    Qe: float
+    Vt: float
+    delta: float
+    Efd: float
+    x: FloatArray = field(repr=False)
+
+
+class SmibPlant:
+    """The assembled plant; see the module docstring.
+
+    Parameters
+    ----------
+    params:
+        Plant data.
+    operating_point:
+        Initial steady state; all derivatives are zero at ``t = 0``.
+
+    Raises
+    ------
+    ConfigError
+        If the operating point has no power-flow solution, needs an excitation outside
+        the exciter's limits, or ``max_step`` is unstable for RK4 (the error names the field).
+
+    Notes
+    -----
+    Events act at the present time, between calls to :meth:`step`: :meth:`step_torque`,
+    :meth:`step_vref`, :meth:`apply_fault`, :meth:`open_line1` (clears the fault) and
+    :meth:`reclose_line1`. The external signal ``vs`` of :meth:`step` is held for the whole
+    ``dt`` (sample and hold).
+
+    Examples
+    --------
+    >>> from sim_hil.models.operating_point import THESIS_OPERATING_POINTS
+    >>> plant = SmibPlant(SmibParams(), THESIS_OPERATING_POINTS["fault"])
+    >>> plant.apply_fault()
+    >>> plant.step(0.05).Vt < 0.6
+    True
+    >>> plant.open_line1()
+    >>> out = plant.step(0.05, vs=0.0)
+    >>> round(out.t, 2), out.Vt > 0.9
+    (0.1, True)
+    """
+
+    def __init__(self, params: SmibParams, operating_point: OperatingPoint) -> None:
+        self.params = params
+        self.operating_point = operating_point
+        self.machine = SeventhOrderMachine(params.machine)
+        self.network = TwoLineNetwork(params.network)
+        self.exciter = ST1A(params.exciter)
+        self.governor = ThesisGovernor(params.governor)
+        self.pss = PSS1A(params.pss) if params.pss is not None else None
+        names = (self.machine.state_names + self.network.state_names
+                 + self.exciter.state_names + self.governor.state_names)
+        inactive = self.exciter.inactive_states()
+        if self.pss is not None:
+            names += tuple("pss_" + n for n in self.pss.state_names)
+            inactive += tuple("pss_" + n for n in self.pss.inactive_states())
+        self.state_names: tuple[str, ...] = names
+        self._inactive_by_data = inactive
+        self.t = 0.0
+        self.vs_external = 0.0
+        self.equilibrium = self._initialise(operating_point)
+        self.V_inf = self.equilibrium.V_inf
+        """Infinite-bus voltage, pu (chosen by the power flow, see :mod:`.operating_point`)."""
+        self._x: list[float] = self.equilibrium.x.tolist()
+        self.Tm = self.equilibrium.Tm
+        self.Vref = self.equilibrium.Vref
+        self._pe0 = self.equilibrium.Pe
+        self._pss_speed_input = params.pss_input == PssInput.SPEED
+        self._pss_lagged = params.pss is not None and params.pss.T6 > 0.0
+        residual = max(abs(d) for d in self._evaluate(self._x)[0])
+        if not residual < 1e-9:
+            raise SimulationError(f"initialisation left a derivative of {residual:.3e}")
+        self._check_step_stability()
+
+    def _check_step_stability(self) -> None:
+        """Raise if RK4 with ``max_step`` is unstable for the linearised plant in any topology."""
+        h = self.params.max_step
+        saved = self.network.topology
+        try:
+            for topo in LineTopology:
+                self.network.topology = topo
+                lam = np.linalg.eigvals(self.linearise()[0]) * h
+                gain = np.abs(1.0 + lam * (1.0 + lam * (0.5 + lam * (1.0 / 6.0 + lam / 24.0))))
+                worst = float(gain.max())
+                if worst > 1.0:
+                    raise ConfigError(
+                        "plant.max_step",
+                        f"RK4 with a {h * 1e3:.2f} ms step is unstable in topology {topo.name}"
+                        f" (amplification {worst:.3f} > 1); use a smaller step",
+                    )
+        finally:
+            self.network.topology = saved
+
+    # ----------------------------------------------------------------- initialisation
+    def _initialise(self, op: OperatingPoint) -> SmibEquilibrium:
+        m = self.machine.params
+        vt_ph, i_ph, v_inf = solve_power_flow(op, self.params.network.z_equivalent)
+        eq_ph = vt_ph + complex(m.ra, m.xq) * i_ph
+        delta = math.atan2(eq_ph.imag, eq_ph.real)
+        e_d, e_q = phasor_to_dq(vt_ph, delta)
+        i_d, i_q = phasor_to_dq(i_ph, delta)
+        fluxes, efd, te = self.machine.steady_state(e_d, e_q, i_d, i_q)
+        i1, _ = self.network.steady_state_currents(vt_ph, complex(v_inf, 0.0))
+        i1_d, i1_q = phasor_to_dq(i1, delta)
+        vt = abs(vt_ph)
+        exc_x, vref = self.exciter.steady_state(efd, efd, vt)
+        x = [delta, 0.0, *fluxes, i1_d, i1_q, i1_d, i1_q, *exc_x, 0.0]
+        if self.pss is not None:
+            x += self.pss.steady_state(0.0)
+        return SmibEquilibrium(
+            Tm=te, Vref=vref, V_inf=v_inf, Pe=e_d * i_d + e_q * i_q,
+            Qe=e_q * i_d - e_d * i_q, Vt=vt, delta=delta, Efd=efd, x=np.array(x),
+        )
+
+    # ----------------------------------------------------------------- dynamics
+    def _evaluate(self, x: list[float]) -> tuple[list[float], tuple[float, ...]]:
+        """Derivatives and output signals ``(Pe, Qe, Te, Vt, Efd, Ifd, Vs)`` at state ``x``."""
+        mach = self.machine
+        w0 = mach.params.omega0
+        delta, omega, lam_d, lam_q, lam_f, lam_kd, lam_kq = x[0:7]
+        i_ad, i_aq, i_bd, i_bq = x[7:11]
+        i_d, i_q, i_f, i_kd, i_kq = mach.currents(lam_d, lam_q, lam_f, lam_kd, lam_kq)
+        ifd = mach.params.xmd * i_f
+        pss = self.pss
+        if pss is not None:
+            xp = x[17:23]
+            p_u6 = xp[0] if self._pss_lagged else self.machine.params.omega0 * omega
+            vs_cpss, p_w, p_z, p_y1 = pss.signals(xp, p_u6)
+        else:
+            vs_cpss = 0.0
+        vs = vs_cpss + self.vs_external
+        xe = x[11:16]
+        exc = self.exciter
+        v5, v_i, y1, y2, va = exc.regulator(xe, xe[0], self.Vref, vs, ifd)  # T_R > 0
+        vb_d = self.V_inf * math.sin(delta)
+        vb_q = self.V_inf * math.cos(delta)
+        y_d = mach.Nd[0][0]
+        y_q = mach.Nq[0][0]
+        # The ceiling needs V_T, and V_T depends (weakly, through dλ_f/dt) on E_FD: solve with
+        # the unlimited E_FD first and, only if the ceiling binds, once more with the limited
+        # value (the second pass changes V_T by ~1e-3 of the E_FD step, so one pass suffices).
+        dlam_f, dlam_kd, dlam_kq, h_d, h_q = mach.stator_source(
+            omega, lam_d, lam_q, i_d, i_q, i_f, i_kd, i_kq, v5)
+        e_d, e_q, di_ad, di_aq, di_bd, di_bq = self.network.evaluate(
+            w0, omega, y_d, y_q, h_d, h_q, i_d, i_q, i_ad, i_aq, i_bd, i_bq, vb_d, vb_q)
+        vt = math.sqrt(e_d * e_d + e_q * e_q)
+        efd = exc.ceiling(v5, vt, ifd)
+        if efd != v5:
+            dlam_f, dlam_kd, dlam_kq, h_d, h_q = mach.stator_source(
+                omega, lam_d, lam_q, i_d, i_q, i_f, i_kd, i_kq, efd)
+            e_d, e_q, di_ad, di_aq, di_bd, di_bq = self.network.evaluate(
+                w0, omega, y_d, y_q, h_d, h_q, i_d, i_q, i_ad, i_aq, i_bd, i_bq, vb_d, vb_q)
+            vt = math.sqrt(e_d * e_d + e_q * e_q)
+        dlam_d, dlam_q = mach.stator_derivatives(omega, lam_d, lam_q, i_d, i_q, e_d, e_q)
+        te = lam_d * i_q - lam_q * i_d
+        pe = e_d * i_d + e_q * i_q
+        qe = e_q * i_d - e_d * i_q
+        delta_dot = w0 * omega
+        g, dxg = self.governor.evaluate(x[16], delta_dot)
+        m = mach.params
+        domega = (self.Tm + g + m.Kd * delta_dot - te) / (2.0 * m.H)
+        dxe = exc.derivatives(xe, vt, v_i, y1, y2, va)
+        dx = [delta_dot, domega, dlam_d, dlam_q, dlam_f, dlam_kd, dlam_kq,
+              di_ad, di_aq, di_bd, di_bq, *dxe, dxg]
+        if pss is not None:
+            vsi = delta_dot if self._pss_speed_input else pe - self._pe0
+            dx += pss.derivatives(xp, vsi, p_u6, p_w, p_z, p_y1)
+        return dx, (pe, qe, te, vt, efd, ifd, vs)
+
+    def derivative(self, x: FloatArray, vs: float | None = None) -> FloatArray:
+        """``dx/dt`` at state ``x`` (shape ``(n,)``) with the present inputs and topology.
+
+        ``vs`` overrides the external supplementary signal (pu) for this evaluation.
+        """
+        saved = self.vs_external
+        if vs is not None:
+            self.vs_external = vs
+        try:
+            return np.array(self._evaluate([float(v) for v in x])[0])
+        finally:
+            self.vs_external = saved
+
+    # ----------------------------------------------------------------- integration
+    def step(self, dt: float, vs: float = 0.0) -> SmibOutputs:
+        """Advance by ``dt`` seconds holding the external signal ``vs`` (pu); return outputs.
+
+        Raises
+        ------
+        SimulationError
+            If a state becomes non-finite (names the time and the state).
+        """
+        if not (dt > 0.0 and math.isfinite(dt)):
+            raise ConfigError("step.dt", f"must be finite and > 0 s, got {dt}")
+        if not math.isfinite(vs):
+            raise ConfigError("step.vs", f"must be finite, got {vs}")
+        self.vs_external = vs
+        n = max(1, math.ceil(dt / self.params.max_step - 1e-9))
+        h = dt / n
+        hh = 0.5 * h
+        h6 = h / 6.0
+        f = self._evaluate
+        isfinite = math.isfinite
+        x = self._x
+        t0 = self.t
+        try:
+            for k in range(n):
+                k1 = f(x)[0]
+                k2 = f([a + hh * b for a, b in zip(x, k1, strict=False)])[0]
+                k3 = f([a + hh * b for a, b in zip(x, k2, strict=False)])[0]
+                k4 = f([a + h * b for a, b in zip(x, k3, strict=False)])[0]
+                x = [a + h6 * (b + c + c + d + d + e)
+                     for a, b, c, d, e in zip(x, k1, k2, k3, k4, strict=False)]
+                # NaN and inf propagate through the sum; one check per step is enough
+                if not isfinite(sum(x)):
+                    self._diverged(x, t0 + (k + 1) * h)
+        except (OverflowError, ValueError) as exc:
+            raise SimulationError(
+                f"simulation diverged near t = {self.t:.4f} s: {exc}") from exc
+        self._x = x
+        self.t = t0 + dt
+        return self.outputs()
+
+    def _diverged(self, x: list[float], t: float) -> None:
+        for name, v in zip(self.state_names, x, strict=True):
+            if not math.isfinite(v):
+                raise SimulationError(
+                    f"simulation diverged at t = {t:.4f} s: state {name} = {v}")
+        raise SimulationError(f"simulation diverged at t = {t:.4f} s")
+
+    # ----------------------------------------------------------------- signals, state
+    def outputs(self) -> SmibOutputs:
+        """Signals at the present state and time."""
+        pe, qe, te, vt, efd, ifd, vs = self._evaluate(self._x)[1]
+        return SmibOutputs(t=self.t, Pe=pe, Qe=qe, Te=te, domega=self._x[1], Vt=vt,
+                           delta=self._x[0], Efd=efd, Ifd=ifd, Vs=vs)
+
+    @property
+    def x(self) -> FloatArray:
+        """A copy of the state vector, shape ``(n,)``, order :attr:`state_names`."""
+        return np.array(self._x)
+
+    def set_state(self, x: FloatArray) -> None:
+        """Replace the state vector (shape ``(n,)``)."""
+        if x.shape != (len(self.state_names),):
+            raise ConfigError("state", f"expected shape ({len(self.state_names)},), got {x.shape}")
+        self._x = [float(v) for v in x]
+
+    @property
+    def inactive_states(self) -> tuple[str, ...]:
+        """States that are not independent now: bypassed blocks, and line-current slots
+        that the topology slaves (slot b tracks slot a in ``NORMAL``; both are zero with
+        line 1 open). Small-signal analysis leaves them out."""
+        topo = self.network.topology
+        if topo == LineTopology.NORMAL:
+            return (*self._inactive_by_data, "i_b_d", "i_b_q")
+        if topo == LineTopology.LINE1_OPEN:
+            return self._inactive_by_data + self.network.state_names
+        return self._inactive_by_data
+
+    def linearise(self, x: FloatArray | None = None) -> tuple[FloatArray, tuple[str, ...]]:
+        """State matrix over the independent states at ``x`` (default: the present state).
+
+        Returns
+        -------
+        (A, names):
+            ``A`` of shape ``(m, m)`` (s⁻¹) by central differences of :meth:`derivative`,
+            and the names of its ``m`` states (:attr:`state_names` minus
+            :attr:`inactive_states`).
+        """
+        x0 = self.x if x is None else x.astype(float)
+        drop = set(self.inactive_states)
+        keep = [i for i, n in enumerate(self.state_names) if n not in drop]
+
+        def f(z: FloatArray) -> FloatArray:
+            full = x0.copy()
+            full[keep] = z
+            return self.derivative(full)[keep]
+
+        A = numerical_jacobian(f, x0[keep])
+        return A, tuple(self.state_names[i] for i in keep)
+
+    # ----------------------------------------------------------------- events
+    def step_torque(self, delta_tm: float) -> None:
+        """Change the mechanical torque reference T_m by ``delta_tm`` pu."""
+        self.Tm += delta_tm
+
+    def step_vref(self, delta_vref: float) -> None:
+        """Change the AVR voltage reference by ``delta_vref`` pu."""
+        self.Vref += delta_vref
+
+    @property
+    def topology(self) -> LineTopology:
+        """Present network topology."""
+        return self.network.topology
+
+    def apply_fault(self, location: float = 0.5, resistance: float = 0.0) -> None:
+        """Three-phase-to-ground fault on line 1 at ``location`` (fraction from the terminal)."""
+        if self.network.topology != LineTopology.NORMAL:
+            raise SimulationError(f"cannot apply a fault in topology {self.topology.name}")
+        self.network.fault = FaultSpec(location=location, resistance=resistance)
+        self.network.topology = LineTopology.FAULTED
+
+    def open_line1(self) -> None:
+        """Open line 1 at both ends (clears a fault on it); conserves the remaining loop flux."""
+        if self.network.topology == LineTopology.LINE1_OPEN:
+            return
+        x = self._x
+        dld, dlq = self.network.open_line1_flux_jump(
+            x[7], x[8], self.machine.xd_pp, self.machine.xq_pp)
+        x[2] += dld
+        x[3] += dlq
+        x[7:11] = [0.0, 0.0, 0.0, 0.0]
+        self.network.topology = LineTopology.LINE1_OPEN
+
+    def reclose_line1(self) -> None:
+        """Return line 1 to service (its current starts from zero)."""
+        if self.network.topology != LineTopology.LINE1_OPEN:
+            raise SimulationError(f"line 1 is not open (topology {self.topology.name})")
+        self.network.topology = LineTopology.NORMAL
