@@ -28,6 +28,11 @@ def main() -> None:
     )
     ap.add_argument("--steps", type=int, default=200_000)
     ap.add_argument("--optimizer", choices=("exact", "newton"), default="exact")
+    ap.add_argument(
+        "--gc-freeze",
+        action="store_true",
+        help="gc.freeze() and disable the collector while timing, as the service does",
+    )
     args = ap.parse_args()
     cfg = quiet_controller_config()
     cfg = dataclasses.replace(
@@ -41,6 +46,9 @@ def main() -> None:
     times = np.empty(args.steps, dtype=np.int64)
     active = 0
     gc.collect()
+    if args.gc_freeze:
+        gc.freeze()
+        gc.disable()
     pc = time.perf_counter_ns
     for t in range(args.steps):
         t0 = pc()
@@ -54,7 +62,10 @@ def main() -> None:
         f"machine: {platform.machine()} {platform.processor() or ''} "
         f"python {platform.python_version()} numpy {np.__version__}"
     )
-    print(f"optimizer={args.optimizer} steps={args.steps} active={active / args.steps:.1%}")
+    print(
+        f"optimizer={args.optimizer} steps={args.steps} gc_freeze={args.gc_freeze} "
+        f"active={active / args.steps:.1%}"
+    )
     print(
         f"Controller.step: p50 {p50:.1f} µs  p99 {p99:.1f} µs  "
         f"p99.9 {p999:.1f} µs  max {us.max():.1f} µs"

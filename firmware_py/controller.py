@@ -82,9 +82,30 @@ class Status(enum.IntFlag):
     """A non-finite reference was replaced by 0."""
 
 
-_INPUT_BAD = Status.INVALID_INPUT | Status.NONFINITE_INPUT | Status.INPUT_OUT_OF_RANGE
-_FAILSAFE_REASONS = Status.INPUT_LOST | Status.IDENT_DIVERGED | Status.EXTERNAL_FAILSAFE
-_PS_UNUSABLE = PsFlag.ILL_CONDITIONED | PsFlag.NONFINITE
+# Plain ints for the hot path: IntFlag arithmetic costs about a microsecond per operation.
+_BAD_REFERENCE = int(Status.BAD_REFERENCE)
+_EXTERNAL_DEGRADE = int(Status.EXTERNAL_DEGRADE)
+_FALLBACK_CPSS = int(Status.FALLBACK_CPSS)
+_HELD_SAMPLE = int(Status.HELD_SAMPLE)
+_IDENT_DIVERGED = int(Status.IDENT_DIVERGED)
+_IDENT_SKIPPED = int(Status.IDENT_SKIPPED)
+_INPUT_LOST = int(Status.INPUT_LOST)
+_INPUT_OUT_OF_RANGE = int(Status.INPUT_OUT_OF_RANGE)
+_INVALID_INPUT = int(Status.INVALID_INPUT)
+_NONFINITE_INPUT = int(Status.NONFINITE_INPUT)
+_OUTPUT_LIMITED = int(Status.OUTPUT_LIMITED)
+_OUTPUT_NONFINITE = int(Status.OUTPUT_NONFINITE)
+_PS_B1_SMALL = int(Status.PS_B1_SMALL)
+_EXTERNAL_FAILSAFE = int(Status.EXTERNAL_FAILSAFE)
+_PS_ILL_CONDITIONED = int(Status.PS_ILL_CONDITIONED)
+_PS_NONFINITE = int(Status.PS_NONFINITE)
+_RATE_LIMITED = int(Status.RATE_LIMITED)
+_INPUT_BAD = _INVALID_INPUT | _NONFINITE_INPUT | _INPUT_OUT_OF_RANGE
+_PS_B1 = int(PsFlag.B1_SMALL)
+_PS_LIMITED = int(PsFlag.LIMITED | PsFlag.UNREACHABLE)
+_PS_ILL = int(PsFlag.ILL_CONDITIONED)
+_PS_NONFINITE = int(PsFlag.NONFINITE)
+_PS_UNUSABLE = _PS_ILL | _PS_NONFINITE
 
 SNAPSHOT_FORMAT = "fln-apss-controller/1"
 
@@ -169,7 +190,7 @@ class Controller:
         self._clean = 0  # consecutive valid samples (identifier needs 4)
         self._n_invalid = 0
         self._n_valid = 0
-        self._failsafe = Status.NONE
+        self._failsafe = 0  # Status bits of the active FAILSAFE reasons
         self._external_degrade = False
         self.counters: dict[str, int] = {
             "invalid_input": 0,
@@ -188,7 +209,7 @@ class Controller:
 
     def set_external_failsafe(self, active: bool) -> None:
         """Hold (or release) FAILSAFE on the caller's request, e.g. E2E state INVALID."""
-        self._set_failsafe(Status.EXTERNAL_FAILSAFE, active)
+        self._set_failsafe(_EXTERNAL_FAILSAFE, active)
 
     def set_external_degrade(self, active: bool) -> None:
         """Hold (or release) DEGRADED (CPSS output), e.g. after repeated overruns."""
@@ -199,7 +220,7 @@ class Controller:
         """The last output u(t−1), pu."""
         return self._u[0]
 
-    def _set_failsafe(self, reason: Status, active: bool) -> None:
+    def _set_failsafe(self, reason: int, active: bool) -> None:
         if active and not self._failsafe:
             self.counters["failsafe_entries"] += 1
         self._failsafe = (self._failsafe | reason) if active else (self._failsafe & ~reason)
@@ -219,21 +240,25 @@ class Controller:
         """
         cfg = self.config
         self.cycle += 1
-        flags = Status.NONE
-        if isinstance(measurement, numbers.Real) and not isinstance(measurement, bool):
-            x = float(measurement)  # float, int and numpy scalars
+        flags = 0
+        if type(measurement) is float:  # the common case, checked first for speed
+            x = measurement
+        elif isinstance(measurement, numbers.Real) and not isinstance(measurement, bool):
+            x = float(measurement)  # int and numpy scalars
         else:
-            x, flags = math.nan, Status.INVALID_INPUT
+            x, flags = math.nan, _INVALID_INPUT
         if not valid:
-            flags |= Status.INVALID_INPUT
+            flags |= _INVALID_INPUT
         if not math.isfinite(x):
-            flags |= Status.NONFINITE_INPUT
+            flags |= _NONFINITE_INPUT
         elif abs(x) > cfg.input_limit:
-            flags |= Status.INPUT_OUT_OF_RANGE
-        if not isinstance(y_ref, numbers.Real) or isinstance(y_ref, bool):
+            flags |= _INPUT_OUT_OF_RANGE
+        if type(y_ref) is not float and (
+            not isinstance(y_ref, numbers.Real) or isinstance(y_ref, bool)
+        ):
             y_ref = math.nan
         if not math.isfinite(y_ref):
-            y_ref, flags = 0.0, flags | Status.BAD_REFERENCE
+            y_ref, flags = 0.0, flags | _BAD_REFERENCE
         y_ref = float(y_ref)
 
         ok = not flags & _INPUT_BAD
@@ -248,7 +273,7 @@ class Controller:
             self._n_valid += 1
             self._clean += 1
         else:
-            flags |= Status.HELD_SAMPLE
+            flags |= _HELD_SAMPLE
             self.counters["invalid_input"] += 1
             self.counters["held_samples"] += 1
             self._n_invalid += 1
@@ -258,9 +283,9 @@ class Controller:
 
         # Fail-safe reasons that this object owns.
         if self._n_invalid > cfg.max_invalid:
-            self._set_failsafe(Status.INPUT_LOST, True)
+            self._set_failsafe(_INPUT_LOST, True)
         elif self._n_valid >= cfg.recovery_samples:
-            self._set_failsafe(Status.INPUT_LOST | Status.IDENT_DIVERGED, False)
+            self._set_failsafe(_INPUT_LOST | _IDENT_DIVERGED, False)
 
         y = self._washout.step(raw) if self._washout is not None else raw
         u_cpss = self.cpss.step(raw)
@@ -273,13 +298,13 @@ class Controller:
             res = ident.update(enhanced_inputs(yh[1], yh[2], yh[3], uh[0], uh[1], uh[2]), y)
             error = res.error
             if res.diverged:
-                flags |= Status.IDENT_DIVERGED
+                flags |= _IDENT_DIVERGED
                 self.counters["ident_diverged"] += 1
                 ident.reset()
                 self._n_valid = 0
-                self._set_failsafe(Status.IDENT_DIVERGED, True)
+                self._set_failsafe(_IDENT_DIVERGED, True)
         else:
-            flags |= Status.IDENT_SKIPPED
+            flags |= _IDENT_SKIPPED
         arma = ident.arma()
 
         # Output law.
@@ -292,7 +317,7 @@ class Controller:
             state = ControllerState.ACTIVE if warm else ControllerState.WARMUP
             if self._external_degrade:
                 state = ControllerState.DEGRADED
-                flags |= Status.EXTERNAL_DEGRADE
+                flags |= _EXTERNAL_DEGRADE
             if self.mode is OutputMode.OFF:
                 target = 0.0
             elif self.mode is OutputMode.CPSS:
@@ -300,7 +325,7 @@ class Controller:
             elif not warm:
                 target = u_cpss if cfg.warmup_output is WarmupOutput.CPSS else 0.0
             elif self._external_degrade:
-                target, flags = u_cpss, flags | Status.FALLBACK_CPSS
+                target, flags = u_cpss, flags | _FALLBACK_CPSS
             else:
                 ps = self.pole_shift.compute(
                     (arma[0], arma[1], arma[2]),
@@ -313,40 +338,41 @@ class Controller:
                     y_ref,
                 )
                 alpha = ps.alpha
-                if ps.flags & PsFlag.B1_SMALL:
-                    flags |= Status.PS_B1_SMALL
-                if ps.flags & (PsFlag.LIMITED | PsFlag.UNREACHABLE):
-                    flags |= Status.OUTPUT_LIMITED
-                if ps.flags & _PS_UNUSABLE:
+                pf = int(ps.flags)
+                if pf & _PS_B1:
+                    flags |= _PS_B1_SMALL
+                if pf & _PS_LIMITED:
+                    flags |= _OUTPUT_LIMITED
+                if pf & _PS_UNUSABLE:
                     self.counters["ps_unusable"] += 1
-                    if ps.flags & PsFlag.ILL_CONDITIONED:
-                        flags |= Status.PS_ILL_CONDITIONED
-                    if ps.flags & PsFlag.NONFINITE:
-                        flags |= Status.PS_NONFINITE
+                    if pf & _PS_ILL:
+                        flags |= _PS_ILL_CONDITIONED
+                    if pf & _PS_NONFINITE:
+                        flags |= _PS_NONFINITE
                     state = ControllerState.DEGRADED
-                    target, flags = u_cpss, flags | Status.FALLBACK_CPSS
+                    target, flags = u_cpss, flags | _FALLBACK_CPSS
                 else:
                     target = ps.u
 
         # Clamp, rate limit, finite guard.
         u_prev = uh[0]
         if not math.isfinite(target):
-            flags |= Status.OUTPUT_NONFINITE
+            flags |= _OUTPUT_NONFINITE
             self.counters["output_nonfinite"] += 1
             target = 0.0
         u = min(cfg.u_max, max(cfg.u_min, target))
         if u != target:
-            flags |= Status.OUTPUT_LIMITED
+            flags |= _OUTPUT_LIMITED
         du_max = self._du_failsafe if self._failsafe else self._du_max
         if u - u_prev > du_max:
-            u, flags = u_prev + du_max, flags | Status.RATE_LIMITED
+            u, flags = u_prev + du_max, flags | _RATE_LIMITED
         elif u_prev - u > du_max:
-            u, flags = u_prev - du_max, flags | Status.RATE_LIMITED
+            u, flags = u_prev - du_max, flags | _RATE_LIMITED
         if not math.isfinite(u):  # unreachable while u_prev is finite; kept as the last guard
-            u, flags = 0.0, flags | Status.OUTPUT_NONFINITE
+            u, flags = 0.0, flags | _OUTPUT_NONFINITE
         uh[2], uh[1], uh[0] = uh[1], uh[0], u
         return StepResult(
-            self.cycle, u, state, self.mode, flags, y, alpha, ident.lam, error, arma, u_cpss
+            self.cycle, u, state, self.mode, Status(flags), y, alpha, ident.lam, error, arma, u_cpss
         )
 
     # -- snapshot ----------------------------------------------------------------------------

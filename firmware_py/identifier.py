@@ -150,7 +150,7 @@ class FlnIdentifier:
     def __init__(self, config: IdentifierConfig) -> None:
         self.config = config
         self._delta = config.delta
-        self._beta = config.beta
+        self._beta_pi = config.beta * PROJECTOR
         self._p_trace_max = config.p_trace_limit
         self._theta_sq_max = config.theta_limit**2
         self.reset()
@@ -191,15 +191,20 @@ class FlnIdentifier:
         gain = Pphi / den
         theta_new = theta + gain * e
         P_new = (P - np.outer(gain, Pphi)) / lam
-        P_new += self._beta * PROJECTOR - self._delta * (P_new @ P_new)
+        P_new += self._beta_pi - self._delta * (P_new @ P_new)
         if self.updates % _PROJECT_EVERY == 0:
+            # rounding hygiene: back into range(T), and symmetric
             P_new = PROJECTOR @ P_new @ PROJECTOR
+            P_new = 0.5 * (P_new + P_new.T)
             theta_new = PROJECTOR @ theta_new
-        P_new = 0.5 * (P_new + P_new.T)
+            if not np.isfinite(P_new).all():
+                return UpdateResult(e, self.lam, True)
+        # Every step: trace and ‖θ‖² catch overflow on the diagonal and in θ; a non-finite
+        # off-diagonal element reaches θ (through P φ) at the next update and is caught then.
         trace = float(np.trace(P_new))
         theta_sq = float(theta_new @ theta_new)
         if not (
-            math.isfinite(trace + theta_sq + float(P_new.sum()))
+            math.isfinite(trace + theta_sq)
             and 0.0 < trace <= self._p_trace_max
             and theta_sq <= self._theta_sq_max
         ):

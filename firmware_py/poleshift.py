@@ -44,7 +44,13 @@ import numpy as np
 import numpy.typing as npt
 
 from firmware_py.config import PoleShiftConfig
-from firmware_py.poly import critical_points, max_root_modulus, polyval3, real_roots_in
+from firmware_py.poly import (
+    critical_points,
+    max_root_modulus,
+    polyval3,
+    real_roots_in,
+    root_in_bracket,
+)
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -69,6 +75,15 @@ class PsFlag(enum.IntFlag):
     """No α in the stability interval reaches the limits: u is the limit, not u(α)."""
     NO_FEEDFORWARD = 32
     """|B(1)| too small for the reference feed-forward; it was left out."""
+
+
+# Plain ints for the hot path (IntFlag arithmetic costs about a microsecond per operation).
+_ILL = int(PsFlag.ILL_CONDITIONED)
+_B1_SMALL = int(PsFlag.B1_SMALL)
+_NONFINITE = int(PsFlag.NONFINITE)
+_LIMITED = int(PsFlag.LIMITED)
+_UNREACHABLE = int(PsFlag.UNREACHABLE)
+_NO_FF = int(PsFlag.NO_FEEDFORWARD)
 
 
 @dataclass(frozen=True, slots=True)
@@ -151,7 +166,7 @@ class PoleShiftController:
         self.u_min = u_min
         self.u_max = u_max
         self._alpha_prev = config.newton_alpha0
-        self.last_w: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
+        self._last: tuple[tuple[float, float, float], FloatArray, float] | None = None
 
     def compute(
         self,
@@ -169,22 +184,22 @@ class PoleShiftController:
         ``y_ref`` is y_r(t+1). Never raises: numerical trouble gives u = 0 and a flag.
         """
         cfg = self.config
-        flags = PsFlag.NONE
+        flags = 0
         a1, a2, a3 = a
         b1, b2, b3 = b
         # one sum: any NaN or ±inf (or an overflow) makes it non-finite
         if not math.isfinite(a1 + a2 + a3 + b1 + b2 + b3 + y0 + y1 + y2 + u1 + u2 + y_ref):
-            return self._safe(PsFlag.NONFINITE)
+            return self._safe(_NONFINITE)
         M = sylvester_matrix(a, b)
         try:
-            Minv = np.linalg.inv(M)
+            Minv: FloatArray = np.asarray(np.linalg.inv(M), dtype=np.float64)
         except np.linalg.LinAlgError:
-            return self._safe(PsFlag.ILL_CONDITIONED)
+            return self._safe(_ILL)
         # 1-norm condition number; M's column sums are 1 + Σ|a| (columns 1-2) and Σ|b|
         norm_m = max(1.0 + abs(a1) + abs(a2) + abs(a3), abs(b1) + abs(b2) + abs(b3))
         cond = norm_m * float(np.abs(Minv).sum(axis=0).max())
         if not (math.isfinite(cond) and cond <= cfg.max_condition):
-            return self._safe(PsFlag.ILL_CONDITIONED)
+            return self._safe(_ILL)
 
         X = np.array([-u1, -u2, -y0, -y1, -y2])
         r = Minv.T @ X  # r_j: j-th term of Xᵀ M⁻¹ (eq. 4.15)
@@ -196,7 +211,7 @@ class PoleShiftController:
                 h = y_ref / b_sum
                 k = [k[0] + h, k[1] + a1 * h, k[2] + a2 * h, k[3] + a3 * h]
             else:
-                flags |= PsFlag.NO_FEEDFORWARD
+                flags |= _NO_FF
 
         rho = max_root_modulus(a1, a2, a3)
         alpha_s = min(
@@ -206,13 +221,13 @@ class PoleShiftController:
         c = b2 * u1 + b3 * u2 - a1 * y0 - a2 * y1 - a3 * y2
 
         if abs(b1) < cfg.b1_min:
-            flags |= PsFlag.B1_SMALL
+            flags |= _B1_SMALL
             alpha = max(cfg.alpha_min_ratio * alpha_s, min(alpha_s, cfg.alpha_fallback))
             u = polyval3(k, alpha)
             u_mv = math.nan
             if u > self.u_max or u < self.u_min:
                 u = min(self.u_max, max(self.u_min, u))
-                flags |= PsFlag.LIMITED
+                flags |= _LIMITED
         else:
             u_mv = (y_ref - c) / b1
             if cfg.optimizer == "newton":
@@ -223,41 +238,64 @@ class PoleShiftController:
 
         J = (c + b1 * u - y_ref) ** 2
         if not (math.isfinite(u) and math.isfinite(alpha) and math.isfinite(J)):
-            return self._safe(flags | PsFlag.NONFINITE)
+            return self._safe(flags | _NONFINITE)
         self._alpha_prev = alpha
+        self._last = (a, Minv, alpha)
+        return PoleShiftResult(u, alpha, alpha_s, rho, J, u_mv, PsFlag(flags))
+
+    @property
+    def last_w(self) -> tuple[float, float, float, float, float]:
+        """w = [f1, f2, g0, g1, g2] of the last successful computation (zeros before one)."""
+        if self._last is None:
+            return (0.0, 0.0, 0.0, 0.0, 0.0)
+        a, Minv, alpha = self._last
         w = Minv @ shift_vector(a, alpha)
-        self.last_w = (float(w[0]), float(w[1]), float(w[2]), float(w[3]), float(w[4]))
-        return PoleShiftResult(u, alpha, alpha_s, rho, J, u_mv, flags)
+        return (float(w[0]), float(w[1]), float(w[2]), float(w[3]), float(w[4]))
 
     # -- optimisers ------------------------------------------------------------------------
-    def _exact(self, k: list[float], u_mv: float, alpha_s: float) -> tuple[float, float, PsFlag]:
+    def _exact(self, k: list[float], u_mv: float, alpha_s: float) -> tuple[float, float, int]:
         lo, hi = self.config.alpha_min_ratio * alpha_s, alpha_s
         pts = [lo, *critical_points(k, lo, hi), hi]
         vals = [polyval3(k, x) for x in pts]
         reach_lo, reach_hi = min(vals), max(vals)
         feas_lo, feas_hi = max(reach_lo, self.u_min), min(reach_hi, self.u_max)
-        flags = PsFlag.NONE
+        flags = 0
         if feas_lo <= feas_hi:
             u_star = min(feas_hi, max(feas_lo, u_mv))
             if u_mv > self.u_max or u_mv < self.u_min:
-                flags |= PsFlag.LIMITED
+                flags = _LIMITED
             target = u_star
         else:
             # No α reaches the limits: the nearer limit is the output (sec. 3.2.6.2).
-            flags |= PsFlag.UNREACHABLE | PsFlag.LIMITED
+            flags = _UNREACHABLE | _LIMITED
             u_star = self.u_max if reach_lo > self.u_max else self.u_min
             target = reach_lo if reach_lo > self.u_max else reach_hi
-        shifted = [k[0] - target, k[1], k[2], k[3]]
-        roots = real_roots_in(shifted, lo, hi)
-        if roots:
-            alpha = min(roots, key=lambda x: abs(x - self._alpha_prev))
-        else:  # target is an interval end or extremum value, matched to rounding
-            alpha = pts[min(range(len(pts)), key=lambda i: abs(vals[i] - target))]
+        # α*: the root of u(α) = target on the monotone piece nearest the previous α
+        # (every α reaching the target gives the same u and J; this keeps α continuous).
+        prev = self._alpha_prev
+        best_i, best_d = -1, math.inf
+        for i in range(len(pts) - 1):
+            va, vb = vals[i], vals[i + 1]
+            if (va <= target <= vb) or (vb <= target <= va):
+                pa, pb = pts[i], pts[i + 1]
+                d = 0.0 if pa <= prev <= pb else min(abs(prev - pa), abs(prev - pb))
+                if d < best_d:
+                    best_i, best_d = i, d
+        if best_i < 0:  # unreachable by construction; nearest sampled point as a guard
+            return u_star, pts[min(range(len(pts)), key=lambda i: abs(vals[i] - target))], flags
+        pa, pb = pts[best_i], pts[best_i + 1]
+        fa, fb = vals[best_i] - target, vals[best_i + 1] - target
+        if fa == 0.0:
+            alpha = pa
+        elif fb == 0.0:
+            alpha = pb
+        else:
+            alpha = root_in_bracket([k[0] - target, k[1], k[2], k[3]], pa, pb, fa)
         return u_star, alpha, flags
 
     def _newton(
         self, k: list[float], b1: float, c: float, y_ref: float, alpha_s: float
-    ) -> tuple[float, float, PsFlag]:
+    ) -> tuple[float, float, int]:
         cfg = self.config
         alpha0 = cfg.newton_alpha0
         lo = cfg.alpha_min_ratio * alpha_s
@@ -278,17 +316,17 @@ class PoleShiftController:
             if done:
                 break
         u = polyval3(k, alpha)
-        flags = PsFlag.NONE
+        flags = 0
         if u > self.u_max or u < self.u_min:
-            flags |= PsFlag.LIMITED
+            flags |= _LIMITED
             limit = self.u_max if u > self.u_max else self.u_min
             roots = real_roots_in([k[0] - limit, k[1], k[2], k[3]], lo, alpha_s)
             if roots:
                 alpha = min(roots, key=lambda x: abs(x - alpha))
             else:
-                flags |= PsFlag.UNREACHABLE
+                flags |= _UNREACHABLE
             u = limit
         return u, alpha, flags
 
-    def _safe(self, flags: PsFlag) -> PoleShiftResult:
-        return PoleShiftResult(0.0, math.nan, math.nan, math.nan, math.nan, math.nan, flags)
+    def _safe(self, flags: int) -> PoleShiftResult:
+        return PoleShiftResult(0.0, math.nan, math.nan, math.nan, math.nan, math.nan, PsFlag(flags))

@@ -57,8 +57,11 @@ def critical_points(c: Sequence[float], lo: float, hi: float) -> list[float]:
     return sorted(x for x in out if lo < x < hi)
 
 
-def _root_in_bracket(c: Sequence[float], lo: float, hi: float, flo: float) -> float:
-    """The single root in [lo, hi] of a polynomial monotone there, with f(lo) = flo."""
+def root_in_bracket(c: Sequence[float], lo: float, hi: float, flo: float) -> float:
+    """The single root in [lo, hi] of a polynomial monotone there, with f(lo) = flo ≠ 0.
+
+    Newton's method safeguarded by bisection; stops at a bracket width of ``ROOT_XTOL``.
+    """
     x = 0.5 * (lo + hi)
     for _ in range(_MAX_ITER):
         fx = polyval3(c, x)
@@ -98,7 +101,7 @@ def real_roots_in(c: Sequence[float], lo: float, hi: float) -> list[float]:
         if fa == 0.0:
             roots.append(a)
         elif fb != 0.0 and (fa < 0.0) != (fb < 0.0):
-            roots.append(_root_in_bracket(c, a, b, fa))
+            roots.append(root_in_bracket(c, a, b, fa))
     if vals[-1] == 0.0:
         roots.append(hi)
     # Tangent (double) roots at interior critical points.
@@ -113,22 +116,72 @@ def real_roots_in(c: Sequence[float], lo: float, hi: float) -> list[float]:
 def monic_cubic_roots(a1: float, a2: float, a3: float) -> tuple[complex, complex, complex]:
     """The three roots of z³ + a1 z² + a2 z + a3 (the poles of A(z⁻¹), eq. 4.2).
 
-    One real root is found by bracketing (a monic cubic changes sign on [−B, B] with the
-    Cauchy bound B = 1 + max|a_i|), the other two from the deflated quadratic.
+    Closed form on the scaled cubic: trigonometric when all three roots are real (each
+    polished by two Newton steps), else Cardano's real root (polished) and the complex pair
+    from the deflated quadratic. Accurate to ~1e-12
+    relative for simple roots; a multiple root is accurate to about the square (double) or
+    cube (triple) root of machine precision, as for any method.
     """
-    c = (a3, a2, a1, 1.0)
-    bound = 1.0 + max(abs(a1), abs(a2), abs(a3))
-    real = real_roots_in(c, -bound, bound)
-    r = max(real, key=abs) if real else 0.0  # deflate by the largest: backward stable
-    # z³ + a1 z² + a2 z + a3 = (z − r)(z² + p z + q)
-    p = a1 + r
-    q = a2 + r * p
-    disc = cmath.sqrt(p * p - 4.0 * q)
-    z1 = (-p + disc) / 2.0
-    z2 = (-p - disc) / 2.0
-    return complex(r), z1, z2
+    # Scale z = s·w so the coefficients are O(1): no underflow or overflow in p³, q².
+    s = max(abs(a1), math.sqrt(abs(a2)), abs(a3) ** (1.0 / 3.0))
+    if not math.isfinite(s):
+        nan = complex(math.nan, 0.0)
+        return nan, nan, nan
+    if s == 0.0:
+        return complex(0.0), complex(0.0), complex(0.0)
+    # divide step by step: s·s·s may underflow to 0 when s is tiny
+    w1, w2, w3 = _monic_cubic_roots_scaled(a1 / s, a2 / s / s, a3 / s / s / s)
+    return w1 * s, w2 * s, w3 * s
+
+
+def _polish(a1: float, a2: float, a3: float, r: float) -> float:
+    """Up to two Newton steps on the cubic, each kept only if it reduces |f| (near a multiple
+    root the derivative vanishes and a plain step would jump away)."""
+    f = ((r + a1) * r + a2) * r + a3
+    for _ in range(2):
+        d = (3.0 * r + 2.0 * a1) * r + a2
+        if d == 0.0 or f == 0.0:
+            break
+        rn = r - f / d
+        fn = ((rn + a1) * rn + a2) * rn + a3
+        if not abs(fn) < abs(f):
+            break
+        r, f = rn, fn
+    return r
+
+
+def _monic_cubic_roots_scaled(a1: float, a2: float, a3: float) -> tuple[complex, complex, complex]:
+    third = a1 / 3.0
+    p = a2 - a1 * third  # depressed cubic t³ + p t + q, z = t − a1/3
+    q = 2.0 * third * third * third - third * a2 + a3
+    disc = 0.25 * q * q + p * p * p / 27.0
+    if disc <= 0.0 and p < 0.0:
+        # three real roots, trigonometric form: no deflation (a near-double root would
+        # make deflation inaccurate)
+        m = 2.0 * math.sqrt(-p / 3.0)
+        arg = max(-1.0, min(1.0, 3.0 * q / (p * m))) if p * m != 0.0 else 0.0
+        phi = math.acos(arg) / 3.0
+        roots = [
+            _polish(a1, a2, a3, m * math.cos(phi - 2.0 * math.pi * kk / 3.0) - third)
+            for kk in range(3)
+        ]
+        return complex(roots[0]), complex(roots[1]), complex(roots[2])
+    if disc > 0.0:
+        sq = math.sqrt(disc)
+        w = -0.5 * q + math.copysign(sq, -q)  # no cancellation
+        c = math.copysign(abs(w) ** (1.0 / 3.0), w)
+        t = c - p / (3.0 * c) if c != 0.0 else 0.0
+    else:
+        t = 0.0  # p ≥ 0 and disc ≤ 0: p = q = 0, a triple root
+    r = _polish(a1, a2, a3, t - third)
+    # one real root and a complex pair: z³ + a1 z² + a2 z + a3 = (z − r)(z² + pp z + qq)
+    pp = a1 + r
+    qq = a2 + r * pp
+    sq2 = cmath.sqrt(pp * pp - 4.0 * qq)
+    return complex(r), (-pp + sq2) / 2.0, (-pp - sq2) / 2.0
 
 
 def max_root_modulus(a1: float, a2: float, a3: float) -> float:
     """Largest |z| over the roots of z³ + a1 z² + a2 z + a3 (λ of eq. 4.21)."""
-    return max(abs(z) for z in monic_cubic_roots(a1, a2, a3))
+    r, z1, z2 = monic_cubic_roots(a1, a2, a3)
+    return max(abs(r), abs(z1), abs(z2))

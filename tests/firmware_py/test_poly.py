@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -60,3 +62,19 @@ def test_monic_cubic_roots(a1: float, a2: float, a3: float) -> None:
     rebuilt = np.real_if_close(np.poly(ours))
     assert np.allclose(rebuilt, [1.0, a1, a2, a3], atol=1e-8 * (1 + abs(a1) + abs(a2) + abs(a3)))
     assert abs(max_root_modulus(a1, a2, a3) - max(abs(ref))) < 1e-6 * max(1.0, max(abs(ref)))
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.floats(allow_nan=False, allow_infinity=False),
+    st.floats(allow_nan=False, allow_infinity=False),
+    st.floats(allow_nan=False, allow_infinity=False),
+)
+def test_root_modulus_never_raises_over_the_whole_float_range(
+    a1: float, a2: float, a3: float
+) -> None:
+    """Subnormal to 1e308 coefficients: a number (possibly inf/NaN on overflow), never an error."""
+    rho = max_root_modulus(a1, a2, a3)
+    assert isinstance(rho, float)
+    if max(abs(a1), abs(a2), abs(a3)) < 1e100:
+        assert math.isfinite(rho)
