@@ -42,7 +42,9 @@ def main() -> None:
     plant = ArmaPlant(PSS_A, PSS_B, noise=1e-3, seed=0)
     y = 0.0
     for t in range(400):  # warm up past WARMUP
-        y = plant.step(ctl.step(y).u) + (0.05 if t % 100 == 10 else 0.0)
+        y = plant.step(ctl.step(y).u)
+        if t % 100 == 10:
+            y = plant.kick(0.05)
     times = np.empty(args.steps, dtype=np.int64)
     active = 0
     gc.collect()
@@ -55,7 +57,9 @@ def main() -> None:
         r = ctl.step(y)
         times[t] = pc() - t0
         active += r.state is ControllerState.ACTIVE
-        y = plant.step(r.u) + (0.05 if t % 100 == 10 else 0.0)
+        y = plant.step(r.u)
+        if t % 100 == 10:
+            y = plant.kick(0.05)
     us = times / 1000.0
     p50, p99, p999 = np.percentile(us, [50, 99, 99.9])
     print(

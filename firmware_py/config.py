@@ -93,6 +93,12 @@ class IdentifierConfig:
         True,
     )
     beta: float = _f(1e-6, "β: floor term added to P each step", 0, None)
+    excitation_min: float = _f(
+        1e-8,
+        "φᵀφ below this (units of y², u²): no update (frozen for lack of excitation); 0: never",
+        0,
+        None,
+    )
     theta_limit: float = _f(
         1e6, "‖θ‖ beyond this counts as divergence (the update is rejected)", 0, None, True
     )

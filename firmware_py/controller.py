@@ -80,6 +80,8 @@ class Status(enum.IntFlag):
     """The computed output was non-finite and was replaced (never sent)."""
     BAD_REFERENCE = 1 << 16
     """A non-finite reference was replaced by 0."""
+    IDENT_LOW_EXCITATION = 1 << 17
+    """No identifier update: too little excitation in the regressor (frozen)."""
 
 
 # Plain ints for the hot path: IntFlag arithmetic costs about a microsecond per operation.
@@ -97,6 +99,7 @@ _OUTPUT_LIMITED = int(Status.OUTPUT_LIMITED)
 _OUTPUT_NONFINITE = int(Status.OUTPUT_NONFINITE)
 _PS_B1_SMALL = int(Status.PS_B1_SMALL)
 _EXTERNAL_FAILSAFE = int(Status.EXTERNAL_FAILSAFE)
+_IDENT_LOW_EXCITATION = int(Status.IDENT_LOW_EXCITATION)
 _PS_ILL_CONDITIONED = int(Status.PS_ILL_CONDITIONED)
 _PS_NONFINITE = int(Status.PS_NONFINITE)
 _RATE_LIMITED = int(Status.RATE_LIMITED)
@@ -297,6 +300,8 @@ class Controller:
         if self._clean >= 4 and not self._failsafe:
             res = ident.update(enhanced_inputs(yh[1], yh[2], yh[3], uh[0], uh[1], uh[2]), y)
             error = res.error
+            if res.frozen:
+                flags |= _IDENT_LOW_EXCITATION
             if res.diverged:
                 flags |= _IDENT_DIVERGED
                 self.counters["ident_diverged"] += 1

@@ -24,7 +24,7 @@ Covariance bound
 ----------------
 φ = T ψ with ψ = [y1, y2, y3, u1, u2, u3] and a fixed 10×6 matrix T, so the regressor has
 rank 6 and plain RLS with λ < 1 inflates P without bound along the four directions it never
-sees, and along every direction during quiet operation (covariance wind-up). Two measures:
+sees, and along every direction during quiet operation (covariance wind-up). Measures:
 
 1. **Projection.** P is kept in the column space of T: P ← Π P Π with Π = T (TᵀT)⁻¹ Tᵀ
    (and θ ← Π θ), every 32 updates (in exact arithmetic the update never leaves it).
@@ -36,6 +36,10 @@ sees, and along every direction during quiet operation (covariance wind-up). Two
    λ = λ_max (quiet operation, where λ sits at λ_max); the worst case, λ held at λ_min, is
    p_max·(1/λ_min − 1)/(1/λ_max − 1). Along excited directions δ P² is negligible and the
    update is the thesis's. β keeps P from collapsing to zero under persistent excitation.
+
+3. **Freeze without excitation.** With φᵀφ below ``excitation_min`` there is no update at
+   all: during long quiet periods the data identify only noise, and a model that drifted
+   there answers the next real disturbance badly (the "bursting" of adaptive control).
 
 The forgetting factor follows eqs. 2.28-2.31: λ(t) = min{λ0 λ(t−1) + (1 − λ0), 1 − e²/Σ0},
 clamped to [λ_min, λ_max].
@@ -111,11 +115,15 @@ class UpdateResult:
     diverged:
         True when the update produced a non-finite or out-of-bound state; the previous state
         was kept.
+    frozen:
+        True when the regressor carried too little excitation (φᵀφ < ``excitation_min``): no
+        update was made.
     """
 
     error: float
     lam: float
     diverged: bool
+    frozen: bool = False
 
 
 class FlnIdentifier:
@@ -182,6 +190,8 @@ class FlnIdentifier:
         cfg = self.config
         theta, P = self.theta, self.P
         e = y - float(theta @ phi)
+        if float(phi @ phi) < cfg.excitation_min:
+            return UpdateResult(e, self.lam, False, True)
         lam = min(cfg.lambda0 * self.lam + (1.0 - cfg.lambda0), 1.0 - e * e / cfg.sigma0)
         lam = min(max(lam, cfg.lambda_min), cfg.lambda_max)
         Pphi = P @ phi

@@ -57,6 +57,14 @@ class ArmaPlant:
         yh[2], yh[1], yh[0] = yh[1], yh[0], y
         return y
 
+    def kick(self, dy: float) -> float:
+        """Add ``dy`` to the current output y(t) (an impulse in e(t)); returns the new y(t).
+
+        The kick enters the plant's own history, so it excites the dynamics that follow.
+        """
+        self._y[0] += dy
+        return self._y[0]
+
     def poles(self) -> list[complex]:
         """Roots of z³ + a1 z² + a2 z + a3 (the open-loop poles)."""
         return list(monic_cubic_roots(*self.a))

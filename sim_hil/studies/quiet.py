@@ -3,7 +3,8 @@
 Scenario (all at 20 Hz, lock-step):
 
 1. **Learning**, 60 s: a PSS-like ARMA plant (a 1.4 Hz mode with 5 % damping and a real pole,
-   :data:`PSS_A`, :data:`PSS_B`) under the APSS, kicked by output impulses every 10 s.
+   :data:`PSS_A`, :data:`PSS_B`) under the APSS, kicked every 10 s (0.05 added to the plant's
+   output state, so the kick excites its dynamics).
 2. **Quiet**, ``hours`` of operation with white noise of 1e-6 pu only and no excitation: the
    phase in which plain RLS with λ < 1 winds its covariance up.
 3. **Disturbance** at the end of the quiet phase: the plant moves to a new operating point
@@ -26,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from firmware_py.config import ControllerConfig, IdentifierConfig, WarmupOutput
-from firmware_py.controller import Controller, ControllerState
+from firmware_py.controller import Controller, ControllerState, Status
 from sim_hil.models.arma import ArmaPlant
 
 
@@ -61,6 +62,8 @@ class QuietRunResult:
     all_finite: bool
     max_trace_p: float
     max_eig_p_end_quiet: float
+    y_rms_end_quiet: float
+    frozen_fraction_quiet: float
     p_bound: float
     reconverge_s: float
     final_arma: tuple[float, ...]
@@ -96,12 +99,21 @@ def run_quiet_then_disturb(hours: float, seed: int = 0, progress_every: int = 0)
     finite = True
     max_trace = 0.0
     u_max = 0.0
+    tail = max(1, min(n_quiet, int(600 * FS)))  # the last 10 minutes of the quiet phase
+    y_sq = 0.0
+    frozen = 0
     for t in range(n_learn + n_quiet):
         r = ctl.step(y)
+        if t >= n_learn:
+            frozen += bool(r.flags & Status.IDENT_LOW_EXCITATION)
+            if t >= n_learn + n_quiet - tail:
+                y_sq += y * y
         u_max = max(u_max, abs(r.u))
         if not math.isfinite(r.u):
             finite = False
-        y = plant.step(r.u) + (0.05 if t < n_learn and t % 200 == 20 else 0.0)
+        y = plant.step(r.u)
+        if t < n_learn and t % 200 == 20:
+            y = plant.kick(0.05)
         if t % 1000 == 0:
             tr = float(np.trace(ctl.identifier.P))
             finite &= math.isfinite(tr)
@@ -111,7 +123,7 @@ def run_quiet_then_disturb(hours: float, seed: int = 0, progress_every: int = 0)
     eig_end = float(np.max(np.linalg.eigvalsh(ctl.identifier.P)))
     # Disturbance: new operating point and a kick.
     plant.a, plant.b = NEW_A, NEW_B
-    y = y + 0.05
+    y = plant.kick(0.05)
     ys: list[float] = []
     errs: list[float] = []
     a_new, b_new = NEW_A, NEW_B
@@ -158,6 +170,8 @@ def run_quiet_then_disturb(hours: float, seed: int = 0, progress_every: int = 0)
         all_finite=finite,
         max_trace_p=max_trace,
         max_eig_p_end_quiet=eig_end,
+        y_rms_end_quiet=math.sqrt(y_sq / tail),
+        frozen_fraction_quiet=frozen / max(1, n_quiet),
         p_bound=cfg.identifier.p_max,
         reconverge_s=reconverge,
         final_arma=tuple(float(v) for v in ctl.identifier.arma()),

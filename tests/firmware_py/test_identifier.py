@@ -69,9 +69,20 @@ def test_recovers_known_plant_within_5_percent(seed: int) -> None:
         assert abs(e - t) <= 0.05 * abs(t), (est, (*PSS_A, *PSS_B))
 
 
+def test_low_excitation_freezes_the_update() -> None:
+    ident = FlnIdentifier(IdentifierConfig(excitation_min=1e-8))
+    theta, P = ident.theta.copy(), ident.P.copy()
+    r = ident.update(enhanced_inputs(1e-5, 0, 0, 1e-5, 0, 0), 1e-5)
+    assert r.frozen and not r.diverged
+    assert np.array_equal(theta, ident.theta) and np.array_equal(P, ident.P)
+    r = ident.update(enhanced_inputs(1e-3, 0, 0, 1e-3, 0, 0), 1e-3)
+    assert not r.frozen and ident.updates == 1
+
+
 def test_quiet_operation_keeps_covariance_bounded() -> None:
-    """No excitation at all for 20 000 steps: P's eigenvalues settle at ≈ p_max (±20 %)."""
-    cfg = IdentifierConfig(p_max=1e4, p0=1e2)
+    """No excitation at all for 20 000 steps, freeze disabled: the bound alone holds P's
+    eigenvalues at ≈ p_max (±20 %)."""
+    cfg = IdentifierConfig(p_max=1e4, p0=1e2, excitation_min=0.0)
     ident = FlnIdentifier(cfg)
     zero = enhanced_inputs(0, 0, 0, 0, 0, 0)
     for _ in range(20_000):

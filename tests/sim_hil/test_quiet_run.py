@@ -26,10 +26,17 @@ def test_quiet_hour_keeps_everything_finite_and_bounded(one_hour: QuietRunResult
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="measured shortfall: the model re-converges 3-6 s after the disturbance, not 2 s "
-    "(closed-loop data after one kick; see the issue note)",
-)
 def test_quiet_hour_reconverges_within_two_seconds(one_hour: QuietRunResult) -> None:
     assert one_hour.reconverge_s <= 2.0
+    # and the model is the new plant's: every a_i, b_i within 5 % (measured < 0.5 %)
+    from sim_hil.studies.quiet import NEW_A, NEW_B
+
+    for est, true in zip(one_hour.final_arma, (*NEW_A, *NEW_B), strict=True):
+        assert abs(est - true) <= 0.05 * abs(true)
+
+
+@pytest.mark.slow
+def test_quiet_hour_is_quiet_and_mostly_frozen(one_hour: QuietRunResult) -> None:
+    """The loop really is quiet (y at the noise level) and the identifier frozen."""
+    assert one_hour.y_rms_end_quiet < 1e-5
+    assert one_hour.frozen_fraction_quiet > 0.9
