@@ -69,6 +69,48 @@ def _add_study_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser])
     arma.add_argument("--json", metavar="PATH")
     arma.add_argument("--plot", metavar="DIR")
 
+    run = ssub.add_parser(
+        "run",
+        help="power-system scenarios: no PSS vs CPSS vs APSS",
+        description=(
+            "Run each scenario (a name, 'all', or a YAML file) with each stabiliser, lock-step "
+            "and faster than real time, with the firmware Controller sampled at 20 Hz. Prints a "
+            "table; --json writes {'runs': [{'scenario', 'pss', 'metrics': {...}}]}; --plot "
+            "writes one PNG per scenario. Metrics are defined in the README."
+        ),
+    )
+    run.add_argument("scenarios", nargs="+", metavar="SCENARIO")
+    run.add_argument(
+        "--pss",
+        default="none,cpss,apss",
+        help="comma-separated subset of none,cpss,apss (default all three)",
+    )
+    run.add_argument(
+        "--input",
+        default="speed",
+        choices=("speed", "dp"),
+        help="APSS input signal: speed (w0*domega, default) or dp (the thesis's dP)",
+    )
+    run.add_argument(
+        "--commission",
+        type=float,
+        default=30.0,
+        metavar="SECONDS",
+        help="identifier commissioning before each APSS run (default 30 s; 0: none)",
+    )
+    run.add_argument("--json", metavar="PATH")
+    run.add_argument("--plot", metavar="DIR")
+
+    modes = ssub.add_parser(
+        "modes",
+        help="operating point and electromechanical modes of a scenario's plant",
+        description="Linearise the plant at the scenario's operating point and list its "
+        "electromechanical modes (frequency, damping ratio, participating machines).",
+    )
+    modes.add_argument("scenario", metavar="SCENARIO")
+    modes.add_argument("--pss", default="none", choices=("none", "cpss"))
+    modes.add_argument("--json", metavar="PATH")
+
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``pss``."""
@@ -81,7 +123,62 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _run_scenarios(args: argparse.Namespace) -> int:
+    from firmware_py.fileio import write_json
+    from sim_hil.scenarios import resolve
+    from sim_hil.studies.run_report import plot_scenario, print_run_table
+    from sim_hil.studies.runner import PSS_KINDS, runner_for
+
+    kinds = [k.strip() for k in args.pss.split(",") if k.strip()]
+    bad = [k for k in kinds if k not in PSS_KINDS]
+    if bad or not kinds:
+        raise PssError(
+            f"--pss: unknown stabiliser(s) {bad or kinds}; choose from {list(PSS_KINDS)}"
+        )
+    if args.commission < 0:
+        raise PssError("--commission must be ≥ 0")
+    scenarios = [s for name in args.scenarios for s in resolve(name)]
+    results = []
+    from rich.progress import Progress
+
+    with Progress(transient=True) as progress:
+        task = progress.add_task("simulating", total=len(scenarios) * len(kinds))
+        for sc in scenarios:
+            run = runner_for(sc)
+            per = []
+            for k in kinds:
+                progress.update(task, description=f"{sc.name} / {k}")
+                per.append(run(sc, k, input_signal=args.input, commission_s=args.commission))
+                progress.advance(task)
+            results.extend(per)
+            if args.plot:
+                plot_scenario(per, args.plot)
+    print_run_table(results)
+    if args.json:
+        write_json(args.json, {"runs": [r.as_json() for r in results]})
+    if args.plot:
+        print(f"wrote {len(scenarios)} figure(s) to {args.plot}")
+    return EXIT_OK
+
+
+def _scenario_modes(args: argparse.Namespace) -> int:
+    from firmware_py.fileio import write_json
+    from sim_hil.scenarios import resolve
+    from sim_hil.studies.modes import modes_report, print_modes
+
+    (scenario,) = resolve(args.scenario)[:1]
+    report = modes_report(scenario, args.pss)
+    print_modes(report, scenario.name)
+    if args.json:
+        write_json(args.json, report)
+    return EXIT_OK
+
+
 def _run_study(args: argparse.Namespace) -> int:
+    if args.study == "run":
+        return _run_scenarios(args)
+    if args.study == "modes":
+        return _scenario_modes(args)
     from sim_hil.models.arma import LINEAR_EXAMPLE_A, LINEAR_EXAMPLE_B
     from sim_hil.studies.arma import Reference, run_arma_study, write_json
     from sim_hil.studies.report import print_arma_metrics

@@ -1,0 +1,240 @@
+"""Scenarios: a plant, an operating point and a seeded, time-stamped list of events.
+
+Named scenarios reproduce the thesis's studies (§4.3, §4.4); a scenario can also be given as
+a YAML file with the same fields::
+
+    name: my-torque-step
+    system: smib                     # smib | five-machine
+    operating_point: {P: 0.97, pf: 0.97, leading: false, Vt: 1.0}
+    duration_s: 12
+    seed: 0
+    events:
+      - {t: 1.0, kind: torque_step, delta: 0.05}
+      - {t: 6.0, kind: torque_step, delta: -0.05}
+
+Event kinds (single machine): ``torque_step`` (``delta``, pu), ``vref_step`` (``delta``, pu),
+``fault`` (``location``: 0..1 along line 1, default 0.5), ``open_line`` (clears a fault on
+line 1 by opening it), ``reclose_line``. Every error names the field, e.g.
+``events[1].kind``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from firmware_py.config import load_yaml
+from firmware_py.errors import ConfigError, ScenarioError
+
+SYSTEMS = ("smib", "five-machine")
+
+EVENT_FIELDS: dict[str, dict[str, float | None]] = {
+    # kind: {parameter: default (None = required)}
+    "torque_step": {"delta": None},
+    "vref_step": {"delta": None},
+    "fault": {"location": 0.5},
+    "open_line": {},
+    "reclose_line": {},
+}
+
+
+@dataclass(frozen=True)
+class Event:
+    """One event at time ``t`` (s)."""
+
+    t: float
+    kind: str
+    params: Mapping[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A study case: plant, operating point, duration and events."""
+
+    name: str
+    system: str
+    operating_point: Mapping[str, Any]
+    duration_s: float
+    events: tuple[Event, ...]
+    seed: int = 0
+    description: str = ""
+
+    @property
+    def first_event_s(self) -> float:
+        """Time of the first event (0 if there is none)."""
+        return self.events[0].t if self.events else 0.0
+
+    @property
+    def last_event_s(self) -> float:
+        """Time of the last event (0 if there is none)."""
+        return self.events[-1].t if self.events else 0.0
+
+
+def _num(value: Any, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ScenarioError(f"{where}: must be a finite number, got {value!r}")
+    return float(value)
+
+
+def scenario_from_mapping(data: Mapping[str, Any], source: str = "scenario") -> Scenario:
+    """Validate and build a :class:`Scenario`; errors name the field."""
+    known = {"name", "system", "operating_point", "duration_s", "events", "seed", "description"}
+    for key in data:
+        if key not in known:
+            raise ScenarioError(
+                f"{source}: {key}: unknown field (known: {', '.join(sorted(known))})"
+            )
+    for key in ("name", "system", "operating_point", "duration_s", "events"):
+        if key not in data:
+            raise ScenarioError(f"{source}: {key}: missing")
+    name = data["name"]
+    if not isinstance(name, str) or not name:
+        raise ScenarioError(f"{source}: name: must be a non-empty string")
+    system = data["system"]
+    if system not in SYSTEMS:
+        raise ScenarioError(f"{source}: system: must be one of {list(SYSTEMS)}, got {system!r}")
+    op = data["operating_point"]
+    if not isinstance(op, Mapping):
+        raise ScenarioError(f"{source}: operating_point: must be a mapping")
+    duration = _num(data["duration_s"], f"{source}: duration_s")
+    if duration <= 0.0:
+        raise ScenarioError(f"{source}: duration_s: must be > 0, got {duration}")
+    seed = data.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        raise ScenarioError(f"{source}: seed: must be an integer, got {seed!r}")
+    raw_events = data["events"]
+    if not isinstance(raw_events, list):
+        raise ScenarioError(f"{source}: events: must be a list")
+    events: list[Event] = []
+    for i, ev in enumerate(raw_events):
+        where = f"{source}: events[{i}]"
+        if not isinstance(ev, Mapping):
+            raise ScenarioError(f"{where}: must be a mapping")
+        kind = ev.get("kind")
+        if kind not in EVENT_FIELDS:
+            raise ScenarioError(
+                f"{where}.kind: unknown event {kind!r} (known: {', '.join(EVENT_FIELDS)})"
+            )
+        t = _num(ev.get("t"), f"{where}.t")
+        if not 0.0 <= t <= duration:
+            raise ScenarioError(f"{where}.t: must be within [0, duration_s = {duration}], got {t}")
+        spec = EVENT_FIELDS[kind]
+        params: dict[str, float] = {}
+        for key, value in ev.items():
+            if key in ("t", "kind"):
+                continue
+            if key not in spec:
+                raise ScenarioError(f"{where}.{key}: not a parameter of {kind!r}")
+            params[key] = _num(value, f"{where}.{key}")
+        for key, default in spec.items():
+            if key not in params:
+                if default is None:
+                    raise ScenarioError(f"{where}.{key}: missing (required by {kind!r})")
+                params[key] = default
+        if kind == "fault" and not 0.0 < params["location"] < 1.0:
+            raise ScenarioError(f"{where}.location: must be in (0, 1), got {params['location']}")
+        events.append(Event(t, kind, params))
+    for i in range(1, len(events)):
+        if events[i].t < events[i - 1].t:
+            raise ScenarioError(f"{source}: events[{i}].t: events must be in time order")
+    return Scenario(
+        name, system, dict(op), duration, tuple(events), seed, str(data.get("description", ""))
+    )
+
+
+def load_scenario_file(path: str | Path) -> Scenario:
+    """Read a scenario from YAML."""
+    try:
+        data = load_yaml(path)
+    except ConfigError as exc:
+        raise ScenarioError(str(exc)) from exc
+    return scenario_from_mapping(data, source=str(path))
+
+
+def _smib(
+    name: str, op: dict[str, Any], duration: float, events: list[dict[str, Any]], description: str
+) -> Scenario:
+    return scenario_from_mapping(
+        {
+            "name": name,
+            "system": "smib",
+            "operating_point": op,
+            "duration_s": duration,
+            "events": events,
+            "description": description,
+        },
+        source=name,
+    )
+
+
+RETURN_S = 6.0
+"""Torque and voltage-reference steps of the thesis 'return to initial conditions'; the text
+does not say when: here 5 s after the step, at 6 s."""
+
+NAMED: dict[str, Scenario] = {
+    s.name: s
+    for s in (
+        _smib(
+            "smib-normal-load",
+            {"P": 0.97, "pf": 0.97},
+            12.0,
+            [
+                {"t": 1.0, "kind": "torque_step", "delta": 0.05},
+                {"t": RETURN_S, "kind": "torque_step", "delta": -0.05},
+            ],
+            "§4.3.1: 0.97 pu at 0.97 pf lag, +0.05 pu torque at 1 s, back at 6 s",
+        ),
+        _smib(
+            "smib-light-load",
+            {"P": 0.5, "pf": 0.9378},
+            12.0,
+            [
+                {"t": 1.0, "kind": "torque_step", "delta": 0.15},
+                {"t": RETURN_S, "kind": "torque_step", "delta": -0.15},
+            ],
+            "§4.3.2: 0.5 pu at 0.9378 pf lag, +0.15 pu torque at 1 s, back at 6 s",
+        ),
+        _smib(
+            "smib-voltage-step",
+            {"P": 0.6, "pf": 0.95, "Vt": 1.05},
+            12.0,
+            [
+                {"t": 1.0, "kind": "vref_step", "delta": 0.02},
+                {"t": RETURN_S, "kind": "vref_step", "delta": -0.02},
+            ],
+            "§4.3.3: 0.6 pu at 0.95 pf lag, Vt 1.05 pu, +0.02 pu Vref at 1 s, back at 6 s",
+        ),
+        _smib(
+            "smib-leading-pf",
+            {"P": 0.7, "pf": 0.96, "leading": True},
+            10.0,
+            [{"t": 1.0, "kind": "torque_step", "delta": 0.2}],
+            "§4.3.4: 0.7 pu at 0.96 pf lead, +0.2 pu torque at 1 s (no return in the text)",
+        ),
+        _smib(
+            "smib-fault",
+            {"P": 0.5, "pf": 0.93},
+            10.0,
+            [{"t": 1.0, "kind": "fault", "location": 0.5}, {"t": 1.05, "kind": "open_line"}],
+            "§4.3.5: 0.5 pu at 0.93 pf lag, three-phase fault mid line 1 at 1 s, "
+            "cleared after 50 ms by opening the line",
+        ),
+    )
+}
+
+
+def resolve(name_or_path: str) -> list[Scenario]:
+    """A named scenario, ``all``, or a YAML file path."""
+    if name_or_path == "all":
+        return list(NAMED.values())
+    if name_or_path in NAMED:
+        return [NAMED[name_or_path]]
+    p = Path(name_or_path)
+    if p.suffix in (".yaml", ".yml") or p.exists():
+        return [load_scenario_file(p)]
+    raise ScenarioError(
+        f"unknown scenario {name_or_path!r} (named: {', '.join(NAMED)}, 'all', or a YAML file)"
+    )

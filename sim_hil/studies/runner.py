@@ -1,0 +1,260 @@
+"""Offline study runner: plant + the firmware ``Controller`` in lock-step, faster than real time.
+
+The plant integrates with its own fixed step (2.5 ms for the single machine); every
+sampling period h = 1/rate (50 ms at 20 Hz) the runner samples the measurement, calls the
+same :class:`~firmware_py.controller.Controller` the real-time service runs, and holds its
+output Vs for the next period (sample and hold).
+
+Stabilisers compared (``pss``):
+
+``none``
+    No supplementary signal.
+``cpss``
+    The thesis's conventional PSS1A (Appendix B.5 data), continuous, inside the plant, on
+    the speed input (see :class:`sim_hil.models.smib.PssInput` for why).
+``apss``
+    The FLN + pole-shift controller with the default PSS configuration. Its input is
+    ``input_signal``: ``speed`` (default, ω0·Δω in rad/s) or ``dp`` (ΔP_e in pu, the thesis's
+    choice). Before the scenario the identifier is commissioned: the controller runs for
+    ``commission_s`` on a copy of the plant at the same operating point, excited by seeded
+    random torque noise (σ = 0.002 pu, new value every period); its identifier snapshot is
+    restored into a fresh controller for the scenario, as a restarted controller would be.
+
+Metrics (computed from the Δω samples at the controller rate; Δω in pu):
+
+``iae_domega``
+    ∫|Δω| dt over the whole run, pu·s.
+``settling_time_s``
+    From the last event to the last time |Δω| exceeds 5 % of its peak over the run (0 if it
+    never does after the last event).
+``overshoot_pct``
+    After the first event: 100·|second extremum| / |first extremum| of Δω (the second is
+    of opposite sign); NaN without a second extremum before the next event.
+``damping_ratio``
+    From the logarithmic decrement of the first two same-sign peaks of Δω after the first
+    event, ζ = δ/√(4π² + δ²); NaN with fewer than two peaks before the next event.
+``max_abs_u``
+    max |Vs| at the AVR summing junction (CPSS or APSS output), pu.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from firmware_py.config import ControllerConfig
+from firmware_py.controller import Controller
+from firmware_py.errors import ConfigError, ScenarioError, SimulationError
+from sim_hil.models.operating_point import OperatingPoint
+from sim_hil.models.pss.pss1a import THESIS_PSS1A
+from sim_hil.models.smib import SmibParams, SmibPlant
+from sim_hil.scenarios import Event, Scenario
+
+FloatArray = npt.NDArray[np.float64]
+PSS_KINDS = ("none", "cpss", "apss")
+INPUT_SIGNALS = ("speed", "dp")
+OMEGA0 = 2.0 * math.pi * 60.0
+COMMISSION_NOISE_PU = 0.002
+
+
+@dataclass
+class RunResult:
+    """Time series (at the controller rate) and metrics of one scenario × stabiliser."""
+
+    scenario: str
+    pss: str
+    t: FloatArray
+    domega: FloatArray
+    delta: FloatArray
+    pe: FloatArray
+    vt: FloatArray
+    efd: FloatArray
+    vs: FloatArray
+    states: list[str]
+    wall_s: float
+    metrics: dict[str, float] = field(default_factory=dict)
+
+    def as_json(self) -> dict[str, Any]:
+        """The JSON record of ``pss study run``."""
+        return {"scenario": self.scenario, "pss": self.pss, "metrics": dict(self.metrics)}
+
+
+def operating_point(scenario: Scenario) -> OperatingPoint:
+    """The scenario's single-machine operating point; bad fields raise ConfigError."""
+    op = dict(scenario.operating_point)
+    known = {"P", "pf", "leading", "Vt", "V_inf"}
+    for key in op:
+        if key not in known:
+            raise ScenarioError(f"{scenario.name}: operating_point.{key}: unknown field")
+    if "V_inf" in op and "Vt" not in op:
+        op["Vt"] = None
+    try:
+        return OperatingPoint(**op)
+    except TypeError as exc:
+        raise ScenarioError(f"{scenario.name}: operating_point: {exc}") from None
+
+
+def _apply_smib_event(plant: SmibPlant, ev: Event) -> None:
+    if ev.kind == "torque_step":
+        plant.step_torque(ev.params["delta"])
+    elif ev.kind == "vref_step":
+        plant.step_vref(ev.params["delta"])
+    elif ev.kind == "fault":
+        plant.apply_fault(location=ev.params["location"])
+    elif ev.kind == "open_line":
+        plant.open_line1()
+    elif ev.kind == "reclose_line":
+        plant.reclose_line1()
+    else:  # pragma: no cover - scenario validation rejects unknown kinds
+        raise ScenarioError(f"event kind {ev.kind!r} not supported by the single machine")
+
+
+def _measure(plant: SmibPlant, signal: str, pe0: float) -> float:
+    out = plant.outputs()
+    return OMEGA0 * out.domega if signal == "speed" else out.Pe - pe0
+
+
+def commission(
+    op: OperatingPoint, config: ControllerConfig, signal: str, seconds: float, seed: int
+) -> dict[str, Any]:
+    """Identifier snapshot after ``seconds`` of APSS operation under random torque noise."""
+    plant = SmibPlant(SmibParams(), op)
+    pe0 = plant.equilibrium.Pe
+    ctl = Controller(config)
+    rng = np.random.default_rng(seed)
+    h = config.period_s
+    applied = 0.0
+    for _ in range(round(seconds / h)):
+        d = COMMISSION_NOISE_PU * float(rng.standard_normal())
+        plant.step_torque(d - applied)
+        applied = d
+        r = ctl.step(_measure(plant, signal, pe0))
+        plant.step(h, r.u)
+    return ctl.snapshot()
+
+
+def run_smib(
+    scenario: Scenario,
+    pss: str,
+    config: ControllerConfig | None = None,
+    input_signal: str = "speed",
+    commission_s: float = 30.0,
+) -> RunResult:
+    """Run one single-machine scenario with stabiliser ``pss`` (none, cpss, apss)."""
+    if pss not in PSS_KINDS:
+        raise ConfigError("pss", f"must be one of {list(PSS_KINDS)}, got {pss!r}")
+    if input_signal not in INPUT_SIGNALS:
+        raise ConfigError("input", f"must be one of {list(INPUT_SIGNALS)}, got {input_signal!r}")
+    cfg = config or ControllerConfig()
+    op = operating_point(scenario)
+    plant = SmibPlant(SmibParams(pss=THESIS_PSS1A if pss == "cpss" else None), op)
+    pe0 = plant.equilibrium.Pe
+    ctl: Controller | None = None
+    if pss == "apss":
+        ctl = Controller(cfg)
+        if commission_s > 0.0:
+            ctl.restore(commission(op, cfg, input_signal, commission_s, scenario.seed))
+    h = cfg.period_s
+    n = round(scenario.duration_s / h)
+    events = list(scenario.events)
+    t_log: FloatArray = np.arange(n + 1, dtype=np.float64) * h
+    logs = {k: np.zeros(n + 1) for k in ("domega", "delta", "pe", "vt", "efd", "vs")}
+    states: list[str] = []
+
+    def record(i: int) -> None:
+        out = plant.outputs()
+        logs["domega"][i], logs["delta"][i], logs["pe"][i] = out.domega, out.delta, out.Pe
+        logs["vt"][i], logs["efd"][i], logs["vs"][i] = out.Vt, out.Efd, out.Vs
+
+    t0 = time.perf_counter()
+    record(0)
+    vs = 0.0
+    for i in range(n):
+        t = i * h
+        while events and events[0].t <= t + 1e-9:
+            _apply_smib_event(plant, events.pop(0))
+        if ctl is not None:
+            r = ctl.step(_measure(plant, input_signal, pe0))
+            vs = r.u
+            states.append(r.state.value)
+        try:
+            plant.step(h, vs)
+        except SimulationError as exc:
+            raise SimulationError(f"{scenario.name} with {pss}: {exc}") from exc
+        record(i + 1)
+    wall = time.perf_counter() - t0
+    res = RunResult(
+        scenario.name,
+        pss,
+        t_log,
+        logs["domega"],
+        logs["delta"],
+        logs["pe"],
+        logs["vt"],
+        logs["efd"],
+        logs["vs"],
+        states,
+        wall,
+    )
+    res.metrics = compute_metrics(t_log, logs["domega"], logs["vs"], scenario)
+    return res
+
+
+def _extrema(x: FloatArray) -> list[int]:
+    """Indices of strict local extrema of x (sign changes of the first difference)."""
+    d = np.diff(x)
+    s = np.sign(d)
+    idx = [i for i in range(1, len(s)) if s[i] != 0 and s[i - 1] != 0 and s[i] != s[i - 1]]
+    return idx
+
+
+def compute_metrics(
+    t: FloatArray, domega: FloatArray, vs: FloatArray, scenario: Scenario
+) -> dict[str, float]:
+    """The five study metrics (see the module docstring)."""
+    h = float(t[1] - t[0])
+    if not np.all(np.isfinite(domega)):
+        raise SimulationError(f"{scenario.name}: non-finite speed deviation in the results")
+    iae = float(np.sum(np.abs(domega)) * h)
+    peak = float(np.max(np.abs(domega)))
+    t_last = scenario.last_event_s
+    above = np.nonzero(np.abs(domega) > 0.05 * peak)[0] if peak > 0 else np.array([], int)
+    settle = max(0.0, float(t[above[-1]]) - t_last) if above.size else 0.0
+    t_first = scenario.first_event_s
+    later = [e.t for e in scenario.events if e.t > t_first + 0.2]
+    t_next = later[0] if later else float(t[-1])
+    win = (t >= t_first) & (t < t_next)
+    seg = domega[win]
+    ext = _extrema(seg)
+    overshoot = math.nan
+    damping = math.nan
+    if len(ext) >= 2 and abs(seg[ext[0]]) > 0:
+        overshoot = 100.0 * abs(seg[ext[1]]) / abs(seg[ext[0]])
+    if len(ext) >= 3:
+        p1, p2 = seg[ext[0]], seg[ext[2]]
+        if p1 != 0 and p2 != 0 and np.sign(p1) == np.sign(p2) and abs(p2) < abs(p1):
+            dec = math.log(abs(p1) / abs(p2))
+            damping = dec / math.sqrt(4 * math.pi**2 + dec**2)
+    return {
+        "iae_domega": iae,
+        "settling_time_s": settle,
+        "overshoot_pct": overshoot,
+        "damping_ratio": damping,
+        "max_abs_u": float(np.max(np.abs(vs))),
+    }
+
+
+Runner = Callable[..., RunResult]
+
+
+def runner_for(scenario: Scenario) -> Runner:
+    """The run function for the scenario's system."""
+    if scenario.system == "smib":
+        return run_smib
+    raise ScenarioError(f"{scenario.name}: system {scenario.system!r} is not supported yet")
