@@ -67,6 +67,15 @@ class OutputMode(enum.Enum):
     OFF = "off"
 
 
+class InputSignal(enum.Enum):
+    """Which measured signal the controller regulates (the caller feeds it to ``step``)."""
+
+    SPEED = "speed"
+    """ω0·Δω in electrical rad/s (default: see README, the study results)."""
+    DP = "dp"
+    """ΔP_e in pu, the thesis's choice."""
+
+
 class WarmupOutput(enum.Enum):
     """Output while the identifier warms up."""
 
@@ -80,7 +89,7 @@ class IdentifierConfig:
 
     lambda0: float = _f(0.99, "λ0 of eq. 2.28: memory of the forgetting-factor recursion", 0, 1)
     sigma0: float = _f(
-        1e-3, "Σ0 of eq. 2.30, in (units of y)²: error energy that drives λ down", 0, None, True
+        0.1, "Σ0 of eq. 2.30, in (units of y)²: error energy that drives λ down", 0, None, True
     )
     lambda_min: float = _f(0.98, "λ_min of eq. 2.31", 0, 1, True)
     lambda_max: float = _f(0.995, "λ_max of eq. 2.31", 0, 1, True)
@@ -197,7 +206,12 @@ class ControllerConfig:
     """The whole controller: rates, limits, state machine and the three algorithms."""
 
     rate_hz: float = _f(20.0, "sampling (control) rate, Hz", 0, 10_000, True)
-    washout_s: float = _f(3.0, "washout time constant on the measured ΔP, s (0: none)", 0)
+    input_signal: InputSignal = _f(
+        InputSignal.SPEED, "measured signal: speed (ω0·Δω, rad/s) or dp (ΔP_e, pu)"
+    )
+    washout_s: float = _f(
+        0.0, "washout time constant on the measurement, s (0: none; use ~3 s with dp)", 0
+    )
     u_max: float = _f(0.1, "output upper limit, pu", -100, 100)
     u_min: float = _f(-0.1, "output lower limit, pu", -100, 100)
     rate_limit: float = _f(2.0, "output rate limit, pu/s (inf: none)", 0, None, True)

@@ -19,8 +19,9 @@ Constraints: |α| ≤ α_s = (1 − σ)/λ (eqs. 4.21 and 3.27, λ the largest p
 further capped by ``alpha_cap``; u_min ≤ u ≤ u_max (eq. 4.22). The interval's lower end is
 ``alpha_min_ratio``·α_s: −1 gives the thesis's symmetric interval. On a lightly damped
 PSS-like plant with |u| ≤ 0.1 the symmetric interval let the exact one-step optimum drive
-the loop into a limit cycle at the output limits (y RMS 0.70 against 0.002 open loop,
-``sim_hil/studies/quiet.py``'s plant); α ≥ 0.5·α_s removed it, hence the PSS default 0.5.
+the loop into a limit cycle at the output limits (``sim_hil/studies/quiet.py``'s plant,
+kicked by 0.05: y RMS 0.73 against 0.041 open loop); with α ≥ 0.5·α_s the same kick gives
+y RMS 0.020 and IAE 0.099 against the open loop's 0.44, hence the PSS default 0.5.
 
 Exact optimiser (default)
     u(α) is continuous on [−α_s, α_s], so the reachable controls form an interval

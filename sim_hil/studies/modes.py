@@ -20,6 +20,7 @@ from sim_hil.models.pss.pss1a import THESIS_PSS1A
 from sim_hil.models.small_signal import modes
 from sim_hil.models.smib import SmibParams, SmibPlant
 from sim_hil.scenarios import Scenario
+from sim_hil.studies.report import make_console
 from sim_hil.studies.runner import operating_point
 
 BAND_HZ = (0.1, 5.0)
@@ -64,7 +65,7 @@ def modes_report(scenario: Scenario, pss: str = "none") -> dict[str, Any]:
 
 def print_modes(report: dict[str, Any], title: str, console: Console | None = None) -> None:
     """Operating point and modes as two rich tables."""
-    con = console or Console()
+    con = console or make_console()
     op = Table(title=f"{title}: operating point", header_style="bold")
     for col in ("machine", "P (pu)", "Q (pu)", "V (pu)", "δ (rad)"):
         op.add_column(col, justify="right")

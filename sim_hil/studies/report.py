@@ -2,15 +2,23 @@
 
 from __future__ import annotations
 
+import sys
+
 from rich.console import Console
 from rich.table import Table
 
 from sim_hil.studies.arma import ArmaStudyResult
 
 
+def make_console() -> Console:
+    """A console for reports; 140 columns when output is not a terminal (logs, CI, pipes),
+    so tables are not squeezed to rich's 80-column default."""
+    return Console() if sys.stdout.isatty() else Console(width=140)
+
+
 def print_arma_metrics(result: ArmaStudyResult, title: str, console: Console | None = None) -> None:
     """Print the metrics and pole locations of an ARMA study."""
-    con = console or Console()
+    con = console or make_console()
     m = result.metrics
     table = Table(title=title, show_header=True, header_style="bold")
     table.add_column("metric")

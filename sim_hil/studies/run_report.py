@@ -9,6 +9,7 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
+from sim_hil.studies.report import make_console
 from sim_hil.studies.runner import RunResult
 
 COLOURS = {"none": "0.55", "cpss": "tab:blue", "apss": "tab:red"}
@@ -21,7 +22,7 @@ def _fmt(v: float, spec: str) -> str:
 
 def print_run_table(results: Sequence[RunResult], console: Console | None = None) -> None:
     """One row per scenario × stabiliser, with the IAE change against no PSS."""
-    con = console or Console()
+    con = console or make_console()
     table = Table(title="pss study run", header_style="bold")
     for col, just in (
         ("scenario", "left"),

@@ -48,7 +48,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from firmware_py.config import ControllerConfig
+from firmware_py.config import ControllerConfig, InputSignal
 from firmware_py.controller import Controller
 from firmware_py.errors import ConfigError, ScenarioError, SimulationError
 from sim_hil.models.operating_point import OperatingPoint
@@ -139,6 +139,13 @@ def commission(
     return ctl.snapshot()
 
 
+def apss_config(input_signal: str) -> ControllerConfig:
+    """The APSS configuration of the studies: the defaults, plus a 3 s washout for ΔP."""
+    if input_signal == "dp":
+        return ControllerConfig(input_signal=InputSignal.DP, washout_s=3.0)
+    return ControllerConfig(input_signal=InputSignal.SPEED)
+
+
 def run_smib(
     scenario: Scenario,
     pss: str,
@@ -151,7 +158,7 @@ def run_smib(
         raise ConfigError("pss", f"must be one of {list(PSS_KINDS)}, got {pss!r}")
     if input_signal not in INPUT_SIGNALS:
         raise ConfigError("input", f"must be one of {list(INPUT_SIGNALS)}, got {input_signal!r}")
-    cfg = config or ControllerConfig()
+    cfg = config or apss_config(input_signal)
     op = operating_point(scenario)
     plant = SmibPlant(SmibParams(pss=THESIS_PSS1A if pss == "cpss" else None), op)
     pe0 = plant.equilibrium.Pe
