@@ -12,10 +12,15 @@ a YAML file with the same fields::
       - {t: 1.0, kind: torque_step, delta: 0.05}
       - {t: 6.0, kind: torque_step, delta: -0.05}
 
-Event kinds (single machine): ``torque_step`` (``delta``, pu), ``vref_step`` (``delta``, pu),
-``fault`` (``location``: 0..1 along line 1, default 0.5), ``open_line`` (clears a fault on
-line 1 by opening it), ``reclose_line``. Every error names the field, e.g.
-``events[1].kind``.
+Event kinds: ``torque_step`` (``delta``, pu; five machines: also ``unit``, e.g. ``G3``),
+``vref_step`` (the same), ``fault`` (``location``: 0..1 along the line, default 0.5; single
+machine: line 1; five machines: one circuit of the double line 3-6), ``open_line`` (clears
+the fault by opening that line or circuit), ``reclose_line``.
+
+Five-machine scenarios also name the stabilised units: ``pss_units`` get the stabiliser under
+study (CPSS or APSS) and ``fixed_cpss_units`` keep a CPSS whenever any stabiliser is in
+(the coordination study); their ``operating_point`` is ``{case: 1}`` (Appendix C.6). Every
+error names the field, e.g. ``events[1].kind``.
 """
 
 from __future__ import annotations
@@ -31,10 +36,12 @@ from firmware_py.errors import ConfigError, ScenarioError
 
 SYSTEMS = ("smib", "five-machine")
 
-EVENT_FIELDS: dict[str, dict[str, float | None]] = {
-    # kind: {parameter: default (None = required)}
-    "torque_step": {"delta": None},
-    "vref_step": {"delta": None},
+UNITS = ("G1", "G2", "G3", "G4", "G5")
+
+EVENT_FIELDS: dict[str, dict[str, float | str | None]] = {
+    # kind: {parameter: default (None = required)}; "unit" is a machine name (five machines)
+    "torque_step": {"delta": None, "unit": "G1"},
+    "vref_step": {"delta": None, "unit": "G1"},
     "fault": {"location": 0.5},
     "open_line": {},
     "reclose_line": {},
@@ -47,7 +54,7 @@ class Event:
 
     t: float
     kind: str
-    params: Mapping[str, float] = field(default_factory=dict)
+    params: Mapping[str, Any] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -61,6 +68,8 @@ class Scenario:
     events: tuple[Event, ...]
     seed: int = 0
     description: str = ""
+    pss_units: tuple[str, ...] = ("G1",)
+    fixed_cpss_units: tuple[str, ...] = ()
 
     @property
     def first_event_s(self) -> float:
@@ -81,7 +90,17 @@ def _num(value: Any, where: str) -> float:
 
 def scenario_from_mapping(data: Mapping[str, Any], source: str = "scenario") -> Scenario:
     """Validate and build a :class:`Scenario`; errors name the field."""
-    known = {"name", "system", "operating_point", "duration_s", "events", "seed", "description"}
+    known = {
+        "name",
+        "system",
+        "operating_point",
+        "duration_s",
+        "events",
+        "seed",
+        "description",
+        "pss_units",
+        "fixed_cpss_units",
+    }
     for key in data:
         if key not in known:
             raise ScenarioError(
@@ -122,13 +141,21 @@ def scenario_from_mapping(data: Mapping[str, Any], source: str = "scenario") -> 
         if not 0.0 <= t <= duration:
             raise ScenarioError(f"{where}.t: must be within [0, duration_s = {duration}], got {t}")
         spec = EVENT_FIELDS[kind]
-        params: dict[str, float] = {}
+        params: dict[str, Any] = {}
         for key, value in ev.items():
             if key in ("t", "kind"):
                 continue
             if key not in spec:
                 raise ScenarioError(f"{where}.{key}: not a parameter of {kind!r}")
-            params[key] = _num(value, f"{where}.{key}")
+            if key == "unit":
+                allowed = UNITS if system == "five-machine" else ("G1",)
+                if value not in allowed:
+                    raise ScenarioError(
+                        f"{where}.unit: must be one of {list(allowed)}, got {value!r}"
+                    )
+                params[key] = value
+            else:
+                params[key] = _num(value, f"{where}.{key}")
         for key, default in spec.items():
             if key not in params:
                 if default is None:
@@ -140,8 +167,31 @@ def scenario_from_mapping(data: Mapping[str, Any], source: str = "scenario") -> 
     for i in range(1, len(events)):
         if events[i].t < events[i - 1].t:
             raise ScenarioError(f"{source}: events[{i}].t: events must be in time order")
+    unit_lists: dict[str, tuple[str, ...]] = {}
+    list_defaults: tuple[tuple[str, list[str]], ...] = (
+        ("pss_units", ["G1"]),
+        ("fixed_cpss_units", []),
+    )
+    for key, default_units in list_defaults:
+        value = data.get(key, default_units)
+        allowed = UNITS if system == "five-machine" else ("G1",)
+        if not isinstance(value, list) or any(v not in allowed for v in value):
+            raise ScenarioError(
+                f"{source}: {key}: must be a list of {list(allowed)}, got {value!r}"
+            )
+        unit_lists[key] = tuple(value)
+    if set(unit_lists["pss_units"]) & set(unit_lists["fixed_cpss_units"]):
+        raise ScenarioError(f"{source}: fixed_cpss_units: overlaps pss_units")
     return Scenario(
-        name, system, dict(op), duration, tuple(events), seed, str(data.get("description", ""))
+        name,
+        system,
+        dict(op),
+        duration,
+        tuple(events),
+        seed,
+        str(data.get("description", "")),
+        unit_lists["pss_units"],
+        unit_lists["fixed_cpss_units"],
     )
 
 
@@ -224,6 +274,69 @@ NAMED: dict[str, Scenario] = {
         ),
     )
 }
+
+
+def _mm(
+    name: str,
+    events: list[dict[str, Any]],
+    pss_units: list[str],
+    description: str,
+    fixed: list[str] | None = None,
+    duration: float = 20.0,
+) -> Scenario:
+    return scenario_from_mapping(
+        {
+            "name": name,
+            "system": "five-machine",
+            "operating_point": {"case": 1},
+            "duration_s": duration,
+            "events": events,
+            "pss_units": pss_units,
+            "fixed_cpss_units": fixed or [],
+            "description": description,
+        },
+        source=name,
+    )
+
+
+_G3_STEP = [
+    {"t": 1.0, "kind": "torque_step", "unit": "G3", "delta": -0.10},
+    {"t": 10.0, "kind": "torque_step", "unit": "G3", "delta": 0.10},
+]
+
+for _s in (
+    _mm(
+        "mm-g3-step",
+        _G3_STEP,
+        ["G3"],
+        "§4.4.2.1: −0.10 pu torque on G3 at 1 s, back at 10 s; stabiliser on G3",
+    ),
+    _mm(
+        "mm-three-apss",
+        _G3_STEP,
+        ["G1", "G2", "G3"],
+        "§4.4.2.2: the same disturbance, stabilisers on G1, G2, G3",
+    ),
+    _mm(
+        "mm-coordination",
+        _G3_STEP,
+        ["G1", "G3"],
+        "§4.4.2.3: the same disturbance, stabiliser under study on G1 and G3, CPSS on G2, G4, G5",
+        fixed=["G2", "G4", "G5"],
+    ),
+    _mm(
+        "mm-fault",
+        [
+            {"t": 1.0, "kind": "fault", "location": 0.5},
+            {"t": 1.05, "kind": "open_line"},
+            {"t": 11.0, "kind": "reclose_line"},
+        ],
+        ["G1", "G2", "G3"],
+        "§4.4.2.4: fault mid one 3-6 circuit at 1 s, removed after 50 ms, restored at 11 s; "
+        "stabilisers on G1, G2, G3",
+    ),
+):
+    NAMED[_s.name] = _s
 
 
 def resolve(name_or_path: str) -> list[Scenario]:

@@ -5,6 +5,11 @@ derivative function). A mode is *electromechanical* when it is oscillatory betwe
 5 Hz and the rotor states (δ, ω) of the machines take at least 20 % of its participation.
 A machine's participation in a mode is the sum of its rotor states' participation factors,
 normalised over the machines.
+
+Operating point: P, Q, V at the machine terminals (pu on the data's base); ``delta_rad`` is
+the rotor (q-axis) angle — against the infinite bus for the single machine, against G1's
+terminal-voltage angle for the five machines, which also report the terminal-voltage angle
+``delta_terminal_rad`` (the δ of the thesis's table C.6).
 """
 
 from __future__ import annotations
@@ -52,6 +57,34 @@ def _smib_report(scenario: Scenario, pss: str) -> dict[str, Any]:
     }
 
 
+def _mm_report(scenario: Scenario, pss: str) -> dict[str, Any]:
+    from sim_hil.studies.runner_mm import _plant
+
+    plant = _plant(scenario, pss)
+    machines = [
+        {
+            "name": u.name,
+            "P": u.P,
+            "Q": u.Q,
+            "V": u.V,
+            "delta_rad": u.delta,
+            "delta_terminal_rad": u.delta_terminal,
+        }
+        for u in plant.equilibrium.units
+    ]
+    out_modes = [
+        {
+            "freq_hz": m.freq_hz,
+            "damping_ratio": m.damping_ratio,
+            "participation": dict(m.participation),
+            "kind": m.kind,
+        }
+        for m in plant.electromechanical_modes()
+        if BAND_HZ[0] <= m.freq_hz <= BAND_HZ[1]
+    ]
+    return {"operating_point": {"machines": machines}, "modes": out_modes}
+
+
 def modes_report(scenario: Scenario, pss: str = "none") -> dict[str, Any]:
     """The JSON report of ``pss study modes``."""
     if pss not in ("none", "cpss"):
@@ -60,6 +93,8 @@ def modes_report(scenario: Scenario, pss: str = "none") -> dict[str, Any]:
         )
     if scenario.system == "smib":
         return _smib_report(scenario, pss)
+    if scenario.system == "five-machine":
+        return _mm_report(scenario, pss)
     raise ScenarioError(f"{scenario.name}: system {scenario.system!r} is not supported yet")
 
 

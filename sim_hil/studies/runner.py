@@ -79,6 +79,10 @@ class RunResult:
     states: list[str]
     wall_s: float
     metrics: dict[str, float] = field(default_factory=dict)
+    unit: str = "G1"
+    """The machine whose signals are recorded (five machines: the largest relative swing)."""
+    all_domega: dict[str, FloatArray] = field(default_factory=dict)
+    """Five machines: every unit's speed deviation relative to the centre of inertia."""
 
     def as_json(self) -> dict[str, Any]:
         """The JSON record of ``pss study run``."""
@@ -264,4 +268,8 @@ def runner_for(scenario: Scenario) -> Runner:
     """The run function for the scenario's system."""
     if scenario.system == "smib":
         return run_smib
+    if scenario.system == "five-machine":
+        from sim_hil.studies.runner_mm import run_multimachine
+
+        return run_multimachine
     raise ScenarioError(f"{scenario.name}: system {scenario.system!r} is not supported yet")

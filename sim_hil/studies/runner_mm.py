@@ -1,0 +1,188 @@
+"""The study runner for the five-machine system (thesis §4.4).
+
+As :mod:`sim_hil.studies.runner`, with one firmware ``Controller`` per APSS unit (each fed its
+own unit's measurement) and the continuous CPSS of
+:data:`sim_hil.models.multimachine_params.THESIS_CPSS` on the CPSS units.
+
+Which unit gets what (``pss``): ``none``: no stabiliser anywhere; ``cpss``: CPSS on
+``pss_units`` and ``fixed_cpss_units``; ``apss``: APSS on ``pss_units``, CPSS on
+``fixed_cpss_units``.
+
+Metrics: with no infinite bus, a torque step moves the common frequency (the governors'
+droop leaves an offset), which no stabiliser should fight. The speed deviations are
+therefore taken relative to the centre of inertia, Δω_i − Σ H_k Δω_k / Σ H_k:
+``iae_domega`` sums ∫|·| dt over the five machines; the other metrics are those of the
+single-machine runner computed on the unit with the largest relative swing; ``max_abs_u``
+is over all units. The APSS input is the unit's ω0·Δω through a 3 s washout (the common
+frequency offset would otherwise be a standing error).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from firmware_py.config import ControllerConfig, InputSignal
+from firmware_py.controller import Controller
+from firmware_py.errors import ConfigError, ScenarioError, SimulationError
+from sim_hil.models.multimachine import MultiMachinePlant
+from sim_hil.models.multimachine_params import THESIS_CPSS, THESIS_MULTIMACHINE
+from sim_hil.scenarios import Event, Scenario
+from sim_hil.studies.runner import (
+    COMMISSION_NOISE_PU,
+    INPUT_SIGNALS,
+    OMEGA0,
+    PSS_KINDS,
+    FloatArray,
+    RunResult,
+    compute_metrics,
+)
+
+
+def mm_apss_config(input_signal: str) -> ControllerConfig:
+    """APSS configuration for the five machines: 3 s washout on either input."""
+    sig = InputSignal.DP if input_signal == "dp" else InputSignal.SPEED
+    return ControllerConfig(input_signal=sig, washout_s=3.0)
+
+
+def _plant(scenario: Scenario, pss: str) -> MultiMachinePlant:
+    if dict(scenario.operating_point) not in ({}, {"case": 1}):
+        raise ScenarioError(
+            f"{scenario.name}: operating_point: only {{case: 1}} (Appendix C.6) is available"
+        )
+    cpss_units = () if pss == "none" else tuple(scenario.fixed_cpss_units)
+    if pss == "cpss":
+        cpss_units += tuple(scenario.pss_units)
+    params = THESIS_MULTIMACHINE.with_cpss(**{u: THESIS_CPSS[u] for u in cpss_units})
+    return MultiMachinePlant(params)
+
+
+def _apply(plant: MultiMachinePlant, ev: Event) -> None:
+    if ev.kind == "torque_step":
+        plant.step_torque(ev.params["unit"], ev.params["delta"])
+    elif ev.kind == "vref_step":
+        plant.step_vref(ev.params["unit"], ev.params["delta"])
+    elif ev.kind == "fault":
+        plant.apply_fault(location=ev.params["location"])
+    elif ev.kind == "open_line":
+        plant.open_line()
+    elif ev.kind == "reclose_line":
+        plant.reclose_line()
+    else:  # pragma: no cover - validated by the scenario loader
+        raise ScenarioError(f"event kind {ev.kind!r} not supported by the five-machine system")
+
+
+def _measure(plant: MultiMachinePlant, unit: str, signal: str, pe0: dict[str, float]) -> float:
+    out = plant.outputs()[unit]
+    return OMEGA0 * out.domega if signal == "speed" else out.Pe - pe0[unit]
+
+
+def _pe0(plant: MultiMachinePlant) -> dict[str, float]:
+    return {u.name: u.P for u in plant.equilibrium.units}
+
+
+def commission_mm(
+    scenario: Scenario, config: ControllerConfig, signal: str, seconds: float
+) -> dict[str, dict[str, Any]]:
+    """Identifier snapshots of the APSS units after ``seconds`` under random torque noise."""
+    plant = _plant(scenario, "apss")
+    pe0 = _pe0(plant)
+    units = list(scenario.pss_units)
+    ctls = {u: Controller(config) for u in units}
+    rng = np.random.default_rng(scenario.seed)
+    applied = dict.fromkeys(units, 0.0)
+    h = config.period_s
+    for _ in range(round(seconds / h)):
+        for u in units:
+            d = COMMISSION_NOISE_PU * float(rng.standard_normal())
+            plant.step_torque(u, d - applied[u])
+            applied[u] = d
+        vs = {u: ctls[u].step(_measure(plant, u, signal, pe0)).u for u in units}
+        plant.step(h, vs)
+    return {u: c.snapshot() for u, c in ctls.items()}
+
+
+def run_multimachine(
+    scenario: Scenario,
+    pss: str,
+    config: ControllerConfig | None = None,
+    input_signal: str = "speed",
+    commission_s: float = 30.0,
+) -> RunResult:
+    """Run one five-machine scenario with stabiliser ``pss`` (none, cpss, apss)."""
+    if pss not in PSS_KINDS:
+        raise ConfigError("pss", f"must be one of {list(PSS_KINDS)}, got {pss!r}")
+    if input_signal not in INPUT_SIGNALS:
+        raise ConfigError("input", f"must be one of {list(INPUT_SIGNALS)}, got {input_signal!r}")
+    cfg = config or mm_apss_config(input_signal)
+    plant = _plant(scenario, pss)
+    pe0 = _pe0(plant)
+    names = plant.names
+    H = np.array([u.machine.H for u in plant.params.units])
+    ctls: dict[str, Controller] = {}
+    if pss == "apss":
+        snaps = commission_mm(scenario, cfg, input_signal, commission_s) if commission_s else {}
+        for u in scenario.pss_units:
+            ctls[u] = Controller(cfg)
+            if u in snaps:
+                ctls[u].restore(snaps[u])
+    h = cfg.period_s
+    n = round(scenario.duration_s / h)
+    events = list(scenario.events)
+    t_log: FloatArray = np.arange(n + 1, dtype=np.float64) * h
+    dw = np.zeros((n + 1, len(names)))
+    logs = {k: np.zeros((n + 1, len(names))) for k in ("delta", "pe", "vt", "efd", "vs")}
+    states: list[str] = []
+
+    def record(i: int) -> None:
+        out = plant.outputs()
+        for j, name in enumerate(names):
+            m = out[name]
+            dw[i, j] = m.domega
+            logs["delta"][i, j], logs["pe"][i, j], logs["vt"][i, j] = m.delta, m.Pe, m.Vt
+            logs["efd"][i, j], logs["vs"][i, j] = m.Efd, m.Vs
+
+    t0 = time.perf_counter()
+    record(0)
+    vs: dict[str, float] = {}
+    for i in range(n):
+        t = i * h
+        while events and events[0].t <= t + 1e-9:
+            _apply(plant, events.pop(0))
+        if ctls:
+            res = {u: c.step(_measure(plant, u, input_signal, pe0)) for u, c in ctls.items()}
+            vs = {u: r.u for u, r in res.items()}
+            states.append(",".join(r.state.value for r in res.values()))
+        try:
+            plant.step(h, vs)
+        except SimulationError as exc:
+            raise SimulationError(f"{scenario.name} with {pss}: {exc}") from exc
+        record(i + 1)
+    wall = time.perf_counter() - t0
+    rel = dw - (dw @ H / H.sum())[:, None]
+    worst = int(np.argmax(np.max(np.abs(rel), axis=0)))
+    metrics = compute_metrics(t_log, rel[:, worst], logs["vs"].max(axis=1), scenario)
+    metrics["iae_domega"] = float(np.sum(np.abs(rel)) * h)
+    metrics["max_abs_u"] = float(np.max(np.abs(logs["vs"])))
+    result = RunResult(
+        scenario.name,
+        pss,
+        t_log,
+        rel[:, worst],
+        logs["delta"][:, worst],
+        logs["pe"][:, worst],
+        logs["vt"][:, worst],
+        logs["efd"][:, worst],
+        logs["vs"][:, worst],
+        states,
+        wall,
+    )
+    result.metrics = metrics
+    result.unit = names[worst]
+    result.all_domega = {name: rel[:, j] for j, name in enumerate(names)}
+    return result
+
+
+__all__ = ["commission_mm", "mm_apss_config", "run_multimachine"]
