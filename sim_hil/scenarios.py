@@ -15,7 +15,10 @@ a YAML file with the same fields::
 Event kinds: ``torque_step`` (``delta``, pu; five machines: also ``unit``, e.g. ``G3``),
 ``vref_step`` (the same), ``fault`` (``location``: 0..1 along the line, default 0.5; single
 machine: line 1; five machines: one circuit of the double line 3-6), ``open_line`` (clears
-the fault by opening that line or circuit), ``reclose_line``.
+the fault by opening that line or circuit), ``reclose_line``; and, acted on only by the HIL
+transport (the plant's measurement frames): ``bus_drop`` (``fraction``, ``duration``),
+``bus_blackout`` (``duration``), ``bus_corrupt`` (``fraction`` of CRCs, ``duration``),
+``bus_delay`` (``delay_s``, ``duration``).
 
 Five-machine scenarios also name the stabilised units: ``pss_units`` get the stabiliser under
 study (CPSS or APSS) and ``fixed_cpss_units`` keep a CPSS whenever any stabiliser is in
@@ -45,7 +48,15 @@ EVENT_FIELDS: dict[str, dict[str, float | str | None]] = {
     "fault": {"location": 0.5},
     "open_line": {},
     "reclose_line": {},
+    # Bus faults: act on the HIL transport only (ignored by the offline runner), on the
+    # plant's measurement frames, for `duration` s from `t`.
+    "bus_drop": {"fraction": None, "duration": None},
+    "bus_blackout": {"duration": None},
+    "bus_corrupt": {"fraction": None, "duration": None},
+    "bus_delay": {"delay_s": None, "duration": None},
 }
+BUS_FAULTS = frozenset({"bus_drop", "bus_blackout", "bus_corrupt", "bus_delay"})
+"""Event kinds that only the HIL transport acts on."""
 
 
 @dataclass(frozen=True)
@@ -72,14 +83,21 @@ class Scenario:
     fixed_cpss_units: tuple[str, ...] = ()
 
     @property
+    def plant_events(self) -> tuple[Event, ...]:
+        """The events that act on the plant (bus faults excluded)."""
+        return tuple(e for e in self.events if e.kind not in BUS_FAULTS)
+
+    @property
     def first_event_s(self) -> float:
-        """Time of the first event (0 if there is none)."""
-        return self.events[0].t if self.events else 0.0
+        """Time of the first plant event (0 if there is none)."""
+        ev = self.plant_events
+        return ev[0].t if ev else 0.0
 
     @property
     def last_event_s(self) -> float:
-        """Time of the last event (0 if there is none)."""
-        return self.events[-1].t if self.events else 0.0
+        """Time of the last plant event (0 if there is none)."""
+        ev = self.plant_events
+        return ev[-1].t if ev else 0.0
 
 
 def _num(value: Any, where: str) -> float:
@@ -163,6 +181,11 @@ def scenario_from_mapping(data: Mapping[str, Any], source: str = "scenario") -> 
                 params[key] = default
         if kind == "fault" and not 0.0 < params["location"] < 1.0:
             raise ScenarioError(f"{where}.location: must be in (0, 1), got {params['location']}")
+        if "fraction" in params and not 0.0 <= params["fraction"] <= 1.0:
+            raise ScenarioError(f"{where}.fraction: must be in [0, 1], got {params['fraction']}")
+        for key in ("duration", "delay_s"):
+            if key in params and params[key] < 0.0:
+                raise ScenarioError(f"{where}.{key}: must be ≥ 0 s, got {params[key]}")
         events.append(Event(t, kind, params))
     for i in range(1, len(events)):
         if events[i].t < events[i - 1].t:

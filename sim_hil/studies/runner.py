@@ -173,7 +173,7 @@ def run_smib(
             ctl.restore(commission(op, cfg, input_signal, commission_s, scenario.seed))
     h = cfg.period_s
     n = round(scenario.duration_s / h)
-    events = list(scenario.events)
+    events = list(scenario.plant_events)
     t_log: FloatArray = np.arange(n + 1, dtype=np.float64) * h
     logs = {k: np.zeros(n + 1) for k in ("domega", "delta", "pe", "vt", "efd", "vs")}
     states: list[str] = []
@@ -238,7 +238,7 @@ def compute_metrics(
     above = np.nonzero(np.abs(domega) > 0.05 * peak)[0] if peak > 0 else np.array([], int)
     settle = max(0.0, float(t[above[-1]]) - t_last) if above.size else 0.0
     t_first = scenario.first_event_s
-    later = [e.t for e in scenario.events if e.t > t_first + 0.2]
+    later = [e.t for e in scenario.plant_events if e.t > t_first + 0.2]
     t_next = later[0] if later else float(t[-1])
     win = (t >= t_first) & (t < t_next)
     seg = domega[win]

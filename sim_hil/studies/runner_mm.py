@@ -130,7 +130,7 @@ def run_multimachine(
                 ctls[u].restore(snaps[u])
     h = cfg.period_s
     n = round(scenario.duration_s / h)
-    events = list(scenario.events)
+    events = list(scenario.plant_events)
     t_log: FloatArray = np.arange(n + 1, dtype=np.float64) * h
     dw = np.zeros((n + 1, len(names)))
     logs = {k: np.zeros((n + 1, len(names))) for k in ("delta", "pe", "vt", "efd", "vs")}

@@ -1,0 +1,291 @@
+"""The HIL plant process: a scenario's plant stepped in real time, speaking the CAN contract.
+
+Every ``1/plant_rate_hz`` of wall time (5 ms by default) the process
+
+1. drains the bus and takes each unit's AVR_PSS_CMD through the AVR-side checks: decode
+   (typed errors counted), E2E (:class:`protocol.e2e.E2EReceiver`); a repeated command is
+   never acted on and does not refresh the command's age;
+2. applies Vs per unit: the last accepted command while it is younger than
+   ``avr_timeout_periods`` controller periods and the E2E state is VALID, else 0;
+3. applies the scenario's plant events when their time has come;
+4. steps the plant by one period of the inner loop;
+
+and every ``1/rate_hz`` (50 ms) it sends each unit's PSS_INPUT (ΔP, Δω, V_t) through the
+scenario's bus faults (drop, blackout, corrupt CRC, delay). Pacing is by absolute deadlines
+on the monotonic clock; a late wake-up is reported and caught up (the plant is physics: it
+does not skip time). Everything is recorded in a capture (NPZ).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import can
+import numpy as np
+
+from firmware_py.errors import ProtocolError
+from protocol.codec import PssCodec, default_codec
+from protocol.e2e import E2EReceiver, E2EState, E2EStatus, SequenceCounter
+from protocol.faults import FaultConfig, FaultInjectingBus
+from protocol.frames import AvrPssCmd, FrameKind, PssInput
+from sim_hil.hil.plant_adapter import PlantAdapter, make_adapter
+from sim_hil.scenarios import BUS_FAULTS, Event, Scenario
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class PlantRunConfig:
+    """How the HIL plant runs (everything except the bus and the scenario).
+
+    Attributes
+    ----------
+    rate_hz:
+        Measurement frame rate (the controller's sampling rate), Hz.
+    plant_rate_hz:
+        Inner loop rate: how often commands are read and the plant is stepped, Hz.
+    avr_timeout_periods:
+        A command older than this many measurement periods is stale: Vs = 0.
+    units:
+        Machine name → CAN unit number for every stabilised unit.
+    seed:
+        Seed of the bus-fault random numbers.
+    """
+
+    rate_hz: float = 20.0
+    plant_rate_hz: float = 200.0
+    avr_timeout_periods: int = 3
+    units: dict[str, int] = field(default_factory=lambda: {"G1": 1})
+    seed: int = 0
+
+
+@dataclass
+class AvrSide:
+    """The AVR's view of one unit's command stream."""
+
+    unit: int
+    e2e: E2EReceiver = field(default_factory=E2EReceiver)
+    vs: float = 0.0
+    last_ok_ns: int | None = None
+    counters: dict[str, int] = field(default_factory=dict)
+
+    def count(self, key: str) -> None:
+        self.counters[key] = self.counters.get(key, 0) + 1
+
+
+@dataclass
+class PlantCapture:
+    """Time series recorded by the plant process (one row per measurement period)."""
+
+    t: list[float] = field(default_factory=list)
+    wall: list[float] = field(default_factory=list)
+    columns: dict[str, list[float]] = field(default_factory=dict)
+
+    def add(self, t: float, wall: float, values: dict[str, float]) -> None:
+        self.t.append(t)
+        self.wall.append(wall)
+        for k, v in values.items():
+            self.columns.setdefault(k, []).append(v)
+
+    def save(self, path: str | Path, meta: dict[str, Any]) -> None:
+        arrays = {k: np.asarray(v, dtype=np.float64) for k, v in self.columns.items()}
+        p = Path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        tmp = p.with_name(p.name + ".tmp.npz")
+        np.savez(
+            tmp,
+            t=np.asarray(self.t),
+            wall=np.asarray(self.wall),
+            meta=np.asarray(repr(meta)),
+            **arrays,
+        )
+        tmp.replace(p)
+
+
+class HilPlant:
+    """Runs one scenario in real time on an open bus. See the module docstring.
+
+    Parameters
+    ----------
+    scenario:
+        The scenario (plant, operating point, events, bus faults).
+    bus:
+        An open python-can bus; the process owns it (it is shut down by :meth:`close`).
+    config:
+        Rates, AVR timeout and units.
+    codec:
+        CAN contract (the packaged ``pss.dbc`` by default).
+    clock_ns, sleep:
+        Injected monotonic clock and sleep (tests drive them).
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        bus: can.BusABC,
+        config: PlantRunConfig,
+        codec: PssCodec | None = None,
+        clock_ns: Callable[[], int] = time.monotonic_ns,
+        sleep: Callable[[float], None] = time.sleep,
+    ) -> None:
+        self.scenario = scenario
+        self.config = config
+        self.codec = codec or default_codec()
+        self.plant: PlantAdapter = make_adapter(scenario, list(config.units))
+        self._clock_ns = clock_ns
+        self._sleep = sleep
+        self.bus = FaultInjectingBus(
+            bus, FaultConfig(), direction="send", seed=config.seed, clock_ns=clock_ns
+        )
+        self.avr = {name: AvrSide(unit) for name, unit in config.units.items()}
+        self._by_unit = {unit: name for name, unit in config.units.items()}
+        self._counters = {name: SequenceCounter() for name in config.units}
+        self.capture = PlantCapture()
+        self.stats: dict[str, int] = {
+            "late_wakeups": 0,
+            "rx_unknown": 0,
+            "rx_errors": 0,
+            "frames_sent": 0,
+            "inner_steps": 0,
+        }
+        self.max_late_ms = 0.0
+
+    # -- commands ---------------------------------------------------------------------------
+    def _drain(self, now_ns: int) -> None:
+        while True:
+            msg = self.bus.recv(timeout=0)
+            if msg is None:
+                return
+            try:
+                frame = self.codec.decode(msg)
+            except ProtocolError as exc:
+                self.stats["rx_errors"] += 1
+                unit = msg.arbitration_id & 0x0F
+                name = self._by_unit.get(unit)
+                if name is not None:
+                    self.avr[name].count(type(exc).__name__)
+                    if type(exc).__name__ == "E2ECrcError":
+                        self.avr[name].e2e.update(None, crc_valid=False)
+                continue
+            if frame.kind is not FrameKind.AVR_PSS_CMD:
+                continue  # our own kind of traffic (status frames, other plants' inputs)
+            name = self._by_unit.get(frame.unit)
+            if name is None:
+                self.stats["rx_unknown"] += 1
+                continue
+            side = self.avr[name]
+            res = side.e2e.update(frame.counter)
+            side.count(res.status.name)
+            if res.status is E2EStatus.REPEATED:
+                continue  # never act on a repeated command
+            value = frame.value
+            assert isinstance(value, AvrPssCmd)
+            if res.usable and math.isfinite(value.vs):
+                side.vs = value.vs
+                side.last_ok_ns = now_ns
+
+    def applied_vs(self, now_ns: int) -> dict[str, float]:
+        """Vs per unit after the AVR-side checks (stale, not VALID → 0)."""
+        limit_ns = int(self.config.avr_timeout_periods * 1e9 / self.config.rate_hz)
+        out: dict[str, float] = {}
+        for name, side in self.avr.items():
+            fresh = side.last_ok_ns is not None and now_ns - side.last_ok_ns < limit_ns
+            out[name] = side.vs if fresh and side.e2e.state is E2EState.VALID else 0.0
+        return out
+
+    # -- bus faults -------------------------------------------------------------------------
+    def _faults_at(self, t: float) -> FaultConfig:
+        drop = corrupt = delay = 0.0
+        for ev in self.scenario.events:
+            if ev.kind not in BUS_FAULTS or not ev.t <= t < ev.t + ev.params["duration"]:
+                continue
+            if ev.kind == "bus_blackout":
+                drop = 1.0
+            elif ev.kind == "bus_drop":
+                drop = max(drop, ev.params["fraction"])
+            elif ev.kind == "bus_corrupt":
+                corrupt = max(corrupt, ev.params["fraction"])
+            elif ev.kind == "bus_delay":
+                delay = max(delay, ev.params["delay_s"])
+        return FaultConfig(drop=drop, corrupt_crc=corrupt, delay_s=delay)
+
+    # -- the run ----------------------------------------------------------------------------
+    def run(
+        self,
+        duration_s: float | None = None,
+        progress: Callable[[float], None] | None = None,
+        stop: Callable[[], bool] | None = None,
+    ) -> None:
+        """Run the scenario in real time for ``duration_s`` (default: the scenario's)."""
+        cfg = self.config
+        duration = self.scenario.duration_s if duration_s is None else duration_s
+        inner = round(cfg.plant_rate_hz / cfg.rate_hz)
+        if inner < 1 or abs(inner * cfg.rate_hz - cfg.plant_rate_hz) > 1e-6:
+            raise ValueError("plant_rate_hz must be a whole multiple of rate_hz")
+        dt = 1.0 / cfg.plant_rate_hz
+        n_inner = round(duration * cfg.plant_rate_hz)
+        events: list[Event] = list(self.scenario.plant_events)
+        period_ns = round(1e9 * dt)
+        t0 = self._clock_ns()
+        self._send_measurements(0.0)
+        self._record(0.0, t0)
+        for k in range(n_inner):
+            deadline = t0 + (k + 1) * period_ns
+            now = self._clock_ns()
+            if deadline > now:
+                self._sleep((deadline - now) / 1e9)
+            else:
+                late = (now - deadline) / 1e6
+                if late > 1.0:
+                    self.stats["late_wakeups"] += 1
+                self.max_late_ms = max(self.max_late_ms, late)
+            now = self._clock_ns()
+            self._drain(now)
+            t = k * dt
+            while events and events[0].t <= t + 1e-9:
+                self.plant.apply(events.pop(0))
+            self.plant.step(dt, self.applied_vs(now))
+            self.stats["inner_steps"] += 1
+            t_next = (k + 1) * dt
+            self.bus.faults = self._faults_at(t_next)
+            self.bus.release_due()
+            if (k + 1) % inner == 0:
+                self._send_measurements(t_next)
+                self._record(t_next, now)
+                if progress is not None:
+                    progress(t_next)
+            if stop is not None and stop():
+                break
+
+    def _send_measurements(self, t: float) -> None:
+        meas = self.plant.measurements()
+        for name, unit in self.config.units.items():
+            dp, dw, vt = meas[name]
+            msg = self.codec.encode(
+                PssInput(dp, dw, vt), unit=unit, counter=self._counters[name].next()
+            )
+            try:
+                self.bus.send(msg)
+                self.stats["frames_sent"] += 1
+            except can.CanError as exc:
+                self.stats["tx_errors"] = self.stats.get("tx_errors", 0) + 1
+                log.debug("send failed: %s", exc)
+
+    def _record(self, t: float, now_ns: int) -> None:
+        values = self.plant.record()
+        applied = self.applied_vs(now_ns)
+        for name in self.config.units:
+            values[f"{name}.vs_applied"] = applied[name]
+            values[f"{name}.e2e_valid"] = float(self.avr[name].e2e.state is E2EState.VALID)
+        self.capture.add(t, now_ns / 1e9, values)
+
+    def close(self) -> None:
+        """Shut the bus down."""
+        self.bus.shutdown()

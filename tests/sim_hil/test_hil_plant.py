@@ -1,0 +1,145 @@
+"""The HIL plant process in-process: virtual bus, injected clock."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import can
+import pytest
+
+from protocol.codec import default_codec
+from protocol.e2e import SequenceCounter
+from protocol.frames import AvrPssCmd, FrameKind, PssInput, PssMode
+from sim_hil.hil.plant import HilPlant, PlantRunConfig
+from sim_hil.scenarios import scenario_from_mapping
+
+SC = {
+    "name": "hil-test",
+    "system": "smib",
+    "operating_point": {"P": 0.97, "pf": 0.97},
+    "duration_s": 2.0,
+    "events": [{"t": 0.5, "kind": "torque_step", "delta": 0.05}],
+}
+
+
+class FakeTime:
+    def __init__(self) -> None:
+        self.ns = 1_000_000_000
+        self.hooks: list = []
+
+    def clock(self) -> int:
+        return self.ns
+
+    def sleep(self, s: float) -> None:
+        self.ns += round(s * 1e9)
+        for h in self.hooks:
+            h()
+
+
+@pytest.fixture
+def buses() -> Iterator[tuple[can.BusABC, can.BusABC]]:
+    ch = f"hil-{id(object())}"
+    plant_bus = can.Bus(interface="virtual", channel=ch)
+    ctl_bus = can.Bus(interface="virtual", channel=ch)
+    yield plant_bus, ctl_bus
+    ctl_bus.shutdown()
+    plant_bus.shutdown()
+
+
+def test_measurements_at_20_hz_and_commands_applied(buses: tuple[can.BusABC, can.BusABC]) -> None:
+    plant_bus, ctl_bus = buses
+    ft = FakeTime()
+    codec = default_codec()
+    counter = SequenceCounter()
+    received: list[PssInput] = []
+    plant = HilPlant(
+        scenario_from_mapping(SC),
+        plant_bus,
+        PlantRunConfig(),
+        codec,
+        clock_ns=ft.clock,
+        sleep=ft.sleep,
+    )
+
+    def controller() -> None:  # answers every measurement with Vs = 0.01
+        while (msg := ctl_bus.recv(timeout=0)) is not None:
+            f = codec.decode(msg)
+            if f.kind is FrameKind.PSS_INPUT:
+                assert isinstance(f.value, PssInput)
+                received.append(f.value)
+                ctl_bus.send(
+                    codec.encode(AvrPssCmd(0.01, PssMode.APSS), unit=1, counter=counter.next())
+                )
+
+    ft.hooks.append(controller)
+    plant.run()
+    plant.close()
+    assert plant.stats["frames_sent"] == 41  # t = 0, 0.05, …, 2.0
+    assert len(received) == 40  # the last one is sent after the controller's last look
+    vs = plant.capture.columns["G1.vs_applied"]
+    assert max(vs) == pytest.approx(0.01, abs=2e-5)
+    assert plant.capture.columns["G1.e2e_valid"][-1] == 1.0
+    assert max(abs(v.delta_p) for v in received) > 1e-3  # the torque step moved ΔP
+
+
+def test_stale_commands_give_zero_within_three_periods(
+    buses: tuple[can.BusABC, can.BusABC],
+) -> None:
+    plant_bus, ctl_bus = buses
+    ft = FakeTime()
+    codec = default_codec()
+    counter = SequenceCounter()
+    state = {"n": 0}
+    plant = HilPlant(
+        scenario_from_mapping({**SC, "events": []}),
+        plant_bus,
+        PlantRunConfig(),
+        codec,
+        clock_ns=ft.clock,
+        sleep=ft.sleep,
+    )
+
+    def controller() -> None:
+        while (msg := ctl_bus.recv(timeout=0)) is not None:
+            if codec.decode(msg).kind is FrameKind.PSS_INPUT:
+                state["n"] += 1
+                if state["n"] <= 20:  # commands stop after 1 s
+                    ctl_bus.send(
+                        codec.encode(AvrPssCmd(0.02, PssMode.APSS), unit=1, counter=counter.next())
+                    )
+
+    ft.hooks.append(controller)
+    plant.run()
+    plant.close()
+    vs = plant.capture.columns["G1.vs_applied"]
+    last_on = max(i for i, v in enumerate(vs) if v != 0.0)
+    assert 19 <= last_on <= 19 + 3  # zero within 3 periods of the last command
+
+
+def test_repeated_command_is_not_acted_on(buses: tuple[can.BusABC, can.BusABC]) -> None:
+    plant_bus, ctl_bus = buses
+    ft = FakeTime()
+    codec = default_codec()
+    state = {"n": 0}
+    plant = HilPlant(
+        scenario_from_mapping({**SC, "events": []}),
+        plant_bus,
+        PlantRunConfig(),
+        codec,
+        clock_ns=ft.clock,
+        sleep=ft.sleep,
+    )
+
+    def controller() -> None:  # counters 0, 1, 2, … then stuck at the same counter
+        while (msg := ctl_bus.recv(timeout=0)) is not None:
+            if codec.decode(msg).kind is FrameKind.PSS_INPUT:
+                state["n"] += 1
+                c = min(state["n"], 10) % 16
+                ctl_bus.send(codec.encode(AvrPssCmd(0.03, PssMode.APSS), unit=1, counter=c))
+
+    ft.hooks.append(controller)
+    plant.run()
+    plant.close()
+    vs = plant.capture.columns["G1.vs_applied"]
+    assert vs[-1] == 0.0  # the repeats did not refresh the command
+    assert plant.avr["G1"].counters.get("REPEATED", 0) > 10
