@@ -99,13 +99,11 @@ class PlantCapture:
         p = Path(path)
         p.parent.mkdir(parents=True, exist_ok=True)
         tmp = p.with_name(p.name + ".tmp.npz")
-        np.savez(
-            tmp,
-            t=np.asarray(self.t),
-            wall=np.asarray(self.wall),
-            meta=np.asarray(repr(meta)),
-            **arrays,
-        )
+        arrays["t"] = np.asarray(self.t, dtype=np.float64)
+        arrays["wall"] = np.asarray(self.wall, dtype=np.float64)
+        arrays["meta"] = np.asarray(json.dumps(meta))
+        with tmp.open("wb") as fh:
+            np.savez(fh, **arrays)  # type: ignore[arg-type]  # numpy's stub types **kwds badly
         tmp.replace(p)
 
 
