@@ -120,6 +120,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _add_study_parsers(sub)
+    from sim_hil.hil.plant_main import add_plant_parser
+
+    add_plant_parser(sub)
     return parser
 
 
@@ -235,6 +238,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.command == "study":
             return _run_study(args)
+        if args.command == "plant":
+            from sim_hil.hil.plant_main import run_plant
+
+            return run_plant(args)
     except PssError as exc:
         print(f"pss: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
