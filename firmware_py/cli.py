@@ -123,6 +123,37 @@ def build_parser() -> argparse.ArgumentParser:
     from sim_hil.hil.plant_main import add_plant_parser
 
     add_plant_parser(sub)
+    hil = sub.add_parser(
+        "hil",
+        help="run a scenario in real time: plant and controller(s) as processes over CAN",
+        description=(
+            "Start the plant emulator and one controller process per stabilised unit, run "
+            "the scenario in real time over the embedded loopback-TCP CAN transport (default) "
+            "or SocketCAN, and report the same metrics as 'pss study run', next to the "
+            "lock-step result of the same controller."
+        ),
+    )
+    hil.add_argument("--scenario", required=True, help="scenario name or YAML file")
+    hil.add_argument(
+        "--bus",
+        default="embedded",
+        help="embedded (default: loopback TCP hub in the plant) or socketcan:CHANNEL",
+    )
+    hil.add_argument(
+        "--commission",
+        type=float,
+        default=30.0,
+        metavar="SECONDS",
+        help="identifier commissioning, as in pss study run (default 30 s)",
+    )
+    hil.add_argument("--json", metavar="PATH", help="write {'runs': [...]} like pss study run")
+    hil.add_argument("--plot", metavar="DIR", help="write a PNG: HIL vs lock-step")
+    hil.add_argument(
+        "--workdir",
+        metavar="DIR",
+        help="keep configs, logs and the capture here (default: a temp dir)",
+    )
+    hil.add_argument("--no-lockstep", action="store_true", help="skip the lock-step comparison run")
     return parser
 
 
@@ -242,6 +273,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             from sim_hil.hil.plant_main import run_plant
 
             return run_plant(args)
+        if args.command == "hil":
+            from sim_hil.hil.hil_cli import run_hil_command
+
+            return run_hil_command(args)
     except PssError as exc:
         print(f"pss: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -1,0 +1,67 @@
+"""The ``pss hil`` command: progress display, table, JSON and figure."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+from firmware_py.fileio import write_json
+from sim_hil.hil.orchestrate import run_hil
+from sim_hil.scenarios import resolve
+from sim_hil.studies.report import make_console
+from sim_hil.studies.run_report import plot_scenario, print_run_table
+
+
+def run_hil_command(args: argparse.Namespace) -> int:
+    """Entry of ``pss hil``."""
+    (scenario,) = resolve(args.scenario)[:1]
+    console = make_console()
+    with Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        TextColumn("{task.completed:.1f}/{task.total:.0f} s"),
+        TimeElapsedColumn(),
+        console=console,
+        transient=True,
+    ) as prog:
+        task = prog.add_task(f"HIL {scenario.name}", total=scenario.duration_s)
+
+        def progress(t: float, total: float) -> None:
+            prog.update(task, completed=t)
+
+        run = run_hil(
+            scenario,
+            bus=args.bus,
+            commission_s=args.commission,
+            workdir=Path(args.workdir) if args.workdir else None,
+            progress=progress,
+            lockstep=not args.no_lockstep,
+            scenario_arg=args.scenario,
+        )
+    rows = [run.result]
+    if run.lockstep is not None:
+        run.lockstep.pss = "apss (lock-step)"
+        rows.append(run.lockstep)
+    run.result.pss = "apss (HIL)"
+    print_run_table(rows, console)
+    if run.lockstep is not None:
+        a, b = run.result.metrics["iae_domega"], run.lockstep.metrics["iae_domega"]
+        console.print(f"IAE HIL / lock-step = {a / b:.3f} ({100 * (a / b - 1):+.1f} %)")
+    st = run.plant_stats
+    console.print(
+        f"plant: {st.get('frames_sent', 0)} frames sent, late wake-ups "
+        f"{st.get('late_wakeups', 0)} (max {st.get('max_late_ms', 0)} ms); "
+        f"AVR side: {st.get('avr', {})}; controllers exited "
+        f"{run.controller_exit_codes}; files in {run.workdir}"
+    )
+    if args.json:
+        write_json(
+            args.json,
+            {"runs": [{"scenario": r.scenario, "pss": r.pss, "metrics": r.metrics} for r in rows]},
+        )
+    if args.plot:
+        print(f"wrote {plot_scenario(rows, args.plot)}")
+    bad = {n: c for n, c in run.controller_exit_codes.items() if c != 0}
+    return 1 if bad else 0

@@ -1,0 +1,340 @@
+"""``pss hil``: run a scenario in real time with the plant and the controllers as processes.
+
+1. The APSS identifiers are commissioned exactly as in the offline study (same seeded torque
+   noise, same duration) and written as snapshot files, which each controller restores at
+   start, as a restarted controller would.
+2. The plant process starts (``pss plant --control``; a new interpreter, never a fork), hosts
+   the embedded CAN hub or joins the given SocketCAN bus, and reports ready.
+3. One controller process per stabilised unit starts (``pss controller --config FILE``);
+   the orchestrator waits for each one's systemd-style ``READY=1`` on a private
+   ``$NOTIFY_SOCKET``.
+4. The plant starts the scenario; progress is shown; at the end the controllers get SIGTERM
+   and must exit 0.
+5. The plant's capture gives the same metrics as ``pss study run``; the lock-step result of
+   the same controller is computed alongside for comparison.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import selectors
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+import yaml
+
+from firmware_py.config import ControllerConfig, to_mapping
+from firmware_py.errors import PssError, SimulationError
+from firmware_py.fileio import write_json
+from sim_hil.scenarios import Scenario
+from sim_hil.studies.runner import (
+    RunResult,
+    apss_config,
+    commission,
+    compute_metrics,
+    operating_point,
+    run_smib,
+)
+
+READY_TIMEOUT_S = 60.0
+HUB_CHANNEL = "pss0"
+
+
+class HilError(PssError, RuntimeError):
+    """A HIL run could not be carried out (a process failed, timed out or misbehaved)."""
+
+
+@dataclass
+class HilRun:
+    """Outcome of one ``pss hil`` run."""
+
+    scenario: str
+    result: RunResult
+    lockstep: RunResult | None
+    plant_stats: dict[str, Any]
+    controller_exit_codes: dict[str, int]
+    workdir: Path
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def parse_bus(spec: str) -> dict[str, Any] | None:
+    """``embedded`` (None: the plant hosts the hub) or ``socketcan:CHANNEL``."""
+    if spec in ("embedded", "tcp", ""):
+        return None
+    kind, _, channel = spec.partition(":")
+    if kind == "socketcan" and channel:
+        return {"interface": "socketcan", "channel": channel}
+    raise HilError(f"--bus: expected 'embedded' or 'socketcan:CHANNEL', got {spec!r}")
+
+
+def _units(scenario: Scenario) -> dict[str, int]:
+    if scenario.system == "smib":
+        return {"G1": 1}
+    return {name: i + 1 for i, name in enumerate(scenario.pss_units)}
+
+
+def _controller_config(scenario: Scenario) -> ControllerConfig:
+    if scenario.system == "smib":
+        return apss_config("speed")
+    from sim_hil.studies.runner_mm import mm_apss_config
+
+    return mm_apss_config("speed")
+
+
+def _snapshots(scenario: Scenario, cfg: ControllerConfig, seconds: float) -> dict[str, Any]:
+    if seconds <= 0:
+        return {}
+    if scenario.system == "smib":
+        return {"G1": commission(operating_point(scenario), cfg, "speed", seconds, scenario.seed)}
+    from sim_hil.studies.runner_mm import commission_mm
+
+    return commission_mm(scenario, cfg, "speed", seconds)
+
+
+def _pss_cmd(*args: str) -> list[str]:
+    return [sys.executable, "-m", "firmware_py.cli", *args]
+
+
+class _Notify:
+    """A private systemd-style notify socket: collects READY=1 per sender PID."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self.sock.bind(str(path))
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_PASSCRED, 1)
+        self.sock.setblocking(False)
+        self.ready_pids: set[int] = set()
+        self.messages: list[str] = []
+
+    def poll(self) -> None:
+        while True:
+            try:
+                data, anc, _, _ = self.sock.recvmsg(4096, socket.CMSG_SPACE(12))
+            except BlockingIOError:
+                return
+            text = data.decode("utf-8", "replace")
+            self.messages.append(text)
+            pid = -1
+            for level, kind, payload in anc:
+                if level == socket.SOL_SOCKET and kind == socket.SCM_CREDENTIALS:
+                    pid = int.from_bytes(payload[:4], "little")
+            if "READY=1" in text.split("\n"):
+                self.ready_pids.add(pid)
+
+    def close(self) -> None:
+        self.sock.close()
+        with contextlib.suppress(FileNotFoundError):
+            self.path.unlink()
+        with contextlib.suppress(OSError):
+            self.path.parent.rmdir()
+
+
+def _read_event(stream: IO[str], timeout: float) -> dict[str, Any] | None:
+    sel = selectors.DefaultSelector()
+    sel.register(stream, selectors.EVENT_READ)
+    try:
+        if not sel.select(timeout):
+            return None
+        line = stream.readline()
+    finally:
+        sel.close()
+    if not line:
+        return None
+    try:
+        obj = json.loads(line)
+    except json.JSONDecodeError:
+        return {"event": "text", "text": line.rstrip()}
+    return obj if isinstance(obj, dict) else {"event": "text", "text": line.rstrip()}
+
+
+def _stop(proc: subprocess.Popen[Any], timeout: float = 10.0) -> int:
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5.0)
+    return int(proc.returncode)
+
+
+def run_hil(
+    scenario: Scenario,
+    bus: str = "embedded",
+    commission_s: float = 30.0,
+    workdir: Path | None = None,
+    progress: Callable[[float, float], None] | None = None,
+    lockstep: bool = True,
+    scenario_arg: str | None = None,
+) -> HilRun:
+    """Run ``scenario`` in real time; see the module docstring.
+
+    ``scenario_arg`` is what the plant process is given to find the scenario (its name, or
+    the YAML file it came from).
+    """
+    bus_cfg = parse_bus(bus)
+    units = _units(scenario)
+    cfg = _controller_config(scenario)
+    work = workdir or Path(tempfile.mkdtemp(prefix=f"pss-hil-{scenario.name}-"))
+    work.mkdir(parents=True, exist_ok=True)
+    snaps = _snapshots(scenario, cfg, commission_s)
+    plant_cfg: dict[str, Any] = {
+        "units": units,
+        "capture": str(work / "plant.npz"),
+        "rate_hz": cfg.rate_hz,
+    }
+    if bus_cfg is None:
+        plant_cfg["hub"] = {"port": 0}
+    else:
+        plant_cfg["bus"] = bus_cfg
+    (work / "plant.yaml").write_text(yaml.safe_dump(plant_cfg), encoding="utf-8")
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    notify = _Notify(Path(tempfile.mkdtemp(prefix="pss-notify-")) / "notify.sock")
+    procs: dict[str, subprocess.Popen[Any]] = {}
+    files = contextlib.ExitStack()
+    plant: subprocess.Popen[str] | None = None
+    try:
+        plant = subprocess.Popen(
+            _pss_cmd(
+                "plant",
+                "--scenario",
+                scenario_arg or scenario.name,
+                "--config",
+                str(work / "plant.yaml"),
+                "--control",
+            ),
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=files.enter_context((work / "plant.log").open("w")),
+            text=True,
+            env=env,
+        )
+        assert plant.stdout is not None and plant.stdin is not None
+        ready = _read_event(plant.stdout, READY_TIMEOUT_S)
+        if not ready or ready.get("event") != "ready":
+            raise HilError(f"plant did not report ready ({ready}); see {work / 'plant.log'}")
+        ctl_bus = bus_cfg or {
+            "interface": "socketcand",
+            "channel": HUB_CHANNEL,
+            "options": {"host": "127.0.0.1", "port": ready["port"]},
+        }
+        for name, unit in units.items():
+            snap_path = work / f"snapshot-{name}.json"
+            if name in snaps:
+                write_json(snap_path, snaps[name])
+            svc = {
+                "bus": ctl_bus,
+                "unit": unit,
+                "rate_hz": cfg.rate_hz,
+                "snapshot": {"path": str(snap_path), "period_s": 0},
+                "controller": to_mapping(cfg),
+            }
+            (work / f"controller-{name}.yaml").write_text(yaml.safe_dump(svc), encoding="utf-8")
+            log = files.enter_context((work / f"controller-{name}.log").open("w"))
+            procs[name] = subprocess.Popen(
+                _pss_cmd("controller", "--config", str(work / f"controller-{name}.yaml")),
+                stdin=subprocess.DEVNULL,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                env={**env, "NOTIFY_SOCKET": str(notify.path)},
+            )
+        deadline = time.monotonic() + READY_TIMEOUT_S
+        want = {p.pid for p in procs.values()}
+        while not want <= notify.ready_pids:
+            notify.poll()
+            for name, p in procs.items():
+                if p.poll() is not None:
+                    raise HilError(
+                        f"controller {name} exited with {p.returncode} before ready;"
+                        f" see {work / f'controller-{name}.log'}"
+                    )
+            if time.monotonic() > deadline:
+                raise HilError("controllers did not report READY=1 in time")
+            time.sleep(0.02)
+        time.sleep(0.3)  # a few controller periods on the steady state before t = 0
+        plant.stdin.write("start\n")
+        plant.stdin.flush()
+        done: dict[str, Any] | None = None
+        end_by = time.monotonic() + scenario.duration_s * 3 + 30
+        while done is None:
+            ev = _read_event(plant.stdout, max(0.1, end_by - time.monotonic()))
+            if ev is None:
+                if plant.poll() is not None or time.monotonic() > end_by:
+                    raise HilError(f"plant stopped without a result; see {work / 'plant.log'}")
+                continue
+            if ev.get("event") == "progress" and progress is not None:
+                progress(float(ev["t"]), scenario.duration_s)
+            elif ev.get("event") == "done":
+                done = ev
+        codes = {name: _stop(p) for name, p in procs.items()}
+        plant.wait(30)
+    finally:
+        for p in procs.values():
+            _stop(p)
+        if plant is not None:
+            _stop(plant)
+        files.close()
+        notify.close()
+    result = _result_from_capture(scenario, work / "plant.npz", units)
+    ls = None
+    if lockstep and scenario.system == "smib":
+        ls = run_smib(scenario, "apss", cfg, input_signal="speed", commission_s=commission_s)
+    elif lockstep:
+        from sim_hil.studies.runner_mm import run_multimachine
+
+        ls = run_multimachine(
+            scenario, "apss", cfg, input_signal="speed", commission_s=commission_s
+        )
+    return HilRun(scenario.name, result, ls, dict(done.get("stats", {})), codes, work)
+
+
+def _result_from_capture(scenario: Scenario, path: Path, units: dict[str, int]) -> RunResult:
+    if not path.exists():
+        raise SimulationError(f"no capture at {path}")
+    with np.load(path) as z:
+        data = {k: z[k] for k in z.files}
+    t = data["t"]
+    # one sample per controller period, as in the lock-step study
+    if scenario.system == "smib":
+        dw = data["G1.domega"]
+        name = "G1"
+    else:
+        from sim_hil.models.multimachine_params import THESIS_MULTIMACHINE
+
+        names = [u.name for u in THESIS_MULTIMACHINE.units]
+        H = np.array([u.machine.H for u in THESIS_MULTIMACHINE.units])
+        W = np.stack([data[f"{n}.domega"] for n in names], axis=1)
+        rel = W - (W @ H / H.sum())[:, None]
+        j = int(np.argmax(np.max(np.abs(rel), axis=0)))
+        dw, name = rel[:, j], names[j]
+    vs_all = np.max(np.abs(np.stack([data[f"{u}.vs_applied"] for u in units], axis=1)), axis=1)
+    metrics = compute_metrics(t, dw, vs_all, scenario)
+    if scenario.system != "smib":
+        metrics["iae_domega"] = float(np.sum(np.abs(rel)) * (t[1] - t[0]))
+    res = RunResult(
+        scenario.name,
+        "apss",
+        t,
+        dw,
+        data[f"{name}.delta"],
+        data[f"{name}.pe"],
+        data[f"{name}.vt"],
+        data[f"{name}.efd"],
+        data[f"{name}.vs"],
+        [],
+        0.0,
+    )
+    res.metrics = metrics
+    res.unit = name
+    return res
