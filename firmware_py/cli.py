@@ -120,6 +120,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _add_study_parsers(sub)
+    from firmware_py.service.runner import add_controller_parser
+
+    add_controller_parser(sub)
     from sim_hil.hil.plant_main import add_plant_parser
 
     add_plant_parser(sub)
@@ -269,6 +272,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.command == "study":
             return _run_study(args)
+        if args.command == "controller":
+            from firmware_py.service.runner import run_controller
+
+            return run_controller(args)
         if args.command == "plant":
             from sim_hil.hil.plant_main import run_plant
 

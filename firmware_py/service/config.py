@@ -1,0 +1,400 @@
+"""Configuration of the controller service (``pss controller --config FILE``).
+
+One YAML file; every section is a frozen dataclass validated once, with errors that name the
+field by its dotted path (:class:`~firmware_py.errors.ConfigError`). Example::
+
+    unit: 1                      # generator unit, 1..15 (the unit number in the CAN IDs)
+    rate_hz: 20                  # sampling and control rate
+    bus: {interface: socketcan, channel: can0}
+    max_missing: 3               # periods without a usable sample tolerated before FAILSAFE
+    max_sample_age_s: 0.075      # default 1.5 periods
+    recovery_frames: 10          # consecutive usable samples to leave FAILSAFE
+    overrun_degrade_count: 3     # K consecutive overruns → DEGRADED (CPSS output)
+    overrun_release_cycles: 40   # on-time cycles in a row to leave it again
+    status_period_s: 1.0         # PSS_STATUS rate
+    nominal_frequency_hz: 60     # ω0 = 2π·f0 for the speed input
+    e2e: {max_delta_counter: 3, window_size: 4}
+    snapshot: {path: /var/lib/pss/unit1.json, period_s: 60}
+    realtime: {sched_fifo_priority: 80, cpu_affinity: [1], mlockall: true, gc_freeze: true}
+    controller: {...}            # firmware_py.config.ControllerConfig
+
+``rate_hz``, ``max_missing`` and ``recovery_frames`` are the service's; they set the
+controller's ``rate_hz``, ``max_invalid`` and ``recovery_samples``. The ``controller``
+section may repeat them only with the same value.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from firmware_py.config import ControllerConfig, from_mapping, load_yaml, to_mapping
+from firmware_py.errors import ConfigError
+from protocol.bus import BusConfig
+from protocol.e2e import E2ECheckConfig, E2EWindowConfig, config_from_mapping
+
+__all__ = [
+    "RealtimeConfig",
+    "ServiceConfig",
+    "SnapshotConfig",
+    "load_service_config",
+    "service_config_from_mapping",
+]
+
+MAX_UNIT = 15
+
+
+def _int(name: str, value: object, lo: int, hi: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ConfigError(name, f"must be an integer, got {value!r}")
+    if not lo <= value <= hi:
+        raise ConfigError(name, f"must be in {lo}..{hi}, got {value}")
+    return value
+
+
+def _float(name: str, value: object, lo: float, hi: float, lo_open: bool = True) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(name, f"must be a number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ConfigError(name, f"must be finite, got {value!r}")
+    if v < lo or (lo_open and v == lo) or v > hi:
+        op = ">" if lo_open else "≥"
+        raise ConfigError(name, f"must be {op} {lo} and ≤ {hi}, got {value!r}")
+    return v
+
+
+def _bool(name: str, value: object) -> bool:
+    if not isinstance(value, bool):
+        raise ConfigError(name, f"must be true or false, got {value!r}")
+    return value
+
+
+def _known(data: Mapping[str, object], cls: type[Any], prefix: str) -> None:
+    names = set(cls.__dataclass_fields__)
+    for key in data:
+        if key not in names:
+            raise ConfigError(
+                f"{prefix}{key}", f"unknown setting (known: {', '.join(sorted(names))})"
+            )
+
+
+def _mapping(name: str, value: object) -> Mapping[str, Any]:
+    if not isinstance(value, Mapping):
+        raise ConfigError(name, f"must be a mapping, got {type(value).__name__}")
+    return value
+
+
+@dataclass(frozen=True)
+class SnapshotConfig:
+    """Identifier snapshot file.
+
+    Parameters
+    ----------
+    path:
+        JSON file written atomically on shutdown and every ``period_s``, restored at start;
+        ``None``: no snapshot.
+    period_s:
+        Seconds between periodic writes (0: only on shutdown).
+    """
+
+    path: str | None = None
+    period_s: float = 60.0
+
+    def __post_init__(self) -> None:
+        if self.path is not None and (not isinstance(self.path, str) or not self.path):
+            raise ConfigError("snapshot.path", f"must be a file path, got {self.path!r}")
+        if self.period_s != 0:
+            _float("snapshot.period_s", self.period_s, 0.0, 1e6)
+
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Any]) -> SnapshotConfig:
+        """Build from the ``snapshot:`` section."""
+        return from_mapping(cls, data, prefix="snapshot.")
+
+
+@dataclass(frozen=True)
+class RealtimeConfig:
+    """Optional real-time setup of the process; each step degrades with a warning.
+
+    Parameters
+    ----------
+    sched_fifo_priority:
+        SCHED_FIFO priority 1..99 for the loop thread; ``None`` keeps normal scheduling.
+    cpu_affinity:
+        CPUs to pin the process to; empty keeps the current set.
+    mlockall:
+        Lock all current and future pages (``mlockall(MCL_CURRENT | MCL_FUTURE)``); about
+        380 MB with numpy, python-can and zenoh loaded.
+    gc_freeze:
+        ``gc.freeze()`` after start-up, so the collector never walks the start-up objects.
+    timer_slack:
+        ``prctl(PR_SET_TIMERSLACK, 1)``: 1 ns timer slack instead of the default 50 µs.
+    """
+
+    sched_fifo_priority: int | None = None
+    cpu_affinity: tuple[int, ...] = ()
+    mlockall: bool = False
+    gc_freeze: bool = True
+    timer_slack: bool = True
+
+    def __post_init__(self) -> None:
+        if self.sched_fifo_priority is not None:
+            _int("realtime.sched_fifo_priority", self.sched_fifo_priority, 1, 99)
+        if not isinstance(self.cpu_affinity, tuple):
+            raise ConfigError("realtime.cpu_affinity", "must be a list of CPU numbers")
+        for i, cpu in enumerate(self.cpu_affinity):
+            _int(f"realtime.cpu_affinity[{i}]", cpu, 0, 4095)
+        _bool("realtime.mlockall", self.mlockall)
+        _bool("realtime.gc_freeze", self.gc_freeze)
+        _bool("realtime.timer_slack", self.timer_slack)
+
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Any]) -> RealtimeConfig:
+        """Build from the ``realtime:`` section."""
+        _known(data, cls, "realtime.")
+        kwargs = dict(data)
+        if "cpu_affinity" in kwargs:
+            cpus = kwargs["cpu_affinity"]
+            if isinstance(cpus, str | bytes) or not isinstance(cpus, list | tuple):
+                raise ConfigError("realtime.cpu_affinity", f"must be a list, got {cpus!r}")
+            kwargs["cpu_affinity"] = tuple(cpus)
+        return cls(**kwargs)
+
+
+def _default_controller() -> ControllerConfig:
+    return ControllerConfig()
+
+
+@dataclass(frozen=True)
+class ServiceConfig:
+    """The whole controller service: unit, bus, timing, safety, snapshot, real time.
+
+    Parameters
+    ----------
+    bus:
+        Which CAN interface to open (:class:`protocol.bus.BusConfig`).
+    unit:
+        Generator unit 1..15 (selects the frame IDs).
+    rate_hz:
+        Sampling and control rate, Hz; must equal ``controller.rate_hz``.
+    max_missing:
+        Consecutive periods without a usable sample that are held before FAILSAFE; the
+        controller's ``max_invalid``.
+    max_sample_age_s:
+        A sample older than this (from its receive time, monotonic clock) is not used, s;
+        ``None``: 1.5 periods.
+    recovery_frames:
+        Consecutive usable samples to leave FAILSAFE; the controller's ``recovery_samples``.
+    overrun_degrade_count:
+        K: this many consecutive deadline overruns set DEGRADED (CPSS output).
+    overrun_release_cycles:
+        On-time cycles in a row that release DEGRADED again.
+    status_period_s:
+        Period of PSS_STATUS, s.
+    nominal_frequency_hz:
+        f0 of ω0 = 2π·f0, Hz: the speed input is ω0·Δω in rad/s.
+    send_timeout_s:
+        Timeout of each ``bus.send``, s (0: never wait for the transmit queue).
+    rx_budget:
+        Fraction of the period the receive drain may take before the rest waits a tick.
+    watchdog:
+        Send systemd ``sd_notify`` messages when ``$NOTIFY_SOCKET`` is set.
+    e2e_check, e2e_window:
+        E2E Profile 2 receiver settings (``e2e:`` section).
+    snapshot, realtime:
+        See :class:`SnapshotConfig`, :class:`RealtimeConfig`.
+    controller:
+        The controller's own configuration.
+    """
+
+    bus: BusConfig
+    unit: int = 1
+    rate_hz: float = 20.0
+    max_missing: int = 3
+    max_sample_age_s: float | None = None
+    recovery_frames: int = 10
+    overrun_degrade_count: int = 3
+    overrun_release_cycles: int = 40
+    status_period_s: float = 1.0
+    nominal_frequency_hz: float = 60.0
+    send_timeout_s: float = 0.0
+    rx_budget: float = 0.25
+    watchdog: bool = True
+    e2e_check: E2ECheckConfig = field(default_factory=E2ECheckConfig)
+    e2e_window: E2EWindowConfig = field(default_factory=E2EWindowConfig)
+    snapshot: SnapshotConfig = field(default_factory=SnapshotConfig)
+    realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
+    controller: ControllerConfig = field(default_factory=_default_controller)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.bus, BusConfig):
+            raise ConfigError("bus", "must be a BusConfig")
+        _int("unit", self.unit, 1, MAX_UNIT)
+        _float("rate_hz", self.rate_hz, 0.0, 10_000.0)
+        _int("max_missing", self.max_missing, 0, 10**6)
+        if self.max_sample_age_s is not None:
+            _float("max_sample_age_s", self.max_sample_age_s, 0.0, 3600.0)
+        _int("recovery_frames", self.recovery_frames, 1, 10**6)
+        _int("overrun_degrade_count", self.overrun_degrade_count, 1, 10**6)
+        _int("overrun_release_cycles", self.overrun_release_cycles, 1, 10**6)
+        _float("status_period_s", self.status_period_s, 0.0, 3600.0)
+        _float("nominal_frequency_hz", self.nominal_frequency_hz, 0.0, 1000.0)
+        _float("send_timeout_s", self.send_timeout_s, 0.0, 1.0, lo_open=False)
+        _float("rx_budget", self.rx_budget, 0.0, 1.0)
+        _bool("watchdog", self.watchdog)
+        ctl = self.controller
+        if not isinstance(ctl, ControllerConfig):
+            raise ConfigError("controller", "must be a ControllerConfig")
+        for own, theirs in (
+            ("rate_hz", "rate_hz"),
+            ("max_missing", "max_invalid"),
+            ("recovery_frames", "recovery_samples"),
+        ):
+            if getattr(ctl, theirs) != getattr(self, own):
+                raise ConfigError(
+                    f"controller.{theirs}",
+                    f"is {getattr(ctl, theirs)!r} but the service's {own} is "
+                    f"{getattr(self, own)!r}; set {own} at the top level only",
+                )
+
+    @property
+    def period_ns(self) -> int:
+        """Sampling period, ns."""
+        return round(1e9 / self.rate_hz)
+
+    @property
+    def sample_age_limit_ns(self) -> int:
+        """Oldest usable sample, ns (``max_sample_age_s`` or 1.5 periods)."""
+        if self.max_sample_age_s is None:
+            return self.period_ns * 3 // 2
+        return round(self.max_sample_age_s * 1e9)
+
+    @property
+    def omega0(self) -> float:
+        """ω0 = 2π·f0, electrical rad/s."""
+        return 2.0 * math.pi * self.nominal_frequency_hz
+
+    def as_mapping(self) -> dict[str, Any]:
+        """Plain data of the resolved configuration, for the start-up log line."""
+        out: dict[str, Any] = {}
+        for name in self.__dataclass_fields__:
+            value = getattr(self, name)
+            if name == "bus":
+                out[name] = {
+                    "interface": value.interface,
+                    "channel": value.channel,
+                    "bitrate": value.bitrate,
+                    "options": dict(value.options),
+                }
+            elif name in ("e2e_check", "e2e_window"):
+                out.setdefault("e2e", {}).update(
+                    {k: getattr(value, k) for k in value.__dataclass_fields__}
+                )
+            elif name == "controller":
+                out[name] = to_mapping(value)
+            elif name in ("snapshot", "realtime"):
+                out[name] = {
+                    k: list(v) if isinstance(v, tuple) else v
+                    for k, v in ((k, getattr(value, k)) for k in value.__dataclass_fields__)
+                }
+            else:
+                out[name] = value
+        return out
+
+
+_SCALARS = (
+    "unit",
+    "rate_hz",
+    "max_missing",
+    "max_sample_age_s",
+    "recovery_frames",
+    "overrun_degrade_count",
+    "overrun_release_cycles",
+    "status_period_s",
+    "nominal_frequency_hz",
+    "send_timeout_s",
+    "rx_budget",
+    "watchdog",
+)
+_SECTIONS = ("bus", "e2e", "snapshot", "realtime", "controller")
+_FLOATS = frozenset(
+    {
+        "rate_hz",
+        "max_sample_age_s",
+        "status_period_s",
+        "nominal_frequency_hz",
+        "send_timeout_s",
+        "rx_budget",
+    }
+)
+
+
+def service_config_from_mapping(data: Mapping[str, Any]) -> ServiceConfig:
+    """Build a :class:`ServiceConfig` from the YAML mapping (see the module docstring).
+
+    Raises
+    ------
+    ConfigError
+        On a missing ``bus``, an unknown key, or a mistyped or out-of-range value; the error
+        names the field, e.g. ``realtime.sched_fifo_priority``.
+    """
+    data = _mapping("(top level)", data)
+    known = set(_SCALARS) | set(_SECTIONS)
+    for key in data:
+        if key not in known:
+            raise ConfigError(str(key), f"unknown setting (known: {', '.join(sorted(known))})")
+    if "bus" not in data:
+        raise ConfigError("bus", "is required (interface, channel, ...)")
+    kwargs: dict[str, Any] = {}
+    for key in _SCALARS:
+        if key in data:
+            value = data[key]
+            if key in _FLOATS and isinstance(value, int) and not isinstance(value, bool):
+                value = float(value)
+            kwargs[key] = value
+    kwargs["bus"] = BusConfig.from_mapping(_mapping("bus", data["bus"]), prefix="bus")
+    if "e2e" in data:
+        check, window = config_from_mapping(_mapping("e2e", data["e2e"]), prefix="e2e")
+        kwargs["e2e_check"], kwargs["e2e_window"] = check, window
+    if "snapshot" in data:
+        kwargs["snapshot"] = SnapshotConfig.from_mapping(_mapping("snapshot", data["snapshot"]))
+    if "realtime" in data:
+        kwargs["realtime"] = RealtimeConfig.from_mapping(_mapping("realtime", data["realtime"]))
+    kwargs["controller"] = _controller_section(
+        _mapping("controller", data.get("controller") or {}),
+        rate_hz=kwargs.get("rate_hz", 20.0),
+        max_missing=kwargs.get("max_missing", 3),
+        recovery_frames=kwargs.get("recovery_frames", 10),
+    )
+    return ServiceConfig(**kwargs)
+
+
+def _controller_section(
+    data: Mapping[str, Any], *, rate_hz: object, max_missing: object, recovery_frames: object
+) -> ControllerConfig:
+    ctl = from_mapping(ControllerConfig, data, prefix="controller.")
+    # Fill in the service-owned fields the section left out (validated by ServiceConfig).
+    overrides: dict[str, Any] = {}
+    for theirs, value in (
+        ("rate_hz", rate_hz),
+        ("max_invalid", max_missing),
+        ("recovery_samples", recovery_frames),
+    ):
+        if theirs not in data:
+            overrides[theirs] = value
+    if not overrides:
+        return ctl
+    try:
+        return replace(ctl, **overrides)
+    except (ConfigError, TypeError):
+        # The value is bad at the top level; ServiceConfig names it there.
+        return ctl
+
+
+def load_service_config(path: str | Path) -> ServiceConfig:
+    """Read and validate the YAML file at ``path``."""
+    return service_config_from_mapping(load_yaml(path))

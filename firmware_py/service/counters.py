@@ -1,0 +1,74 @@
+"""Event counters of the controller service: one integer per kind of event, never reset."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+__all__ = ["ServiceCounters"]
+
+
+@dataclass(slots=True)
+class ServiceCounters:
+    """Counts since start. Receive-side counts are frames; loop-side counts are cycles."""
+
+    cycles: int = 0
+    """Cycles run."""
+    rx_frames: int = 0
+    """Frames read from the bus."""
+    rx_samples: int = 0
+    """PSS_INPUT frames of this unit that passed the codec and the E2E counter check."""
+    crc_errors: int = 0
+    length_errors: int = 0
+    range_errors: int = 0
+    protocol_errors: int = 0
+    """Other :class:`~firmware_py.errors.ProtocolError` (a cantools surprise)."""
+    unknown_frames: int = 0
+    """IDs not in ``pss.dbc``, extended, remote and CAN FD frames."""
+    other_unit_frames: int = 0
+    """Frames of the contract that belong to another generator unit."""
+    unexpected_frames: int = 0
+    """Frames of this unit that the controller does not receive (AVR_PSS_CMD, PSS_STATUS):
+    another controller with the same unit number, or the bus echoing this one."""
+    error_frames: int = 0
+    bus_off: int = 0
+    """Error frames with the bus-off class bit."""
+    rx_bus_errors: int = 0
+    """Exceptions from ``bus.recv`` (the drain stops for that tick)."""
+    rx_budget_exhausted: int = 0
+    """Ticks whose drain hit its time budget; the rest waits a tick."""
+    e2e_repeated: int = 0
+    e2e_oksomelost: int = 0
+    e2e_wrongsequence: int = 0
+    e2e_invalid_entries: int = 0
+    """Transitions of the E2E state into INVALID."""
+    timeouts: int = 0
+    """Periods in which no frame of this unit's PSS_INPUT stream arrived (NONEWDATA)."""
+    stale_samples: int = 0
+    """Samples rejected because they were older than the age limit at use."""
+    held_samples: int = 0
+    """Steps without a usable new sample (the controller held the last one)."""
+    tx_frames: int = 0
+    tx_errors: int = 0
+    overruns: int = 0
+    missed_cycles: int = 0
+    degrade_entries: int = 0
+    """Times K consecutive overruns set DEGRADED."""
+    exceptions: int = 0
+    """Unexpected exceptions caught inside a tick (the output was driven to 0)."""
+    snapshot_writes: int = 0
+    snapshot_errors: int = 0
+
+    @property
+    def rx_errors(self) -> int:
+        """Rejected frames of the contract, for PSS_STATUS ``RxErrorCount``."""
+        return (
+            self.crc_errors
+            + self.length_errors
+            + self.range_errors
+            + self.protocol_errors
+            + self.unknown_frames
+        )
+
+    def as_dict(self) -> dict[str, int]:
+        """All counts by name."""
+        return asdict(self)

@@ -1,0 +1,510 @@
+"""The fixed-rate controller service: timing, I/O and safety around ``Controller.step()``.
+
+One cycle per period slot ``t0 + k·period`` of the monotonic clock:
+
+1. sleep until the slot (absolute deadline), note the wake-up latency;
+2. drain the bus and judge every frame (:mod:`firmware_py.service.receive`);
+3. step the controller with the newest usable sample, or with ``valid=False`` when there is
+   none (the controller holds the last sample, skips the identifier, and enters FAILSAFE
+   after ``max_missing`` periods by itself); while the E2E state is INVALID the controller
+   is held in FAILSAFE (:meth:`Controller.set_external_failsafe`) until it is VALID again;
+4. send AVR_PSS_CMD (Vs, the effective mode, flags); PSS_STATUS every ``status_period_s``;
+   the periodic identifier snapshot; ``WATCHDOG=1`` while healthy;
+5. note the execution time. A cycle that ends after its slot is an *overrun*; the slots that
+   passed meanwhile are *missed*: skipped, and the loop continues on the period grid with
+   the first slot still ahead (never a burst of late cycles). K consecutive overruns hold the
+   controller in DEGRADED (CPSS output) until ``overrun_release_cycles`` on-time cycles.
+
+Nothing raises out of a cycle: an unexpected exception is counted, logged once per kind, the
+output is ramped to 0 (at the controller's ``failsafe_rate``, from the last value sent) and
+the controller is held in FAILSAFE for a recovery period.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass
+
+import can
+
+from firmware_py.config import InputSignal, OutputMode, WarmupOutput
+from firmware_py.controller import Controller, ControllerState, Status, StepResult
+from firmware_py.service.clock import Clock, MonotonicClock
+from firmware_py.service.config import ServiceConfig
+from firmware_py.service.counters import ServiceCounters
+from firmware_py.service.receive import InputReceiver
+from firmware_py.service.sdnotify import SdNotifier
+from firmware_py.service.snapshot import restore_snapshot, write_snapshot
+from firmware_py.service.stats import DeadlineStats
+from protocol.codec import PssCodec, default_codec
+from protocol.e2e import E2EState, SequenceCounter
+from protocol.frames import AvrPssCmd, CommandFlags, FrameValue, PssMode, PssState, PssStatus
+
+__all__ = ["ControllerService", "CycleInfo"]
+
+_LOG = logging.getLogger("firmware_py.service.loop")
+
+LOG_INTERVAL_NS = 10_000_000_000
+"""Repeated state-change messages (DEGRADED entered/released) are logged at most this often."""
+
+_MODE = {OutputMode.APSS: PssMode.APSS, OutputMode.CPSS: PssMode.CPSS, OutputMode.OFF: PssMode.OFF}
+_STATE = {
+    ControllerState.WARMUP: PssState.WARMUP,
+    ControllerState.ACTIVE: PssState.RUNNING,
+    ControllerState.DEGRADED: PssState.DEGRADED,
+    ControllerState.FAILSAFE: PssState.FAILSAFE,
+}
+_INPUT_LOST = int(Status.INPUT_LOST)
+_INPUT_INVALID = int(
+    Status.INVALID_INPUT | Status.NONFINITE_INPUT | Status.INPUT_OUT_OF_RANGE | Status.HELD_SAMPLE
+)
+_IDENT_FROZEN = int(Status.IDENT_SKIPPED | Status.IDENT_LOW_EXCITATION)
+_IDENT_DIVERGED = int(Status.IDENT_DIVERGED)
+_LIMITED = int(Status.OUTPUT_LIMITED)
+_RATE_LIMITED = int(Status.RATE_LIMITED)
+_FALLBACK_CPSS = int(Status.FALLBACK_CPSS)
+
+
+@dataclass(frozen=True, slots=True)
+class CycleInfo:
+    """Timing and outcome of the last cycle (for telemetry and tests).
+
+    Parameters
+    ----------
+    slot:
+        Index of the period slot run (``deadline = t0 + slot·period``).
+    deadline_ns, wake_ns, end_ns:
+        Requested wake-up, actual wake-up and end of the cycle, monotonic ns.
+    overrun:
+        The cycle ended after its slot.
+    missed:
+        Slots skipped after this cycle.
+    vs:
+        Vs sent in AVR_PSS_CMD, pu.
+    """
+
+    slot: int
+    deadline_ns: int
+    wake_ns: int
+    end_ns: int
+    overrun: bool
+    missed: int
+    vs: float
+
+    @property
+    def latency_ns(self) -> int:
+        """Wake-up latency, ns."""
+        return self.wake_ns - self.deadline_ns
+
+    @property
+    def exec_ns(self) -> int:
+        """Execution time, ns."""
+        return self.end_ns - self.wake_ns
+
+
+class ControllerService:
+    """The controller service loop for one generator unit.
+
+    Parameters
+    ----------
+    config:
+        Resolved service configuration.
+    bus:
+        Open CAN bus (the caller owns it and shuts it down); python-can ``virtual`` in tests.
+    clock:
+        Time and absolute sleep; :class:`~firmware_py.service.clock.MonotonicClock` by
+        default, :class:`~firmware_py.service.clock.FakeClock` in tests.
+    controller:
+        The controller; a new one from ``config.controller`` by default.
+    notifier:
+        systemd notifications; from the environment (when ``config.watchdog``) by default.
+    codec:
+        Frame codec; the packaged ``pss.dbc`` by default.
+    stats_window:
+        Cycles kept for the latency percentiles.
+    """
+
+    def __init__(
+        self,
+        config: ServiceConfig,
+        bus: can.BusABC,
+        *,
+        clock: Clock | None = None,
+        controller: Controller | None = None,
+        notifier: SdNotifier | None = None,
+        codec: PssCodec | None = None,
+        stats_window: int = 4096,
+    ) -> None:
+        self.config = config
+        self.bus = bus
+        self.clock: Clock = clock if clock is not None else MonotonicClock()
+        self.controller = controller if controller is not None else Controller(config.controller)
+        self.notifier = notifier if notifier is not None else SdNotifier(enabled=config.watchdog)
+        self.codec = codec if codec is not None else default_codec()
+        self.counters = ServiceCounters()
+        self.period_ns = config.period_ns
+        self.stats = DeadlineStats(self.period_ns, stats_window)
+        self.receiver = InputReceiver(
+            config.unit,
+            self.counters,
+            self.clock.now_ns,
+            config.sample_age_limit_ns,
+            codec=self.codec,
+            check_config=config.e2e_check,
+            window_config=config.e2e_window,
+        )
+        ctl = config.controller
+        self._speed_input = ctl.input_signal is InputSignal.SPEED
+        self._warmup_cpss = ctl.warmup_output is WarmupOutput.CPSS
+        self._omega0 = config.omega0
+        self._du_failsafe = ctl.failsafe_rate * ctl.period_s
+        limit = max(abs(ctl.u_min), abs(ctl.u_max))
+        self._fault_hold_cycles = max(
+            config.recovery_frames, math.ceil(limit / self._du_failsafe) + 1
+        )
+        self._rx_budget_ns = int(self.period_ns * config.rx_budget)
+        self._status_period_ns = round(config.status_period_s * 1e9)
+        snap = config.snapshot
+        self._snapshot_period_ns = round(snap.period_s * 1e9) if snap.path and snap.period_s else 0
+        self._cmd_counter = SequenceCounter()
+        self._status_counter = SequenceCounter()
+        self._t0 = 0
+        self._slot = 0
+        self._started = False
+        self._stopped = False
+        self._stop_requested = False
+        self._overrun_run = 0
+        self._ontime_run = 0
+        self.degraded = False
+        """DEGRADED is held because of K consecutive overruns."""
+        self._overrun_pending = False
+        self._e2e_failsafe = False
+        self._external_failsafe = False
+        self._fault_hold = 0
+        self._envelope = 0.0
+        self._last_vs = 0.0
+        self._last_x = 0.0
+        self._next_status_ns = 0
+        self._next_snapshot_ns = 0
+        self._snapshot_updates = -1
+        self._tx_ok = True
+        self._logged: set[str] = set()
+        self._last_limited_log: int | None = None
+        self.last_result: StepResult | None = None
+        """The controller's result of the last cycle (None before the first)."""
+        self.last_cycle: CycleInfo | None = None
+        """Timing of the last cycle."""
+        self.restored = False
+        """True when the identifier snapshot was restored at start."""
+
+    # -- life cycle --------------------------------------------------------------------------
+    def start(self) -> None:
+        """Restore the snapshot, announce STARTING, anchor the period grid, send READY=1."""
+        if self._started:
+            return
+        snap = self.config.snapshot
+        if snap.path:
+            self.restored = restore_snapshot(snap.path, self.controller, self.config.unit, _LOG)
+            self._snapshot_updates = self.controller.identifier.updates
+        now = self.clock.now_ns()
+        self._t0, self._slot = now, 1
+        self._next_status_ns = now + self.period_ns
+        self._next_snapshot_ns = now + self._snapshot_period_ns
+        self._send_status(PssState.STARTING, PssMode.OFF)
+        self._started = True
+        self.notifier.ready(f"unit {self.config.unit} at {self.config.rate_hz:g} Hz")
+
+    def request_stop(self) -> None:
+        """Ask the loop to stop after the current cycle (safe to call from a signal handler)."""
+        self._stop_requested = True
+
+    @property
+    def stop_requested(self) -> bool:
+        """True after :meth:`request_stop`."""
+        return self._stop_requested
+
+    def run(self, *, max_cycles: int | None = None, duration_s: float | None = None) -> int:
+        """Run cycles until :meth:`request_stop`, ``max_cycles`` or ``duration_s``; return count.
+
+        Calls :meth:`start` first if needed; does not call :meth:`shutdown`.
+        """
+        self.start()
+        n = 0
+        end_ns = None if duration_s is None else self.clock.now_ns() + round(duration_s * 1e9)
+        while not self._stop_requested:
+            if max_cycles is not None and n >= max_cycles:
+                break
+            if end_ns is not None and self.clock.now_ns() >= end_ns:
+                break
+            self.run_cycle()
+            n += 1
+        return n
+
+    def shutdown(self) -> None:
+        """Send a zero command and STOPPING, write the snapshot, send STOPPING=1; never raises."""
+        if self._stopped:
+            return
+        self._stopped = True
+        self.notifier.stopping()
+        try:
+            self._send(AvrPssCmd(0.0, PssMode.OFF, CommandFlags()), self._cmd_counter)
+            self._last_vs = 0.0
+            self._send_status(PssState.STOPPING, PssMode.OFF)
+        except Exception as exc:  # encoding cannot fail for these values; kept as a guard
+            self._log_once("shutdown-send", "shutdown: zero command not sent: %r", exc)
+        if self.config.snapshot.path:
+            self._write_snapshot()
+        self.notifier.close()
+
+    # -- one cycle ---------------------------------------------------------------------------
+    def run_cycle(self) -> CycleInfo:
+        """Sleep until the next slot and run one cycle; never raises for a failing tick."""
+        if not self._started:
+            self.start()
+        clock, period = self.clock, self.period_ns
+        slot = self._slot
+        deadline = self._t0 + slot * period
+        try:
+            clock.sleep_until(deadline)
+        except Exception as exc:  # e.g. OSError from clock_nanosleep: never busy-loop on it
+            self.counters.exceptions += 1
+            self._log_once(f"sleep-{type(exc).__name__}", "sleep failed: %r", exc)
+            time.sleep(max(0, deadline - clock.now_ns()) / 1e9)
+        wake = clock.now_ns()
+        try:
+            self._tick(wake)
+        except Exception as exc:
+            self._on_exception(exc)
+        end = clock.now_ns()
+        overrun = end > deadline + period
+        missed = 0
+        if overrun:  # continue with the first slot not yet past (ceil), skipping the others
+            next_slot = -((self._t0 - end) // period)
+            missed = next_slot - slot - 1
+            self._slot = next_slot
+        else:
+            self._slot = slot + 1
+        self._account(overrun, missed)
+        self.stats.record(wake - deadline, end - wake, overrun, missed)
+        info = CycleInfo(slot, deadline, wake, end, overrun, missed, self._last_vs)
+        self.last_cycle = info
+        return info
+
+    def _account(self, overrun: bool, missed: int) -> None:
+        c = self.counters
+        c.missed_cycles += missed
+        if overrun:
+            c.overruns += 1
+            self._overrun_pending = True
+            self._overrun_run += 1
+            self._ontime_run = 0
+            if self._overrun_run >= self.config.overrun_degrade_count and not self.degraded:
+                self.degraded = True
+                c.degrade_entries += 1
+                self.controller.set_external_degrade(True)
+                self._log_limited(
+                    logging.WARNING,
+                    "%d consecutive deadline overruns: DEGRADED (CPSS output); %d time(s) so far",
+                    self._overrun_run,
+                    c.degrade_entries,
+                )
+        else:
+            self._overrun_run = 0
+            self._ontime_run += 1
+            if self.degraded and self._ontime_run >= self.config.overrun_release_cycles:
+                self.degraded = False
+                self.controller.set_external_degrade(False)
+                self._log_limited(
+                    logging.INFO, "%d on-time cycles: DEGRADED released", self._ontime_run
+                )
+
+    def _tick(self, wake: int) -> None:
+        c = self.counters
+        c.cycles += 1
+        rx = self.receiver
+        rx.drain(self.bus, wake + self._rx_budget_ns)
+        sample = rx.end_tick(self.clock.now_ns())
+
+        # E2E INVALID holds FAILSAFE until VALID; so does the recovery after an exception.
+        state = rx.state
+        if state is E2EState.INVALID:
+            self._e2e_failsafe = True
+        elif state is E2EState.VALID:
+            self._e2e_failsafe = False
+        if self._fault_hold > 0:
+            self._fault_hold -= 1
+            self._envelope = max(0.0, self._envelope - self._du_failsafe)
+        external = self._e2e_failsafe or self._fault_hold > 0
+        if external is not self._external_failsafe:
+            self.controller.set_external_failsafe(external)
+            self._external_failsafe = external
+
+        if sample is not None:
+            v = sample.value
+            x = self._omega0 * v.delta_omega if self._speed_input else v.delta_p
+            valid = True
+            if math.isfinite(x):
+                self._last_x = x
+        else:
+            x, valid = self._last_x, False
+            c.held_samples += 1
+        result = self.controller.step(x, valid)
+        self.last_result = result
+
+        vs = result.u
+        if self._fault_hold > 0:  # never above the ramp that started with the exception
+            vs = min(self._envelope, max(-self._envelope, vs))
+        failsafe = result.state is ControllerState.FAILSAFE
+        f = int(result.flags)
+        flags = CommandFlags(
+            input_lost=bool(f & _INPUT_LOST),
+            input_invalid=bool(f & _INPUT_INVALID) or state is not E2EState.VALID,
+            ident_frozen=bool(f & _IDENT_FROZEN),
+            ident_diverged=bool(f & _IDENT_DIVERGED),
+            vs_limited=bool(f & _LIMITED),
+            rate_limited=bool(f & _RATE_LIMITED),
+            overrun=self._overrun_pending,
+            ramping=(failsafe or self._fault_hold > 0) and vs != 0.0,
+        )
+        mode = self._effective_mode(result)
+        self._tx_ok = True
+        self._send(AvrPssCmd(vs, mode, flags), self._cmd_counter)
+        self._last_vs = vs
+        self._overrun_pending = False
+
+        now = self.clock.now_ns()
+        if self._status_period_ns and now >= self._next_status_ns:
+            self._next_status_ns = _next_on_grid(self._next_status_ns, self._status_period_ns, now)
+            self._send_status(_STATE[result.state], mode, result)
+        if self._snapshot_period_ns and now >= self._next_snapshot_ns:
+            self._next_snapshot_ns = _next_on_grid(
+                self._next_snapshot_ns, self._snapshot_period_ns, now
+            )
+            if self.controller.identifier.updates != self._snapshot_updates:
+                self._write_snapshot()
+        if self.healthy:
+            self.notifier.watchdog(now)
+
+    def _effective_mode(self, result: StepResult) -> PssMode:
+        """The output's source: FAILSAFE, OFF, CPSS (selected, fallback, warm-up) or APSS."""
+        if result.state is ControllerState.FAILSAFE:
+            return PssMode.FAILSAFE
+        mode = _MODE[result.mode]
+        if mode is PssMode.APSS and (
+            int(result.flags) & _FALLBACK_CPSS
+            or (result.state is ControllerState.WARMUP and self._warmup_cpss)
+        ):
+            return PssMode.CPSS
+        return mode
+
+    @property
+    def healthy(self) -> bool:
+        """The loop works: no recent exception, and the last command was sent."""
+        return self._fault_hold == 0 and self._tx_ok
+
+    # -- failure handling --------------------------------------------------------------------
+    def _on_exception(self, exc: Exception) -> None:
+        self.counters.exceptions += 1
+        kind = type(exc).__name__
+        self._log_once(f"exc-{kind}", "cycle failed with %s: %s (output ramped to 0)", kind, exc)
+        if self._fault_hold == 0:
+            self._envelope = abs(self._last_vs)
+        self._envelope = max(0.0, self._envelope - self._du_failsafe)
+        self._fault_hold = self._fault_hold_cycles
+        vs = math.copysign(min(self._envelope, abs(self._last_vs)), self._last_vs)
+        self._tx_ok = False
+        try:
+            if not self._external_failsafe:
+                self.controller.set_external_failsafe(True)
+                self._external_failsafe = True
+            self._send(
+                AvrPssCmd(vs, PssMode.FAILSAFE, CommandFlags(input_invalid=True, ramping=vs != 0)),
+                self._cmd_counter,
+            )
+            self._last_vs = vs
+        except Exception as exc2:
+            self._log_once(f"exc2-{type(exc2).__name__}", "fail-safe command failed: %r", exc2)
+
+    def _log_limited(self, level: int, msg: str, *args: object) -> None:
+        """Log state changes at most once per LOG_INTERVAL_NS (they are counted anyway)."""
+        now = self.clock.now_ns()
+        if self._last_limited_log is None or now - self._last_limited_log >= LOG_INTERVAL_NS:
+            self._last_limited_log = now
+            _LOG.log(level, msg, *args)
+
+    def _log_once(self, key: str, msg: str, *args: object) -> None:
+        if key not in self._logged:
+            self._logged.add(key)
+            _LOG.error(msg + " (logged once)", *args)
+
+    # -- output ------------------------------------------------------------------------------
+    def _send(self, value: FrameValue, counter: SequenceCounter) -> None:
+        msg = self.codec.encode(value, unit=self.config.unit, counter=counter.next())
+        try:
+            self.bus.send(msg, timeout=self.config.send_timeout_s)
+        except (can.CanError, OSError, ValueError) as exc:
+            self.counters.tx_errors += 1
+            self._tx_ok = False
+            if "tx" not in self._logged:
+                self._logged.add("tx")
+                _LOG.warning("bus send failed: %s (further failures only counted)", exc)
+        else:
+            self.counters.tx_frames += 1
+
+    def _send_status(
+        self, state: PssState, mode: PssMode, result: StepResult | None = None
+    ) -> None:
+        alpha = result.alpha if result is not None else math.nan
+        lam = result.lam if result is not None else math.nan
+        self._send(
+            PssStatus(
+                state,
+                mode,
+                alpha,
+                lam,
+                overrun_count=min(255, self.counters.overruns),
+                rx_error_count=min(255, self.counters.rx_errors),
+            ),
+            self._status_counter,
+        )
+
+    def _write_snapshot(self) -> None:
+        path = self.config.snapshot.path
+        assert path is not None
+        try:
+            write_snapshot(path, self.controller, self.config.unit)
+        except Exception as exc:  # OSError mostly; never out of the loop
+            self.counters.snapshot_errors += 1
+            self._log_once("snapshot", "snapshot write to %s failed: %s", path, exc)
+        else:
+            self.counters.snapshot_writes += 1
+            self._snapshot_updates = self.controller.identifier.updates
+
+    # -- operator hooks ----------------------------------------------------------------------
+    def set_mode(self, mode: OutputMode) -> OutputMode:
+        """Select APSS, CPSS or OFF (bumpless through the controller's rate limit)."""
+        return self.controller.set_mode(mode)
+
+    def report(self) -> dict[str, object]:
+        """Counters, deadline statistics and controller counters as plain data."""
+        r = self.last_result
+        return {
+            "unit": self.config.unit,
+            "counters": self.counters.as_dict(),
+            "controller_counters": dict(self.controller.counters),
+            "deadline": self.stats.summary(),
+            "e2e_state": self.receiver.state.value,
+            "state": None if r is None else r.state.value,
+            "degraded_by_overruns": self.degraded,
+            "snapshot_restored": self.restored,
+        }
+
+
+def _next_on_grid(scheduled: int, period: int, now: int) -> int:
+    """The first time ``scheduled + k·period`` (k ≥ 1) after ``now``."""
+    nxt = scheduled + period
+    if nxt <= now:
+        nxt += ((now - nxt) // period + 1) * period
+    return nxt

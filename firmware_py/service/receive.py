@@ -1,0 +1,230 @@
+"""The loop's receive path: drain the bus without blocking, check every frame, keep the newest.
+
+Per tick the loop calls :meth:`InputReceiver.drain` (``bus.recv(timeout=0)`` until it returns
+``None`` or the time budget is spent), then :meth:`InputReceiver.end_tick`, which returns the
+newest usable PSS_INPUT sample of this tick or ``None``. Each frame is stamped with the
+monotonic clock when it is read (never with the message's timestamp, which SocketCAN gives in
+wall-clock time) and judged in this order:
+
+1. error frame → counted (bus-off separately), otherwise ignored;
+2. :meth:`protocol.codec.PssCodec.decode` with this unit: unknown, other-unit, length, CRC
+   and range errors are counted by kind; length, CRC and range errors of this unit's
+   PSS_INPUT also enter the E2E window as errors (``crc_valid=False``);
+3. a good frame of another kind of this unit (AVR_PSS_CMD, PSS_STATUS) is counted as
+   unexpected;
+4. a good PSS_INPUT enters the E2E counter check; it becomes this tick's candidate when the
+   verdict is OK or OKSOMELOST and the E2E state is VALID.
+
+A tick without any frame of the PSS_INPUT stream enters NONEWDATA (a timeout). The candidate
+is returned only when the E2E state is still VALID at the end of the tick and the sample is
+younger than the age limit when it is used.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import can
+
+from firmware_py.errors import ProtocolError
+from firmware_py.service.counters import ServiceCounters
+from protocol.codec import PssCodec, default_codec
+from protocol.e2e import (
+    E2ECheckConfig,
+    E2EReceiver,
+    E2EResult,
+    E2EState,
+    E2EStatus,
+    E2EWindowConfig,
+)
+from protocol.errors import (
+    E2ECrcError,
+    FrameLengthError,
+    SignalRangeError,
+    UnitMismatchError,
+    UnknownFrameError,
+)
+from protocol.frames import FrameKind, PssInput
+
+__all__ = ["BUS_OFF_CLASS", "InputReceiver", "Sample"]
+
+_LOG = logging.getLogger("firmware_py.service.receive")
+
+BUS_OFF_CLASS = 0x40
+"""SocketCAN error class bit ``CAN_ERR_BUSOFF`` in an error frame's ID."""
+
+
+@dataclass(frozen=True, slots=True)
+class Sample:
+    """One usable measurement.
+
+    Parameters
+    ----------
+    value:
+        Decoded PSS_INPUT (ΔP, Δω, V_t in pu; NaN where the plant sent INVALID).
+    counter:
+        Its E2E alive counter.
+    rx_ns:
+        Monotonic time at which the service read it, ns.
+    """
+
+    value: PssInput
+    counter: int
+    rx_ns: int
+
+
+class InputReceiver:
+    """Receive-side checks for one unit's PSS_INPUT stream.
+
+    Parameters
+    ----------
+    unit:
+        Generator unit served, 1..15.
+    counters:
+        Where events are counted.
+    clock_ns:
+        Monotonic clock, ns (the loop's clock).
+    age_limit_ns:
+        Oldest usable sample at the time of use, ns.
+    codec:
+        Frame codec; the packaged ``pss.dbc`` by default.
+    check_config, window_config:
+        E2E counter check and state machine settings.
+    """
+
+    def __init__(
+        self,
+        unit: int,
+        counters: ServiceCounters,
+        clock_ns: Callable[[], int],
+        age_limit_ns: int,
+        *,
+        codec: PssCodec | None = None,
+        check_config: E2ECheckConfig | None = None,
+        window_config: E2EWindowConfig | None = None,
+    ) -> None:
+        self.unit = unit
+        self.counters = counters
+        self.codec = codec if codec is not None else default_codec()
+        self._input_id = self.codec.database.spec(FrameKind.PSS_INPUT, unit).frame_id
+        self.e2e = E2EReceiver(
+            check_config if check_config is not None else E2ECheckConfig(),
+            window_config if window_config is not None else E2EWindowConfig(),
+        )
+        self._clock_ns = clock_ns
+        self.age_limit_ns = int(age_limit_ns)
+        self._candidate: Sample | None = None
+        self._stream_seen = False
+        self._rx_error_logged = False
+        self.last_status: E2EStatus | None = None
+
+    @property
+    def state(self) -> E2EState:
+        """E2E state of the PSS_INPUT stream."""
+        return self.e2e.state
+
+    def drain(self, bus: can.BusABC, budget_end_ns: int) -> int:
+        """Read every waiting frame without blocking, until none is left or the budget ends.
+
+        Returns the number of frames read. A bus error ends the drain for this tick and is
+        counted (logged once).
+        """
+        n = 0
+        clock = self._clock_ns
+        while True:
+            try:
+                msg = bus.recv(timeout=0)
+            except (can.CanError, OSError, ValueError) as exc:
+                self.counters.rx_bus_errors += 1
+                if not self._rx_error_logged:
+                    self._rx_error_logged = True
+                    _LOG.warning("bus receive failed: %s (further failures only counted)", exc)
+                break
+            if msg is None:
+                break
+            n += 1
+            now = clock()
+            self.accept(msg, now)
+            if now >= budget_end_ns:
+                self.counters.rx_budget_exhausted += 1
+                break
+        return n
+
+    def accept(self, msg: can.Message, rx_ns: int) -> None:
+        """Judge one received frame (see the module docstring); never raises for bad input."""
+        c = self.counters
+        c.rx_frames += 1
+        if msg.is_error_frame:
+            c.error_frames += 1
+            if int(msg.arbitration_id) & BUS_OFF_CLASS:
+                c.bus_off += 1
+            return
+        try:
+            frame = self.codec.decode(msg, unit=self.unit)
+        except UnitMismatchError:
+            c.other_unit_frames += 1
+            return
+        except UnknownFrameError:
+            c.unknown_frames += 1
+            return
+        except FrameLengthError:
+            c.length_errors += 1
+            self._stream_error(msg)
+            return
+        except E2ECrcError:
+            c.crc_errors += 1
+            self._stream_error(msg)
+            return
+        except SignalRangeError:
+            c.range_errors += 1
+            self._stream_error(msg)
+            return
+        except ProtocolError:
+            c.protocol_errors += 1
+            self._stream_error(msg)
+            return
+        if frame.kind is not FrameKind.PSS_INPUT or not isinstance(frame.value, PssInput):
+            c.unexpected_frames += 1
+            return
+        self._stream_seen = True
+        res = self._update(frame.counter, True)
+        status = res.status
+        if status is E2EStatus.REPEATED:
+            c.e2e_repeated += 1
+        elif status is E2EStatus.OKSOMELOST:
+            c.e2e_oksomelost += 1
+        elif status is E2EStatus.WRONGSEQUENCE:
+            c.e2e_wrongsequence += 1
+        if res.usable:
+            c.rx_samples += 1
+            self._candidate = Sample(frame.value, frame.counter, rx_ns)
+
+    def _stream_error(self, msg: can.Message) -> None:
+        if int(msg.arbitration_id) == self._input_id and not msg.is_extended_id:
+            self._stream_seen = True
+            self._update(None, False)
+
+    def _update(self, counter: int | None, crc_valid: bool) -> E2EResult:
+        before = self.e2e.state
+        res = self.e2e.update(counter, crc_valid=crc_valid)
+        self.last_status = res.status
+        if res.state is E2EState.INVALID and before is not E2EState.INVALID:
+            self.counters.e2e_invalid_entries += 1
+        return res
+
+    def end_tick(self, now_ns: int) -> Sample | None:
+        """Close the tick: NONEWDATA if the stream was silent; the usable sample or None."""
+        if not self._stream_seen:
+            self.counters.timeouts += 1
+            self._update(None, True)
+        sample, self._candidate, self._stream_seen = self._candidate, None, False
+        if sample is None:
+            return None
+        if self.e2e.state is not E2EState.VALID:
+            return None
+        if now_ns - sample.rx_ns > self.age_limit_ns:
+            self.counters.stale_samples += 1
+            return None
+        return sample

@@ -1,0 +1,160 @@
+"""``pss controller --config FILE``: load the configuration, open the bus, run the loop.
+
+SIGTERM and SIGINT ask the loop to stop after the current cycle; the service then sends a
+zero command and PSS_STATUS STOPPING, writes the identifier snapshot, tells systemd
+``STOPPING=1``, and the bus is shut down: exit 0. Configuration and bus errors are
+:class:`~firmware_py.errors.PssError` for ``pss``'s ``main()`` to report (exit 2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import sys
+from collections.abc import Callable
+from types import FrameType
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # imported where used: building the parser stays cheap for ``pss``
+    from firmware_py.service.config import ServiceConfig
+    from firmware_py.service.loop import ControllerService
+    from protocol.bus import CanFilter
+
+__all__ = [
+    "KERNEL_FILTER_INTERFACES",
+    "add_controller_parser",
+    "bus_filters",
+    "install_stop_handlers",
+    "main",
+    "run_controller",
+]
+
+_LOG = logging.getLogger("firmware_py.service")
+
+KERNEL_FILTER_INTERFACES = frozenset({"socketcan"})
+"""Interfaces that filter in the kernel. Elsewhere python-can filters in ``recv`` and, with
+``timeout=0``, returns ``None`` at the first frame that does not match even when matching
+frames wait behind it, which would cut the drain short; there the service opens the bus
+unfiltered and rejects other frames itself (counted, cheap)."""
+
+
+def bus_filters(config: ServiceConfig) -> tuple[CanFilter, ...]:
+    """Receive filters for the controller's bus: this unit's PSS_INPUT where kernel-filtered."""
+    from protocol.bus import unit_filters
+    from protocol.frames import FrameKind
+
+    if config.bus.interface in KERNEL_FILTER_INTERFACES:
+        return unit_filters(config.unit, [FrameKind.PSS_INPUT])
+    return ()
+
+
+def install_stop_handlers(service: ControllerService) -> Callable[[], None]:
+    """Make SIGTERM and SIGINT call ``service.request_stop()``; returns the undo function.
+
+    Must be called from the main thread (a Python rule for signal handlers).
+    """
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        service.request_stop()
+
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGTERM, signal.SIGINT)}
+
+    def restore() -> None:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+    return restore
+
+
+def add_controller_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Add the ``controller`` subcommand to ``pss``'s subparsers."""
+    p = sub.add_parser(
+        "controller",
+        help="run the real-time controller service on a CAN bus",
+        description=(
+            "Run the fixed-rate APSS controller for one generator unit: read PSS_INPUT, "
+            "step the controller, write AVR_PSS_CMD every period and PSS_STATUS at 1 Hz, "
+            "until SIGTERM or SIGINT (or --duration). The configuration file is YAML "
+            "(unit, bus, rate_hz, max_missing, snapshot, realtime, controller, ...)."
+        ),
+    )
+    p.add_argument("--config", required=True, metavar="FILE", help="service configuration (YAML)")
+    p.add_argument(
+        "--duration",
+        type=float,
+        metavar="SECONDS",
+        help="stop after this many seconds (default: run until SIGTERM/SIGINT)",
+    )
+    p.add_argument("--json", metavar="PATH", help="write counters and deadline statistics at exit")
+    p.add_argument(
+        "--check",
+        action="store_true",
+        help="validate the configuration, print it resolved (JSON) and exit without running",
+    )
+    p.add_argument(
+        "--log-level",
+        default="info",
+        choices=("debug", "info", "warning", "error"),
+        help="log level (default info)",
+    )
+
+
+def run_controller(args: argparse.Namespace) -> int:
+    """Run ``pss controller``; returns the exit code (0 after a SIGTERM/SIGINT stop)."""
+    from firmware_py.errors import PssError
+    from firmware_py.fileio import write_json
+    from firmware_py.service.config import load_service_config
+    from firmware_py.service.loop import ControllerService
+    from firmware_py.service.rtsetup import apply_realtime
+    from protocol.bus import open_bus
+
+    if args.duration is not None and not args.duration > 0:
+        raise PssError("--duration must be > 0 seconds")
+    if not logging.getLogger().handlers:
+        logging.basicConfig(
+            level=getattr(logging, args.log_level.upper()),
+            stream=sys.stderr,
+            format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+        )
+    config = load_service_config(args.config)
+    if getattr(args, "check", False):
+        print(json.dumps(config.as_mapping(), indent=2, sort_keys=True))
+        return 0
+    _LOG.info("configuration: %s", json.dumps(config.as_mapping(), sort_keys=True))
+    bus = open_bus(config.bus, filters=bus_filters(config))
+    try:
+        service = ControllerService(config, bus)
+        restore_handlers = install_stop_handlers(service)
+        try:
+            apply_realtime(config.realtime, logger=_LOG)
+            service.run(duration_s=args.duration)
+        finally:
+            service.shutdown()
+            restore_handlers()
+    finally:
+        bus.shutdown()
+    report = service.report()
+    _LOG.info("stopped: %s", json.dumps(report["deadline"]))
+    if args.json:
+        write_json(args.json, report)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m firmware_py.service.runner --config FILE``: the command without ``pss``."""
+    from firmware_py.errors import PssError
+
+    parser = argparse.ArgumentParser(prog="pss")
+    add_controller_parser(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(["controller", *(sys.argv[1:] if argv is None else argv)])
+    try:
+        return run_controller(args)
+    except PssError as exc:
+        print(f"pss: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
