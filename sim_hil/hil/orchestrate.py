@@ -36,6 +36,7 @@ import yaml
 from firmware_py.config import ControllerConfig, to_mapping
 from firmware_py.errors import PssError, SimulationError
 from firmware_py.fileio import write_json
+from firmware_py.service.snapshot import SERVICE_SNAPSHOT_FORMAT
 from sim_hil.scenarios import Scenario
 from sim_hil.studies.runner import (
     RunResult,
@@ -231,8 +232,16 @@ def run_hil(
         }
         for name, unit in units.items():
             snap_path = work / f"snapshot-{name}.json"
-            if name in snaps:
-                write_json(snap_path, snaps[name])
+            if name in snaps:  # the service's snapshot file wraps the controller's
+                write_json(
+                    snap_path,
+                    {
+                        "format": SERVICE_SNAPSHOT_FORMAT,
+                        "unit": unit,
+                        "cycle": 0,
+                        "controller": snaps[name],
+                    },
+                )
             svc = {
                 "bus": ctl_bus,
                 "unit": unit,

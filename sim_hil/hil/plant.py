@@ -48,9 +48,14 @@ class PlantRunConfig:
     Attributes
     ----------
     rate_hz:
-        Measurement frame rate (the controller's sampling rate), Hz.
+        The controller's sampling rate, Hz: the capture's rate and the unit of
+        ``avr_timeout_periods``.
     plant_rate_hz:
         Inner loop rate: how often commands are read and the plant is stepped, Hz.
+    measurement_rate_hz:
+        PSS_INPUT frame rate, Hz (a whole divisor of ``plant_rate_hz``). Above ``rate_hz``
+        the controller's newest sample is at most one frame old when it ticks, as with a
+        transducer read at the tick; at ``rate_hz`` it may be up to a period old.
     avr_timeout_periods:
         A command older than this many measurement periods is stale: Vs = 0.
     units:
@@ -61,6 +66,7 @@ class PlantRunConfig:
 
     rate_hz: float = 20.0
     plant_rate_hz: float = 200.0
+    measurement_rate_hz: float = 200.0
     avr_timeout_periods: int = 3
     units: dict[str, int] = field(default_factory=lambda: {"G1": 1})
     seed: int = 0
@@ -73,6 +79,8 @@ class AvrSide:
     unit: int
     e2e: E2EReceiver = field(default_factory=E2EReceiver)
     vs: float = 0.0
+    mode: int = -1
+    """PssMode of the last accepted command (-1: none yet)."""
     last_ok_ns: int | None = None
     counters: dict[str, int] = field(default_factory=dict)
 
@@ -154,6 +162,8 @@ class HilPlant:
             "inner_steps": 0,
         }
         self.max_late_ms = 0.0
+        self._arrivals: list[int] = []
+        self.phase_lead_ms: float | None = None
 
     # -- commands ---------------------------------------------------------------------------
     def _drain(self, now_ns: int) -> None:
@@ -179,6 +189,7 @@ class HilPlant:
                 self.stats["rx_unknown"] += 1
                 continue
             side = self.avr[name]
+            self._arrivals.append(now_ns)
             res = side.e2e.update(frame.counter)
             side.count(res.status.name)
             if res.status is E2EStatus.REPEATED:
@@ -187,6 +198,7 @@ class HilPlant:
             assert isinstance(value, AvrPssCmd)
             if res.usable and math.isfinite(value.vs):
                 side.vs = value.vs
+                side.mode = int(value.mode)
                 side.last_ok_ns = now_ns
 
     def applied_vs(self, now_ns: int) -> dict[str, float]:
@@ -215,22 +227,68 @@ class HilPlant:
         return FaultConfig(drop=drop, corrupt_crc=corrupt, delay_s=delay)
 
     # -- the run ----------------------------------------------------------------------------
+    def align(self, seconds: float = 1.0, lead_s: float = 0.002) -> int:
+        """Pre-roll on the steady state and return a start time phase-locked to the controller.
+
+        For ``seconds`` the plant sends its (unchanging) initial measurements and reads the
+        commands without stepping. The controllers' commands arrive at their tick phase; the
+        returned monotonic start time puts the plant's sampling instants ``lead_s`` before
+        that phase, so each tick sees a sample taken just before it: the timing the lock-step
+        study assumes. Returns ``now`` when no command arrived.
+        """
+        cfg = self.config
+        step_ns = round(1e9 / cfg.measurement_rate_hz)
+        period_ns = round(1e9 / cfg.rate_hz)
+        t = self._clock_ns()
+        end = t + round(seconds * 1e9)
+        self._arrivals.clear()
+        while t < end:
+            self._send_measurements(0.0)
+            t += step_ns
+            now = self._clock_ns()
+            if t > now:
+                self._sleep((t - now) / 1e9)
+            self._drain(self._clock_ns())
+        now = self._clock_ns()
+        if not self._arrivals:
+            return now
+        # circular mean of the arrival phases within the controller period
+        ang = [2 * math.pi * (a % period_ns) / period_ns for a in self._arrivals[-20:]]
+        phase = math.atan2(sum(math.sin(x) for x in ang), sum(math.cos(x) for x in ang))
+        phase_ns = round((phase % (2 * math.pi)) / (2 * math.pi) * period_ns)
+        start = now - (now % period_ns) + (phase_ns - round(lead_s * 1e9)) % period_ns
+        while start <= now + step_ns:
+            start += period_ns
+        self.phase_lead_ms = lead_s * 1e3
+        return start
+
     def run(
         self,
         duration_s: float | None = None,
         progress: Callable[[float], None] | None = None,
         stop: Callable[[], bool] | None = None,
+        start_ns: int | None = None,
     ) -> None:
-        """Run the scenario in real time for ``duration_s`` (default: the scenario's)."""
+        """Run the scenario in real time for ``duration_s`` (default: the scenario's).
+
+        ``start_ns`` (monotonic) is when scenario time 0 begins, e.g. from :meth:`align`.
+        """
         cfg = self.config
         duration = self.scenario.duration_s if duration_s is None else duration_s
         inner = round(cfg.plant_rate_hz / cfg.rate_hz)
         if inner < 1 or abs(inner * cfg.rate_hz - cfg.plant_rate_hz) > 1e-6:
             raise ValueError("plant_rate_hz must be a whole multiple of rate_hz")
+        per_meas = round(cfg.plant_rate_hz / cfg.measurement_rate_hz)
+        if per_meas < 1 or abs(per_meas * cfg.measurement_rate_hz - cfg.plant_rate_hz) > 1e-6:
+            raise ValueError("plant_rate_hz must be a whole multiple of measurement_rate_hz")
         dt = 1.0 / cfg.plant_rate_hz
         n_inner = round(duration * cfg.plant_rate_hz)
         events: list[Event] = list(self.scenario.plant_events)
         period_ns = round(1e9 * dt)
+        if start_ns is not None:
+            wait = start_ns - self._clock_ns()
+            if wait > 0:
+                self._sleep(wait / 1e9)
         t0 = self._clock_ns()
         self._send_measurements(0.0)
         self._record(0.0, t0)
@@ -254,8 +312,9 @@ class HilPlant:
             t_next = (k + 1) * dt
             self.bus.faults = self._faults_at(t_next)
             self.bus.release_due()
-            if (k + 1) % inner == 0:
+            if (k + 1) % per_meas == 0:
                 self._send_measurements(t_next)
+            if (k + 1) % inner == 0:
                 self._record(t_next, now)
                 if progress is not None:
                     progress(t_next)
@@ -282,6 +341,7 @@ class HilPlant:
         for name in self.config.units:
             values[f"{name}.vs_applied"] = applied[name]
             values[f"{name}.e2e_valid"] = float(self.avr[name].e2e.state is E2EState.VALID)
+            values[f"{name}.cmd_mode"] = float(self.avr[name].mode)
         self.capture.add(t, now_ns / 1e9, values)
 
     def close(self) -> None:

@@ -7,8 +7,9 @@ Configuration (YAML)::
       channel: vcan0
     hub:                       # embedded transport: host a socketcand hub on 127.0.0.1
       port: 0                  # 0: a free port (reported on stdout)
-    rate_hz: 20
+    rate_hz: 20                # the controller's rate (capture, AVR timeout unit)
     plant_rate_hz: 200
+    measurement_rate_hz: 200   # PSS_INPUT frames
     avr_timeout_periods: 3
     units: {G1: 1}             # machine -> CAN unit
     capture: out/plant.npz     # NPZ capture written at the end
@@ -61,6 +62,7 @@ def plant_config_from_mapping(data: Mapping[str, Any]) -> PlantProcessConfig:
         "hub",
         "rate_hz",
         "plant_rate_hz",
+        "measurement_rate_hz",
         "avr_timeout_periods",
         "units",
         "capture",
@@ -94,6 +96,9 @@ def plant_config_from_mapping(data: Mapping[str, Any]) -> PlantProcessConfig:
     plant_rate = num("plant_rate_hz", 200.0, 0.0, 5000.0)
     if abs(round(plant_rate / rate) * rate - plant_rate) > 1e-9:
         raise ConfigError("plant_rate_hz", "must be a whole multiple of rate_hz")
+    meas_rate = num("measurement_rate_hz", plant_rate, 0.0, plant_rate)
+    if abs(round(plant_rate / meas_rate) * meas_rate - plant_rate) > 1e-9:
+        raise ConfigError("measurement_rate_hz", "must divide plant_rate_hz")
     timeout = data.get("avr_timeout_periods", 3)
     if isinstance(timeout, bool) or not isinstance(timeout, int) or not 1 <= timeout <= 1000:
         raise ConfigError("avr_timeout_periods", f"must be an integer 1..1000, got {timeout!r}")
@@ -109,7 +114,7 @@ def plant_config_from_mapping(data: Mapping[str, Any]) -> PlantProcessConfig:
     if isinstance(seed, bool) or not isinstance(seed, int):
         raise ConfigError("seed", f"must be an integer, got {seed!r}")
     capture = data.get("capture")
-    run = PlantRunConfig(rate, plant_rate, timeout, dict(units), seed)
+    run = PlantRunConfig(rate, plant_rate, meas_rate, timeout, dict(units), seed)
     return PlantProcessConfig(bus, hub_port, run, Path(capture) if capture else None)
 
 
@@ -182,7 +187,8 @@ def run_plant(args: argparse.Namespace) -> int:
                 last[0] = t
                 _emit({"event": "progress", "t": round(t, 3)})
 
-        plant.run(progress=progress, stop=stop.is_set)
+        start_ns = plant.align() if args.control else None
+        plant.run(progress=progress, stop=stop.is_set, start_ns=start_ns)
         stats = {
             **plant.stats,
             "max_late_ms": round(plant.max_late_ms, 3),
