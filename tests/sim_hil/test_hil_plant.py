@@ -55,7 +55,7 @@ def test_measurements_at_20_hz_and_commands_applied(buses: tuple[can.BusABC, can
     plant = HilPlant(
         scenario_from_mapping(SC),
         plant_bus,
-        PlantRunConfig(),
+        PlantRunConfig(measurement_rate_hz=20.0),
         codec,
         clock_ns=ft.clock,
         sleep=ft.sleep,
@@ -93,7 +93,7 @@ def test_stale_commands_give_zero_within_three_periods(
     plant = HilPlant(
         scenario_from_mapping({**SC, "events": []}),
         plant_bus,
-        PlantRunConfig(),
+        PlantRunConfig(measurement_rate_hz=20.0),
         codec,
         clock_ns=ft.clock,
         sleep=ft.sleep,
@@ -124,7 +124,7 @@ def test_repeated_command_is_not_acted_on(buses: tuple[can.BusABC, can.BusABC]) 
     plant = HilPlant(
         scenario_from_mapping({**SC, "events": []}),
         plant_bus,
-        PlantRunConfig(),
+        PlantRunConfig(measurement_rate_hz=20.0),
         codec,
         clock_ns=ft.clock,
         sleep=ft.sleep,
