@@ -65,6 +65,8 @@ class HilRun:
     plant_stats: dict[str, Any]
     controller_exit_codes: dict[str, int]
     workdir: Path
+    controller_reports: dict[str, Any] = field(default_factory=dict)
+    """Each controller's exit report (counters, deadline statistics, state)."""
     extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -159,6 +161,18 @@ def _read_event(stream: IO[str], timeout: float) -> dict[str, Any] | None:
     return obj if isinstance(obj, dict) else {"event": "text", "text": line.rstrip()}
 
 
+def _start_controller(
+    cmd: list[str], log: IO[Any], env: dict[str, str], notify: _Notify
+) -> subprocess.Popen[Any]:
+    return subprocess.Popen(
+        cmd,
+        stdin=subprocess.DEVNULL,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        env={**env, "NOTIFY_SOCKET": str(notify.path)},
+    )
+
+
 def _stop(proc: subprocess.Popen[Any], timeout: float = 10.0) -> int:
     if proc.poll() is None:
         proc.terminate()
@@ -178,12 +192,16 @@ def run_hil(
     progress: Callable[[float, float], None] | None = None,
     lockstep: bool = True,
     scenario_arg: str | None = None,
+    actions: list[tuple[float, str, str]] | None = None,
 ) -> HilRun:
     """Run ``scenario`` in real time; see the module docstring.
 
     ``scenario_arg`` is what the plant process is given to find the scenario (its name, or
-    the YAML file it came from).
+    the YAML file it came from). ``actions`` are process faults at scenario times (to the
+    plant's 0.5 s progress resolution): ``(t, "kill", unit)`` sends SIGKILL to that unit's
+    controller, ``(t, "restart", unit)`` starts it again (it restores its snapshot file).
     """
+    pending = sorted(actions or [])
     bus_cfg = parse_bus(bus)
     units = _units(scenario)
     cfg = _controller_config(scenario)
@@ -203,6 +221,8 @@ def run_hil(
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     notify = _Notify(Path(tempfile.mkdtemp(prefix="pss-notify-")) / "notify.sock")
     procs: dict[str, subprocess.Popen[Any]] = {}
+    cmds: dict[str, tuple[list[str], IO[Any]]] = {}
+    killed: dict[str, int] = {}
     files = contextlib.ExitStack()
     plant: subprocess.Popen[str] | None = None
     try:
@@ -250,14 +270,18 @@ def run_hil(
                 "controller": to_mapping(cfg),
             }
             (work / f"controller-{name}.yaml").write_text(yaml.safe_dump(svc), encoding="utf-8")
-            log = files.enter_context((work / f"controller-{name}.log").open("w"))
-            procs[name] = subprocess.Popen(
-                _pss_cmd("controller", "--config", str(work / f"controller-{name}.yaml")),
-                stdin=subprocess.DEVNULL,
-                stdout=log,
-                stderr=subprocess.STDOUT,
-                env={**env, "NOTIFY_SOCKET": str(notify.path)},
+            log = files.enter_context((work / f"controller-{name}.log").open("a"))
+            cmds[name] = (
+                _pss_cmd(
+                    "controller",
+                    "--config",
+                    str(work / f"controller-{name}.yaml"),
+                    "--json",
+                    str(work / f"controller-{name}-report.json"),
+                ),
+                log,
             )
+            procs[name] = _start_controller(*cmds[name], env, notify)
         deadline = time.monotonic() + READY_TIMEOUT_S
         want = {p.pid for p in procs.values()}
         while not want <= notify.ready_pids:
@@ -282,8 +306,19 @@ def run_hil(
                 if plant.poll() is not None or time.monotonic() > end_by:
                     raise HilError(f"plant stopped without a result; see {work / 'plant.log'}")
                 continue
-            if ev.get("event") == "progress" and progress is not None:
-                progress(float(ev["t"]), scenario.duration_s)
+            if ev.get("event") == "progress":
+                t_now = float(ev["t"])
+                while pending and pending[0][0] <= t_now:
+                    _, verb, who = pending.pop(0)
+                    if verb == "kill":
+                        procs[who].kill()
+                        killed[who] = procs[who].wait(10)
+                    elif verb == "restart":
+                        procs[who] = _start_controller(*cmds[who], env, notify)
+                    else:
+                        raise HilError(f"unknown action {verb!r}")
+                if progress is not None:
+                    progress(t_now, scenario.duration_s)
             elif ev.get("event") == "done":
                 done = ev
         codes = {name: _stop(p) for name, p in procs.items()}
@@ -305,7 +340,14 @@ def run_hil(
         ls = run_multimachine(
             scenario, "apss", cfg, input_signal="speed", commission_s=commission_s
         )
-    return HilRun(scenario.name, result, ls, dict(done.get("stats", {})), codes, work)
+    reports: dict[str, Any] = {}
+    for name in units:
+        path = work / f"controller-{name}-report.json"
+        if path.exists():
+            reports[name] = json.loads(path.read_text(encoding="utf-8"))
+    run = HilRun(scenario.name, result, ls, dict(done.get("stats", {})), codes, work, reports)
+    run.extra["killed_exit_codes"] = killed
+    return run
 
 
 def _result_from_capture(scenario: Scenario, path: Path, units: dict[str, int]) -> RunResult:

@@ -1,0 +1,125 @@
+"""HIL across processes on the embedded transport: plant + controller(s), real time.
+
+Each test is one `run_hil` (≈ 8-20 s of wall time). Timing checks are relaxed where the
+machine's load shows through; counts and states are exact.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from sim_hil.hil.orchestrate import HilRun, run_hil
+from sim_hil.scenarios import NAMED, load_scenario_file
+
+pytestmark = [pytest.mark.hil, pytest.mark.slow]
+
+QUIET = {
+    "name": "hil-faults",
+    "system": "smib",
+    "operating_point": {"P": 0.97, "pf": 0.97},
+    "duration_s": 8.0,
+}
+
+
+def _run(tmp_path: Path, events: list[dict[str, object]], **kw: object) -> HilRun:
+    path = tmp_path / "scenario.yaml"
+    path.write_text(yaml.safe_dump({**QUIET, "events": events}))
+    sc = load_scenario_file(path)
+    return run_hil(
+        sc,
+        commission_s=10.0,
+        workdir=tmp_path / "work",
+        lockstep=False,
+        scenario_arg=str(path),
+        **kw,
+    )  # type: ignore[arg-type]
+
+
+def _capture(run: HilRun) -> dict[str, np.ndarray]:
+    with np.load(run.workdir / "plant.npz") as z:
+        return {k: z[k] for k in z.files}
+
+
+def test_reproduces_the_lockstep_study_smib_fault(tmp_path: Path) -> None:
+    run = run_hil(NAMED["smib-fault"], workdir=tmp_path / "w")
+    assert run.controller_exit_codes == {"G1": 0}
+    assert run.lockstep is not None
+    ratio = run.result.metrics["iae_domega"] / run.lockstep.metrics["iae_domega"]
+    assert abs(ratio - 1.0) <= 0.10, ratio
+    rep = run.controller_reports["G1"]
+    assert rep["snapshot_restored"] is True
+    assert rep["deadline"]["missed"] == 0
+
+
+def test_measurement_blackout_fails_safe_and_recovers(tmp_path: Path) -> None:
+    """A 1 s blackout of PSS_INPUT: the controller goes FAILSAFE (mode in its commands),
+    Vs at the AVR is 0 within 3 periods, and both recover by themselves."""
+    run = _run(
+        tmp_path,
+        [
+            {"t": 1.0, "kind": "torque_step", "delta": 0.05},
+            {"t": 3.0, "kind": "bus_blackout", "duration": 1.0},
+        ],
+    )
+    cap = _capture(run)
+    t, mode, vs = cap["t"], cap["G1.cmd_mode"], cap["G1.vs_applied"]
+    failsafe = 3.0
+    in_blackout = (t > 3.0 + 0.2) & (t < 4.0)
+    assert np.all(mode[in_blackout] == failsafe), mode[in_blackout]
+    # Vs is 0 at the AVR within 3 periods (+1 for sampling) of the blackout's start
+    later = t >= 3.0 + 4 * 0.05
+    assert np.all(vs[later & (t < 4.0)] == 0.0)
+    assert mode[-1] != failsafe and run.controller_reports["G1"]["state"] != "failsafe"
+    assert run.controller_exit_codes == {"G1": 0}
+
+
+def test_twenty_percent_frame_loss_is_ridden_through(tmp_path: Path) -> None:
+    run = _run(
+        tmp_path,
+        [
+            {"t": 0.5, "kind": "bus_drop", "fraction": 0.2, "duration": 6.0},
+            {"t": 1.0, "kind": "torque_step", "delta": 0.05},
+        ],
+    )
+    st = run.plant_stats["faults"]
+    assert 0.1 < st["dropped"] / st["seen"] < 0.3
+    rep = run.controller_reports["G1"]
+    assert rep["state"] in ("active", "degraded")
+    assert run.controller_exit_codes == {"G1": 0}
+    cap = _capture(run)
+    assert not np.any(cap["G1.cmd_mode"][cap["t"] > 1.0] == 3.0)  # 200 Hz: no FAILSAFE
+
+
+def test_crc_burst_is_counted_and_recovered(tmp_path: Path) -> None:
+    run = _run(tmp_path, [{"t": 2.0, "kind": "bus_corrupt", "fraction": 1.0, "duration": 0.5}])
+    counters = run.controller_reports["G1"]["counters"]
+    corrupted = run.plant_stats["faults"]["corrupted"]
+    assert corrupted > 50  # 0.5 s at 200 frames/s
+    assert abs(counters["crc_errors"] - corrupted) <= 2  # every bad CRC seen and counted
+    assert counters["e2e_invalid_entries"] >= 1  # the burst drove E2E to INVALID
+    assert counters["exceptions"] == 0
+    assert run.controller_reports["G1"]["state"] != "failsafe"
+    assert run.controller_exit_codes == {"G1": 0}
+
+
+def test_controller_sigkill_and_restart(tmp_path: Path) -> None:
+    """SIGKILL the controller at 2 s, restart it at 4 s: the AVR zeroes Vs within 3
+    periods, the restarted controller restores its snapshot and commands again."""
+    run = _run(
+        tmp_path,
+        [{"t": 1.0, "kind": "torque_step", "delta": 0.05}],
+        actions=[(2.0, "kill", "G1"), (4.0, "restart", "G1")],
+    )
+    assert run.extra["killed_exit_codes"]["G1"] == -9
+    cap = _capture(run)
+    t, vs, valid = cap["t"], cap["G1.vs_applied"], cap["G1.e2e_valid"]
+    dead = (t > 2.6) & (t < 4.0)
+    assert np.all(vs[dead] == 0.0)
+    assert valid[-1] == 1.0  # commands VALID again after the restart
+    rep = run.controller_reports["G1"]
+    assert rep["snapshot_restored"] is True
+    assert run.controller_exit_codes == {"G1": 0}
