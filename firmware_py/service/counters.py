@@ -49,6 +49,10 @@ class ServiceCounters:
     """Steps without a usable new sample (the controller held the last one)."""
     tx_frames: int = 0
     tx_errors: int = 0
+    bus_reopen_attempts: int = 0
+    """Attempts to reopen the bus after it kept failing (see ``ControllerService``)."""
+    bus_reopens: int = 0
+    """Successful reopens."""
     overruns: int = 0
     missed_cycles: int = 0
     degrade_entries: int = 0

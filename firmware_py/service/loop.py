@@ -22,9 +22,11 @@ the controller is held in FAILSAFE for a recovery period.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import can
@@ -47,6 +49,10 @@ __all__ = ["ControllerService", "CycleInfo"]
 _LOG = logging.getLogger("firmware_py.service.loop")
 
 LOG_INTERVAL_NS = 10_000_000_000
+REOPEN_AFTER_CYCLES = 10
+"""Consecutive cycles with bus errors before the bus is reopened (0.5 s at 20 Hz)."""
+REOPEN_INTERVAL_S = 1.0
+"""Least time between two reopen attempts."""
 """Repeated state-change messages (DEGRADED entered/released) are logged at most this often."""
 
 _MODE = {OutputMode.APSS: PssMode.APSS, OutputMode.CPSS: PssMode.CPSS, OutputMode.OFF: PssMode.OFF}
@@ -136,9 +142,14 @@ class ControllerService:
         notifier: SdNotifier | None = None,
         codec: PssCodec | None = None,
         stats_window: int = 4096,
+        bus_factory: Callable[[], can.BusABC] | None = None,
     ) -> None:
         self.config = config
         self.bus = bus
+        self._bus_factory = bus_factory
+        self._bus_errors_seen = 0
+        self._bus_error_cycles = 0
+        self._next_reopen_ns = 0
         self.clock: Clock = clock if clock is not None else MonotonicClock()
         self.controller = controller if controller is not None else Controller(config.controller)
         self.notifier = notifier if notifier is not None else SdNotifier(enabled=config.watchdog)
@@ -277,6 +288,7 @@ class ControllerService:
             self._tick(wake)
         except Exception as exc:
             self._on_exception(exc)
+        self._maybe_reopen_bus(wake)
         end = clock.now_ns()
         overrun = end > deadline + period
         missed = 0
@@ -438,6 +450,36 @@ class ControllerService:
         if key not in self._logged:
             self._logged.add(key)
             _LOG.error(msg + " (logged once)", *args)
+
+    # -- bus recovery ------------------------------------------------------------------------
+    def _maybe_reopen_bus(self, now_ns: int) -> None:
+        """Reopen the bus after REOPEN_AFTER_CYCLES cycles in a row with send or receive
+        errors (a broken TCP link to the embedded hub, an interface taken down), at most
+        once per REOPEN_INTERVAL_S. Needs a ``bus_factory``; never raises."""
+        if self._bus_factory is None:
+            return
+        errors = self.counters.tx_errors + self.counters.rx_bus_errors
+        if errors == self._bus_errors_seen:
+            self._bus_error_cycles = 0
+            return
+        self._bus_errors_seen = errors
+        self._bus_error_cycles += 1
+        if self._bus_error_cycles < REOPEN_AFTER_CYCLES or now_ns < self._next_reopen_ns:
+            return
+        self._next_reopen_ns = now_ns + round(REOPEN_INTERVAL_S * 1e9)
+        self.counters.bus_reopen_attempts += 1
+        try:
+            new_bus = self._bus_factory()
+        except Exception as exc:
+            self._log_limited(logging.WARNING, "bus reopen failed: %s", exc)
+            return
+        old, self.bus = self.bus, new_bus
+        with contextlib.suppress(Exception):
+            old.shutdown()
+        self.counters.bus_reopens += 1
+        self._bus_error_cycles = 0
+        self._tx_ok = True
+        _LOG.warning("bus reopened after %d failing cycles", REOPEN_AFTER_CYCLES)
 
     # -- output ------------------------------------------------------------------------------
     def _send(self, value: FrameValue, counter: SequenceCounter) -> None:

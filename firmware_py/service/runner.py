@@ -12,12 +12,15 @@ import argparse
 import json
 import logging
 import signal
+import socket
 import sys
 from collections.abc import Callable
 from types import FrameType
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:  # imported where used: building the parser stays cheap for ``pss``
+    import can
+
     from firmware_py.service.config import ServiceConfig
     from firmware_py.service.loop import ControllerService
     from protocol.bus import CanFilter
@@ -101,6 +104,23 @@ def add_controller_parser(sub: argparse._SubParsersAction[argparse.ArgumentParse
     )
 
 
+def open_bus_checked(config: ServiceConfig) -> can.BusABC:
+    """Open the service's bus. For the embedded ``socketcand`` transport a short TCP probe
+    comes first: python-can's client retries a refused connection in a tight loop for 10 s,
+    which a control loop must not sit in."""
+    from protocol.bus import open_bus
+    from protocol.errors import BusError
+
+    if config.bus.interface == "socketcand":
+        opts = dict(config.bus.options)
+        host, port = str(opts.get("host", "127.0.0.1")), int(opts.get("port", 29536))
+        try:
+            socket.create_connection((host, port), timeout=0.2).close()
+        except OSError as exc:
+            raise BusError(f"socketcand hub {host}:{port} not reachable: {exc}") from exc
+    return open_bus(config.bus, filters=bus_filters(config))
+
+
 def run_controller(args: argparse.Namespace) -> int:
     """Run ``pss controller``; returns the exit code (0 after a SIGTERM/SIGINT stop)."""
     from firmware_py.errors import PssError
@@ -108,7 +128,6 @@ def run_controller(args: argparse.Namespace) -> int:
     from firmware_py.service.config import load_service_config
     from firmware_py.service.loop import ControllerService
     from firmware_py.service.rtsetup import apply_realtime
-    from protocol.bus import open_bus
 
     if args.duration is not None and not args.duration > 0:
         raise PssError("--duration must be > 0 seconds")
@@ -123,9 +142,14 @@ def run_controller(args: argparse.Namespace) -> int:
         print(json.dumps(config.as_mapping(), indent=2, sort_keys=True))
         return 0
     _LOG.info("configuration: %s", json.dumps(config.as_mapping(), sort_keys=True))
-    bus = open_bus(config.bus, filters=bus_filters(config))
+
+    def factory() -> can.BusABC:
+        return open_bus_checked(config)
+
+    bus = factory()
+    service: ControllerService | None = None
     try:
-        service = ControllerService(config, bus)
+        service = ControllerService(config, bus, bus_factory=factory)
         restore_handlers = install_stop_handlers(service)
         try:
             apply_realtime(config.realtime, logger=_LOG)
@@ -134,7 +158,7 @@ def run_controller(args: argparse.Namespace) -> int:
             service.shutdown()
             restore_handlers()
     finally:
-        bus.shutdown()
+        (service.bus if service is not None else bus).shutdown()
     report = service.report()
     _LOG.info("stopped: %s", json.dumps(report["deadline"]))
     if args.json:
