@@ -143,6 +143,14 @@ def commission(
     return ctl.snapshot()
 
 
+def check_run_args(pss: str, input_signal: str) -> None:
+    """Validate a runner's stabiliser and input names (ConfigError naming the option)."""
+    if pss not in PSS_KINDS:
+        raise ConfigError("pss", f"must be one of {list(PSS_KINDS)}, got {pss!r}")
+    if input_signal not in INPUT_SIGNALS:
+        raise ConfigError("input", f"must be one of {list(INPUT_SIGNALS)}, got {input_signal!r}")
+
+
 def apss_config(input_signal: str) -> ControllerConfig:
     """The APSS configuration of the studies: the defaults, plus a 3 s washout for ΔP."""
     if input_signal == "dp":
@@ -158,10 +166,7 @@ def run_smib(
     commission_s: float = 30.0,
 ) -> RunResult:
     """Run one single-machine scenario with stabiliser ``pss`` (none, cpss, apss)."""
-    if pss not in PSS_KINDS:
-        raise ConfigError("pss", f"must be one of {list(PSS_KINDS)}, got {pss!r}")
-    if input_signal not in INPUT_SIGNALS:
-        raise ConfigError("input", f"must be one of {list(INPUT_SIGNALS)}, got {input_signal!r}")
+    check_run_args(pss, input_signal)
     cfg = config or apss_config(input_signal)
     op = operating_point(scenario)
     plant = SmibPlant(SmibParams(pss=THESIS_PSS1A if pss == "cpss" else None), op)

@@ -26,17 +26,16 @@ import numpy as np
 
 from firmware_py.config import ControllerConfig, InputSignal
 from firmware_py.controller import Controller
-from firmware_py.errors import ConfigError, ScenarioError, SimulationError
+from firmware_py.errors import ScenarioError, SimulationError
 from sim_hil.models.multimachine import MultiMachinePlant
 from sim_hil.models.multimachine_params import THESIS_CPSS, THESIS_MULTIMACHINE
 from sim_hil.scenarios import Event, Scenario
 from sim_hil.studies.runner import (
     COMMISSION_NOISE_PU,
-    INPUT_SIGNALS,
     OMEGA0,
-    PSS_KINDS,
     FloatArray,
     RunResult,
+    check_run_args,
     compute_metrics,
 )
 
@@ -112,10 +111,7 @@ def run_multimachine(
     commission_s: float = 30.0,
 ) -> RunResult:
     """Run one five-machine scenario with stabiliser ``pss`` (none, cpss, apss)."""
-    if pss not in PSS_KINDS:
-        raise ConfigError("pss", f"must be one of {list(PSS_KINDS)}, got {pss!r}")
-    if input_signal not in INPUT_SIGNALS:
-        raise ConfigError("input", f"must be one of {list(INPUT_SIGNALS)}, got {input_signal!r}")
+    check_run_args(pss, input_signal)
     cfg = config or mm_apss_config(input_signal)
     plant = _plant(scenario, pss)
     pe0 = _pe0(plant)
