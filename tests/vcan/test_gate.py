@@ -65,6 +65,7 @@ def _run_one_vcan_test(demand: str | None) -> subprocess.CompletedProcess[str]:
             "-m",
             "pytest",
             "-q",
+            "-rs",  # print the skip reason, which the test reads
             "-p",
             "no:cacheprovider",
             "tests/vcan/test_shutdown.py::test_shutdown_closes_every_socket",
