@@ -123,8 +123,10 @@ def build_parser() -> argparse.ArgumentParser:
     from firmware_py.service.runner import add_controller_parser
 
     add_controller_parser(sub)
+    from firmware_py.operator_tools import add_operator_parsers
     from sim_hil.hil.plant_main import add_plant_parser
 
+    add_operator_parsers(sub)
     add_plant_parser(sub)
     hil = sub.add_parser(
         "hil",
@@ -157,6 +159,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="keep configs, logs and the capture here (default: a temp dir)",
     )
     hil.add_argument("--no-lockstep", action="store_true", help="skip the lock-step comparison run")
+    hil.add_argument(
+        "--telemetry",
+        type=int,
+        metavar="PORT",
+        help="controllers publish zenoh telemetry on tcp/127.0.0.1:PORT(+i), "
+        "for pss monitor / pss record",
+    )
     return parser
 
 
@@ -276,6 +285,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             from firmware_py.service.runner import run_controller
 
             return run_controller(args)
+        if args.command in ("record", "monitor"):
+            from firmware_py.operator_tools import run_monitor, run_record
+
+            return run_record(args) if args.command == "record" else run_monitor(args)
         if args.command == "plant":
             from sim_hil.hil.plant_main import run_plant
 

@@ -165,6 +165,66 @@ class RealtimeConfig:
         return cls(**kwargs)
 
 
+@dataclass(frozen=True)
+class TelemetryConfig:
+    """Operator telemetry over zenoh (``telemetry:`` section).
+
+    Parameters
+    ----------
+    enabled:
+        Publish (off by default: a board opts in).
+    site:
+        Site name in the keys ``pss/<site>/<unit>/…``.
+    ident_every:
+        Cycles between ``telemetry/ident`` samples.
+    connect:
+        zenoh endpoints to connect to (client of a router), e.g. ``["tcp/127.0.0.1:7447"]``;
+        empty: a loopback-only peer that listens on ``listen``.
+    listen:
+        Endpoints to listen on as a peer (default ``["tcp/127.0.0.1:0"]``).
+    """
+
+    enabled: bool = False
+    site: str = "site"
+    ident_every: int = 5
+    connect: tuple[str, ...] = ()
+    listen: tuple[str, ...] = ("tcp/127.0.0.1:0",)
+
+    def __post_init__(self) -> None:
+        _bool("telemetry.enabled", self.enabled)
+        if not isinstance(self.site, str) or not self.site or any(c in self.site for c in "/*?#$"):
+            raise ConfigError("telemetry.site", f"must be a plain name, got {self.site!r}")
+        _int("telemetry.ident_every", self.ident_every, 1, 10**6)
+        for name in ("connect", "listen"):
+            eps = getattr(self, name)
+            if not isinstance(eps, tuple) or not all(isinstance(e, str) and e for e in eps):
+                raise ConfigError(f"telemetry.{name}", f"must be a list of endpoints, got {eps!r}")
+
+    def zenoh_config(self) -> dict[str, Any]:
+        """The zenoh configuration mapping: a client of ``connect``, or a loopback peer."""
+        scouting = {"multicast": {"enabled": False}, "gossip": {"enabled": False}}
+        if self.connect:
+            return {
+                "mode": "client",
+                "connect": {"endpoints": list(self.connect)},
+                "scouting": scouting,
+            }
+        return {"mode": "peer", "listen": {"endpoints": list(self.listen)}, "scouting": scouting}
+
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Any]) -> TelemetryConfig:
+        """Build from the ``telemetry:`` section."""
+        _known(data, cls, "telemetry.")
+        kwargs = dict(data)
+        for name in ("connect", "listen"):
+            if name in kwargs:
+                v = kwargs[name]
+                if isinstance(v, str | bytes) or not isinstance(v, list | tuple):
+                    raise ConfigError(f"telemetry.{name}", f"must be a list, got {v!r}")
+                kwargs[name] = tuple(v)
+        return cls(**kwargs)
+
+
 def _default_controller() -> ControllerConfig:
     return ControllerConfig()
 
@@ -228,6 +288,7 @@ class ServiceConfig:
     e2e_window: E2EWindowConfig = field(default_factory=E2EWindowConfig)
     snapshot: SnapshotConfig = field(default_factory=SnapshotConfig)
     realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
+    telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
     controller: ControllerConfig = field(default_factory=_default_controller)
 
     def __post_init__(self) -> None:
@@ -296,7 +357,7 @@ class ServiceConfig:
                 )
             elif name == "controller":
                 out[name] = to_mapping(value)
-            elif name in ("snapshot", "realtime"):
+            elif name in ("snapshot", "realtime", "telemetry"):
                 out[name] = {
                     k: list(v) if isinstance(v, tuple) else v
                     for k, v in ((k, getattr(value, k)) for k in value.__dataclass_fields__)
@@ -320,7 +381,7 @@ _SCALARS = (
     "rx_budget",
     "watchdog",
 )
-_SECTIONS = ("bus", "e2e", "snapshot", "realtime", "controller")
+_SECTIONS = ("bus", "e2e", "snapshot", "realtime", "telemetry", "controller")
 _FLOATS = frozenset(
     {
         "rate_hz",
@@ -364,6 +425,8 @@ def service_config_from_mapping(data: Mapping[str, Any]) -> ServiceConfig:
         kwargs["snapshot"] = SnapshotConfig.from_mapping(_mapping("snapshot", data["snapshot"]))
     if "realtime" in data:
         kwargs["realtime"] = RealtimeConfig.from_mapping(_mapping("realtime", data["realtime"]))
+    if "telemetry" in data:
+        kwargs["telemetry"] = TelemetryConfig.from_mapping(_mapping("telemetry", data["telemetry"]))
     kwargs["controller"] = _controller_section(
         _mapping("controller", data.get("controller") or {}),
         rate_hz=kwargs.get("rate_hz", 20.0),

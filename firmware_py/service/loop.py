@@ -23,6 +23,8 @@ the controller is held in FAILSAFE for a recovery period.
 from __future__ import annotations
 
 import contextlib
+import hashlib
+import json
 import logging
 import math
 import time
@@ -40,6 +42,7 @@ from firmware_py.service.receive import InputReceiver
 from firmware_py.service.sdnotify import SdNotifier
 from firmware_py.service.snapshot import restore_snapshot, write_snapshot
 from firmware_py.service.stats import DeadlineStats
+from firmware_py.telemetry import TelemetryPublisher, dominant_mode
 from protocol.codec import PssCodec, default_codec
 from protocol.e2e import E2EState, SequenceCounter
 from protocol.frames import AvrPssCmd, CommandFlags, FrameValue, PssMode, PssState, PssStatus
@@ -143,9 +146,14 @@ class ControllerService:
         codec: PssCodec | None = None,
         stats_window: int = 4096,
         bus_factory: Callable[[], can.BusABC] | None = None,
+        telemetry: TelemetryPublisher | None = None,
     ) -> None:
         self.config = config
         self.bus = bus
+        self.telemetry = telemetry
+        self.status_text = "{}"
+        """Latest full status as JSON (swapped once a second; read by the status queryable)."""
+        self._last_state_mode: tuple[str, str] | None = None
         self._bus_factory = bus_factory
         self._bus_errors_seen = 0
         self._bus_error_cycles = 0
@@ -387,7 +395,10 @@ class ControllerService:
         self._overrun_pending = False
 
         now = self.clock.now_ns()
-        if self._status_period_ns and now >= self._next_status_ns:
+        periodic = bool(self._status_period_ns) and now >= self._next_status_ns
+        if self.telemetry is not None:
+            self._offer_telemetry(result, x, vs, mode, now, periodic)
+        if periodic:
             self._next_status_ns = _next_on_grid(self._next_status_ns, self._status_period_ns, now)
             self._send_status(_STATE[result.state], mode, result)
         if self._snapshot_period_ns and now >= self._next_snapshot_ns:
@@ -398,6 +409,73 @@ class ControllerService:
                 self._write_snapshot()
         if self.healthy:
             self.notifier.watchdog(now)
+
+    def _offer_telemetry(
+        self, result: StepResult, x: float, vs: float, mode: PssMode, now: int, periodic: bool
+    ) -> None:
+        """Queue this cycle's telemetry and flush a bounded batch (never blocks)."""
+        tel = self.telemetry
+        assert tel is not None
+        cyc = self.counters.cycles
+        state = result.state.value
+        tel.offer(
+            "telemetry/fast",
+            {
+                "cycle": cyc,
+                "t_ns": now,
+                "y": x,
+                "vs": vs,
+                "mode": mode.name,
+                "state": state,
+                "limited": bool(int(result.flags) & _LIMITED),
+            },
+        )
+        if cyc % self.config.telemetry.ident_every == 0:
+            a = result.arma
+            f_hz, zeta = dominant_mode((a[0], a[1], a[2]), self.config.controller.period_s)
+            ident = self.controller.identifier
+            tel.offer(
+                "telemetry/ident",
+                {
+                    "cycle": cyc,
+                    "arma": list(a),
+                    "lambda": result.lam,
+                    "alpha": result.alpha,
+                    "mode_freq_hz": f_hz,
+                    "mode_damping": zeta,
+                    "p_trace": float(ident.P.trace()),
+                    "prediction_error": result.error,
+                },
+            )
+        key = (state, mode.name)
+        if key != self._last_state_mode:
+            if self._last_state_mode is not None:
+                tel.offer(
+                    "events",
+                    {
+                        "cycle": cyc,
+                        "t_ns": now,
+                        "event": "state",
+                        "from": list(self._last_state_mode),
+                        "to": list(key),
+                    },
+                )
+            self._last_state_mode = key
+        if periodic:
+            report = self.report()
+            report["telemetry"] = vars(tel.counters)
+            tel.offer("health", report)
+            self.status_text = json.dumps(
+                {**report, "config": self.config.as_mapping(), "config_hash": self.config_hash},
+                default=str,
+            )
+        tel.flush()
+
+    @property
+    def config_hash(self) -> str:
+        """SHA-256 (16 hex digits) of the resolved configuration."""
+        text = json.dumps(self.config.as_mapping(), sort_keys=True, default=str)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     def _effective_mode(self, result: StepResult) -> PssMode:
         """The output's source: FAILSAFE, OFF, CPSS (selected, fallback, warm-up) or APSS."""

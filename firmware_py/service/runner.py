@@ -23,6 +23,7 @@ if TYPE_CHECKING:  # imported where used: building the parser stays cheap for ``
 
     from firmware_py.service.config import ServiceConfig
     from firmware_py.service.loop import ControllerService
+    from firmware_py.telemetry import TelemetryPublisher
     from protocol.bus import CanFilter
 
 __all__ = [
@@ -104,6 +105,23 @@ def add_controller_parser(sub: argparse._SubParsersAction[argparse.ArgumentParse
     )
 
 
+def open_telemetry(config: ServiceConfig, status: Callable[[], str]) -> TelemetryPublisher | None:
+    """The zenoh telemetry publisher, or None when disabled or zenoh cannot start (warned)."""
+    from firmware_py.telemetry import TelemetryPublisher, ZenohSink
+
+    tcfg = config.telemetry
+    if not tcfg.enabled:
+        return None
+    prefix = f"pss/{tcfg.site}/{config.unit}"
+    try:
+        sink = ZenohSink(prefix, tcfg.zenoh_config(), status)
+    except Exception as exc:  # telemetry is never a reason not to control
+        _LOG.warning("telemetry disabled: zenoh did not start: %s", exc)
+        return None
+    _LOG.info("telemetry on %s/**", prefix)
+    return TelemetryPublisher(sink, prefix)
+
+
 def open_bus_checked(config: ServiceConfig) -> can.BusABC:
     """Open the service's bus. For the embedded ``socketcand`` transport a short TCP probe
     comes first: python-can's client retries a refused connection in a tight loop for 10 s,
@@ -150,6 +168,8 @@ def run_controller(args: argparse.Namespace) -> int:
     service: ControllerService | None = None
     try:
         service = ControllerService(config, bus, bus_factory=factory)
+        tel = open_telemetry(config, lambda: service.status_text if service else "{}")
+        service.telemetry = tel
         restore_handlers = install_stop_handlers(service)
         try:
             apply_realtime(config.realtime, logger=_LOG)
@@ -157,6 +177,8 @@ def run_controller(args: argparse.Namespace) -> int:
         finally:
             service.shutdown()
             restore_handlers()
+            if tel is not None:
+                tel.close()  # always close the zenoh session (exit hang otherwise)
     finally:
         (service.bus if service is not None else bus).shutdown()
     report = service.report()

@@ -31,6 +31,10 @@ def run_hil_command(args: argparse.Namespace) -> int:
         def progress(t: float, total: float) -> None:
             prog.update(task, completed=t)
 
+        if args.telemetry is not None:
+            n = len(scenario.pss_units) if scenario.system != "smib" else 1
+            eps = " ".join(f"--connect tcp/127.0.0.1:{args.telemetry + i}" for i in range(n))
+            console.print(f"watch live: pss monitor {eps}")
         run = run_hil(
             scenario,
             bus=args.bus,
@@ -39,6 +43,7 @@ def run_hil_command(args: argparse.Namespace) -> int:
             progress=progress,
             lockstep=not args.no_lockstep,
             scenario_arg=args.scenario,
+            telemetry_port=args.telemetry,
         )
     rows = [run.result]
     if run.lockstep is not None:

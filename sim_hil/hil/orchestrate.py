@@ -193,6 +193,7 @@ def run_hil(
     lockstep: bool = True,
     scenario_arg: str | None = None,
     actions: list[tuple[float, str, str]] | None = None,
+    telemetry_port: int | None = None,
 ) -> HilRun:
     """Run ``scenario`` in real time; see the module docstring.
 
@@ -200,6 +201,8 @@ def run_hil(
     the YAML file it came from). ``actions`` are process faults at scenario times (to the
     plant's 0.5 s progress resolution): ``(t, "kill", unit)`` sends SIGKILL to that unit's
     controller, ``(t, "restart", unit)`` starts it again (it restores its snapshot file).
+    With ``telemetry_port`` P, the i-th unit's controller publishes zenoh telemetry as a
+    loopback peer on ``tcp/127.0.0.1:P+i`` (site ``hil``), for ``pss monitor``/``record``.
     """
     pending = sorted(actions or [])
     bus_cfg = parse_bus(bus)
@@ -269,6 +272,12 @@ def run_hil(
                 "snapshot": {"path": str(snap_path), "period_s": 0},
                 "controller": to_mapping(cfg),
             }
+            if telemetry_port is not None:
+                svc["telemetry"] = {
+                    "enabled": True,
+                    "site": "hil",
+                    "listen": [f"tcp/127.0.0.1:{telemetry_port + list(units).index(name)}"],
+                }
             (work / f"controller-{name}.yaml").write_text(yaml.safe_dump(svc), encoding="utf-8")
             log = files.enter_context((work / f"controller-{name}.log").open("a"))
             cmds[name] = (

@@ -1,0 +1,216 @@
+"""Operator tools on zenoh: ``pss record`` (to a JSON-lines file) and ``pss monitor`` (live).
+
+Both open a zenoh *client* session to the given endpoints (the controller's listening
+endpoint, or a router), subscribe to ``pss/<site>/<unit>/**`` and always close the session
+(``finally``), so the process never hangs at exit.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import threading
+import time
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+from firmware_py.errors import PssError
+
+
+def _client(connect: list[str]) -> Any:
+    import zenoh
+
+    if not connect:
+        raise PssError("--connect: give at least one zenoh endpoint, e.g. tcp/127.0.0.1:7447")
+    cfg = {
+        "mode": "client",
+        "connect": {"endpoints": connect},
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+    }
+    try:
+        return zenoh.open(zenoh.Config.from_json5(json.dumps(cfg)))
+    except Exception as exc:
+        raise PssError(f"cannot open a zenoh session to {connect}: {exc}") from exc
+
+
+def _selector(site: str, units: list[str]) -> list[str]:
+    return [f"pss/{site}/{u}/**" for u in (units or ["*"])]
+
+
+def add_operator_parsers(sub: Any) -> None:
+    """Register ``pss record`` and ``pss monitor``."""
+    rec = sub.add_parser(
+        "record",
+        help="record telemetry to a JSON-lines file",
+        description="Subscribe to pss/<site>/<unit>/** and write one JSON "
+        'object per sample: {"key", "t_rx_ns", "payload"}.',
+    )
+    rec.add_argument("--out", required=True, metavar="FILE")
+    rec.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="zenoh endpoint (repeatable), e.g. tcp/127.0.0.1:7447",
+    )
+    rec.add_argument("--site", default="*")
+    rec.add_argument("--unit", action="append", default=[], metavar="U")
+    rec.add_argument("--duration", type=float, help="stop after this many seconds")
+    mon = sub.add_parser(
+        "monitor",
+        help="live dashboard of one or many units",
+        description="Alive/dead, state, mode, Vs, α and health per unit.",
+    )
+    mon.add_argument("--connect", action="append", default=[], metavar="ENDPOINT")
+    mon.add_argument("--site", default="*")
+    mon.add_argument("--unit", action="append", default=[], metavar="U")
+    mon.add_argument("--duration", type=float, help="stop after this many seconds")
+
+
+def run_record(args: argparse.Namespace) -> int:
+    """``pss record``: every sample, in arrival order, until --duration or Ctrl-C."""
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    lock = threading.Lock()
+    count = [0]
+    session = _client(args.connect)
+    subs: list[Any] = []
+    try:
+        with out.open("w", encoding="utf-8") as fh:
+
+            def on_sample(s: Any) -> None:
+                line = json.dumps(
+                    {
+                        "key": str(s.key_expr),
+                        "t_rx_ns": time.monotonic_ns(),
+                        "payload": json.loads(s.payload.to_bytes()),
+                    }
+                )
+                with lock:
+                    fh.write(line + "\n")
+                    count[0] += 1
+
+            for sel in _selector(args.site, args.unit):
+                subs.append(session.declare_subscriber(sel, on_sample))
+            end = time.monotonic() + args.duration if args.duration else None
+            try:
+                while end is None or time.monotonic() < end:
+                    time.sleep(0.1)
+            except KeyboardInterrupt:
+                pass
+            for s in subs:
+                s.undeclare()
+            subs.clear()
+            with lock:
+                fh.flush()
+    finally:
+        for s in subs:
+            s.undeclare()
+        session.close()
+    print(f"recorded {count[0]} samples to {out}")
+    return 0
+
+
+def run_monitor(args: argparse.Namespace) -> int:
+    """``pss monitor``: a rich live table, one row per unit."""
+    from rich.live import Live
+    from rich.table import Table
+
+    units: dict[str, dict[str, Any]] = {}
+    trend: dict[str, deque[float]] = {}
+    lock = threading.Lock()
+    session = _client(args.connect)
+    handles: list[Any] = []
+
+    def on_sample(s: Any) -> None:
+        parts = str(s.key_expr).split("/")
+        if len(parts) < 4:
+            return
+        name = f"{parts[1]}/{parts[2]}"
+        topic = "/".join(parts[3:])
+        try:
+            p = json.loads(s.payload.to_bytes())
+        except ValueError:
+            return
+        with lock:
+            u = units.setdefault(name, {"alive": True})
+            u["last_ns"] = time.monotonic_ns()
+            if topic == "telemetry/fast":
+                u.update(state=p.get("state"), mode=p.get("mode"), vs=p.get("vs"))
+                trend.setdefault(name, deque(maxlen=40)).append(float(p.get("vs") or 0.0))
+            elif topic == "telemetry/ident":
+                u.update(alpha=p.get("alpha"), f=p.get("mode_freq_hz"), z=p.get("mode_damping"))
+            elif topic == "health":
+                d = p.get("deadline", {})
+                u.update(
+                    lat99=d.get("latency_us", {}).get("p99"),
+                    missed=d.get("missed"),
+                    overruns=d.get("overruns"),
+                )
+
+    def on_alive(s: Any) -> None:
+        parts = str(s.key_expr).split("/")
+        if len(parts) >= 4:
+            with lock:
+                units.setdefault(f"{parts[1]}/{parts[2]}", {})["alive"] = (
+                    str(s.kind) != "SampleKind.DELETE"
+                )
+
+    def table() -> Table:
+        t = Table(title="pss monitor", header_style="bold")
+        for col in (
+            "unit",
+            "alive",
+            "state",
+            "mode",
+            "Vs (pu)",
+            "Vs trend",
+            "α",
+            "mode f/ζ",
+            "latency p99",
+            "missed",
+        ):
+            t.add_column(col)
+        now = time.monotonic_ns()
+        with lock:
+            for name, u in sorted(units.items()):
+                stale = now - u.get("last_ns", 0) > 2e9
+                alive = u.get("alive", False) and not stale
+                spark = "".join(" ▁▂▃▄▅▆▇█"[min(8, int(abs(v) * 80))] for v in trend.get(name, []))
+                f, z = u.get("f"), u.get("z")
+                t.add_row(
+                    name,
+                    "[green]alive[/]" if alive else "[red]dead[/]",
+                    str(u.get("state")),
+                    str(u.get("mode")),
+                    f"{u.get('vs', 0) or 0:+.4f}",
+                    spark,
+                    f"{u['alpha']:.3f}" if isinstance(u.get("alpha"), float) else "—",
+                    f"{f:.2f} Hz/{z:.3f}" if isinstance(f, float) and isinstance(z, float) else "—",
+                    f"{u['lat99']:.0f} µs" if isinstance(u.get("lat99"), float) else "—",
+                    str(u.get("missed", "—")),
+                )
+        return t
+
+    try:
+        for sel in _selector(args.site, args.unit):
+            handles.append(session.declare_subscriber(sel, on_sample))
+            handles.append(
+                session.liveliness().declare_subscriber(
+                    sel.replace("/**", "/alive"), on_alive, history=True
+                )
+            )
+        end = time.monotonic() + args.duration if args.duration else None
+        with Live(table(), refresh_per_second=4) as live:
+            try:
+                while end is None or time.monotonic() < end:
+                    time.sleep(0.25)
+                    live.update(table())
+            except KeyboardInterrupt:
+                pass
+    finally:
+        for h in handles:
+            h.undeclare()
+        session.close()
+    return 0

@@ -1,0 +1,239 @@
+"""Operator telemetry: a bounded, never-blocking publisher with an in-memory twin and zenoh.
+
+Keys, under ``pss/<site>/<unit>/``:
+
+``telemetry/fast``
+    every cycle: cycle, t_ns, y (measurement fed to the controller), vs, mode, state,
+    limited.
+``telemetry/ident``
+    every ``ident_every`` cycles: θ's ARMA model (a1..b3), λ, α, the dominant mode's
+    frequency and damping ratio, trace(P), prediction error.
+``health``
+    once a second: deadline statistics, overruns, missed cycles, the service counters.
+``events``
+    state and mode changes.
+``status`` (queryable)
+    the latest full snapshot with the resolved configuration and its hash.
+``alive`` (liveliness token)
+    present while the controller runs.
+
+Publishing never delays the control loop: :meth:`TelemetryPublisher.offer` appends to a
+bounded queue (a full queue drops the sample and counts it) and :meth:`flush`, called once
+per cycle after the command is sent, puts at most ``max_per_flush`` items. The zenoh
+publishers use ``CongestionControl.DROP``: a slow subscriber or a dead router costs dropped
+samples, not time. Payloads are JSON (zenoh's own serializer encodes a plain int as int32).
+"""
+
+from __future__ import annotations
+
+import cmath
+import json
+import logging
+import math
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+_LOG = logging.getLogger(__name__)
+
+LOOPBACK_PEER = {
+    "mode": "peer",
+    "listen": {"endpoints": ["tcp/127.0.0.1:0"]},
+    "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+}
+"""Default zenoh configuration: loopback only, no multicast scouting."""
+
+
+class TelemetrySink(Protocol):
+    """Where telemetry goes: a zenoh session, or memory in tests."""
+
+    def put(self, key: str, payload: bytes) -> None:
+        """Publish ``payload`` on ``key``; must not block."""
+
+    def close(self) -> None:
+        """Release everything (zenoh sessions must be closed, see the notes)."""
+
+
+class MemorySink:
+    """The in-memory twin: keeps the last ``maxlen`` (key, decoded payload) pairs."""
+
+    def __init__(self, maxlen: int = 100_000) -> None:
+        self.items: deque[tuple[str, dict[str, Any]]] = deque(maxlen=maxlen)
+        self.closed = False
+
+    def put(self, key: str, payload: bytes) -> None:
+        self.items.append((key, json.loads(payload)))
+
+    def close(self) -> None:
+        self.closed = True
+
+    def on(self, suffix: str) -> list[dict[str, Any]]:
+        """Payloads published on keys ending in ``suffix``."""
+        return [p for k, p in self.items if k.endswith(suffix)]
+
+
+class ZenohSink:
+    """A zenoh session with DROP publishers, the ``alive`` token and the ``status`` queryable.
+
+    Parameters
+    ----------
+    prefix:
+        ``pss/<site>/<unit>``.
+    config:
+        zenoh configuration as a mapping (JSON5); loopback-only peer by default.
+    status:
+        Called by the ``status`` queryable (on zenoh's thread): returns the JSON text of the
+        latest snapshot. The loop only swaps a prepared string, so no lock is needed.
+    """
+
+    def __init__(
+        self,
+        prefix: str,
+        config: dict[str, Any] | None = None,
+        status: Callable[[], str] | None = None,
+    ) -> None:
+        import zenoh
+
+        self._zenoh = zenoh
+        self.prefix = prefix
+        self.session: Any = zenoh.open(zenoh.Config.from_json5(json.dumps(config or LOOPBACK_PEER)))
+        self._pubs: dict[str, Any] = {}
+        self._token: Any = self.session.liveliness().declare_token(f"{prefix}/alive")
+        self._status = status
+        self._queryable: Any = None
+        if status is not None:
+            self._queryable = self.session.declare_queryable(f"{prefix}/status", self._answer)
+
+    def _answer(self, query: Any) -> None:
+        try:
+            text = self._status() if self._status is not None else "{}"
+            query.reply(f"{self.prefix}/status", text.encode())
+        except Exception:  # never let an operator query hurt the process
+            _LOG.exception("status query failed")
+
+    def put(self, key: str, payload: bytes) -> None:
+        pub = self._pubs.get(key)
+        if pub is None:
+            z = self._zenoh
+            pub = self.session.declare_publisher(
+                key, congestion_control=z.CongestionControl.DROP, express=True
+            )
+            self._pubs[key] = pub
+        pub.put(payload)
+
+    def close(self) -> None:
+        for pub in self._pubs.values():
+            pub.undeclare()
+        self._pubs.clear()
+        if self._queryable is not None:
+            self._queryable.undeclare()
+        self._token.undeclare()
+        self.session.close()
+
+
+@dataclass
+class TelemetryCounters:
+    """What the publisher did."""
+
+    offered: int = 0
+    published: int = 0
+    dropped: int = 0
+    """Samples dropped because the queue was full."""
+    errors: int = 0
+    """Puts that raised (counted, logged once)."""
+
+
+def dominant_mode(a: tuple[float, float, float], h: float) -> tuple[float, float]:
+    """Damped frequency ω_d/2π (Hz) and damping ratio of A's least damped complex pole pair.
+
+    Each pole z of the identified A(z⁻¹) maps to s = ln(z)/h; NaN, NaN without a complex pair.
+    """
+    from firmware_py.poly import monic_cubic_roots
+
+    best = (math.nan, math.nan)
+    for z in monic_cubic_roots(*a):
+        if z.imag <= 1e-9 or abs(z) <= 0.0:
+            continue
+        s = cmath.log(z) / h
+        wn = abs(s)
+        zeta = -s.real / wn if wn > 0 else math.nan
+        if math.isnan(best[1]) or zeta < best[1]:
+            best = (s.imag / (2 * math.pi), zeta)
+    return best
+
+
+class TelemetryPublisher:
+    """Bounded queue in front of a :class:`TelemetrySink`; see the module docstring.
+
+    Parameters
+    ----------
+    sink:
+        Where samples go.
+    prefix:
+        ``pss/<site>/<unit>``.
+    queue_max:
+        Queue bound; a sample offered to a full queue is dropped and counted.
+    max_per_flush:
+        Items put per :meth:`flush`.
+    """
+
+    def __init__(
+        self, sink: TelemetrySink, prefix: str, queue_max: int = 256, max_per_flush: int = 16
+    ) -> None:
+        self.sink = sink
+        self.prefix = prefix
+        self.queue_max = queue_max
+        self.max_per_flush = max_per_flush
+        self._queue: deque[tuple[str, dict[str, Any]]] = deque()
+        self.counters = TelemetryCounters()
+        self._error_logged = False
+
+    def offer(self, topic: str, payload: dict[str, Any]) -> None:
+        """Queue ``payload`` for ``<prefix>/<topic>``; never blocks, never raises."""
+        self.counters.offered += 1
+        if len(self._queue) >= self.queue_max:
+            self.counters.dropped += 1
+            return
+        self._queue.append((topic, payload))
+
+    def flush(self) -> int:
+        """Put up to ``max_per_flush`` queued items; returns how many. Never raises."""
+        n = 0
+        q = self._queue
+        while q and n < self.max_per_flush:
+            topic, payload = q.popleft()
+            try:
+                data = json.dumps(payload, allow_nan=False, default=str).encode()
+            except ValueError:
+                data = json.dumps(_finite(payload), default=str).encode()
+            try:
+                self.sink.put(f"{self.prefix}/{topic}", data)
+                self.counters.published += 1
+            except Exception as exc:
+                self.counters.errors += 1
+                if not self._error_logged:
+                    self._error_logged = True
+                    _LOG.warning("telemetry put failed: %s (further failures only counted)", exc)
+            n += 1
+        return n
+
+    def close(self) -> None:
+        """Flush what fits, then close the sink (never raises)."""
+        try:
+            self.flush()
+        finally:
+            try:
+                self.sink.close()
+            except Exception as exc:
+                _LOG.warning("telemetry close failed: %s", exc)
+
+
+def _finite(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    return value

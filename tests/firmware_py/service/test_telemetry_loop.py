@@ -1,0 +1,45 @@
+"""Telemetry from the service loop into the in-memory sink (fake clock, virtual bus)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from firmware_py.telemetry import MemorySink, TelemetryPublisher
+from tests.firmware_py.service.conftest import Rig
+
+
+def test_fast_ident_health_events(make_rig: Callable[..., Rig]) -> None:
+    rig = make_rig()
+    sink = MemorySink()
+    rig.service.telemetry = TelemetryPublisher(sink, "pss/test/1")
+    rig.cycles(60)  # 3 s at 20 Hz
+    fast = sink.on("/telemetry/fast")
+    assert [p["cycle"] for p in fast] == list(range(1, 61))  # every cycle, none lost
+    assert all({"y", "vs", "mode", "state", "limited"} <= set(p) for p in fast)
+    ident = sink.on("/telemetry/ident")
+    assert [p["cycle"] for p in ident] == list(range(5, 61, 5))
+    assert {"arma", "lambda", "alpha", "mode_freq_hz", "mode_damping", "p_trace"} <= set(ident[0])
+    health = sink.on("/health")
+    assert 2 <= len(health) <= 4  # once a second
+    assert "deadline" in health[-1] and "counters" in health[-1]
+    events = sink.on("/events")
+    assert events and events[0]["event"] == "state"  # warm-up -> active at least
+    status = rig.service.status_text
+    assert '"config_hash"' in status and '"config"' in status
+    assert rig.service.telemetry.counters.dropped == 0
+
+
+def test_a_failing_sink_does_not_touch_control(make_rig: Callable[..., Rig]) -> None:
+    class Broken:
+        def put(self, key: str, payload: bytes) -> None:
+            raise OSError("router gone")
+
+        def close(self) -> None:
+            pass
+
+    rig = make_rig()
+    rig.service.telemetry = TelemetryPublisher(Broken(), "pss/test/1")
+    frames = rig.cycles(40)
+    assert sum(1 for f in frames if f.kind.name == "AVR_PSS_CMD") == 40  # a command every cycle
+    assert rig.service.counters.exceptions == 0
+    assert rig.service.telemetry.counters.errors > 0

@@ -1,0 +1,95 @@
+"""The telemetry publisher: bounded, never blocking, never raising; the zenoh sink on loopback."""
+
+from __future__ import annotations
+
+import cmath
+import json
+import math
+import socket
+import time
+
+import pytest
+
+from firmware_py.telemetry import MemorySink, TelemetryPublisher, ZenohSink, dominant_mode
+
+
+def test_bounded_queue_drops_and_counts() -> None:
+    sink = MemorySink()
+    pub = TelemetryPublisher(sink, "pss/s/1", queue_max=10, max_per_flush=4)
+    for i in range(25):
+        pub.offer("telemetry/fast", {"i": i})
+    assert pub.counters.dropped == 15 and pub.counters.offered == 25
+    assert pub.flush() == 4 and len(sink.items) == 4
+    while pub.flush():
+        pass
+    assert [p["i"] for p in sink.on("fast")] == list(range(10))
+
+
+def test_non_finite_values_become_null() -> None:
+    sink = MemorySink()
+    pub = TelemetryPublisher(sink, "pss/s/1")
+    pub.offer("telemetry/ident", {"alpha": math.nan, "x": [1.0, math.inf]})
+    pub.flush()
+    assert sink.items[0][1] == {"alpha": None, "x": [1.0, None]}
+
+
+def test_dominant_mode_of_a_known_plant() -> None:
+    h, f, zeta = 0.05, 1.4, 0.05
+    wn = 2 * math.pi * f
+    z = cmath.exp(complex(-zeta * wn, wn * math.sqrt(1 - zeta**2)) * h)
+    # (z − p)(z − p̄)(z − 0.8) = z³ + a1 z² + a2 z + a3
+    a1 = -(2 * z.real + 0.8)
+    a2 = abs(z) ** 2 + 1.6 * z.real
+    a3 = -0.8 * abs(z) ** 2
+    fhz, zz = dominant_mode((a1, a2, a3), h)
+    # the damped frequency ω_d/2π and ζ
+    assert fhz == pytest.approx(f * math.sqrt(1 - zeta**2), rel=1e-9)
+    assert zz == pytest.approx(zeta, rel=1e-9)
+    assert all(math.isnan(v) for v in dominant_mode((0.0, 0.0, 0.0), h))
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_zenoh_sink_on_loopback_publishes_answers_status_and_is_alive() -> None:
+    import zenoh
+
+    port = _free_port()
+    cfg = {
+        "mode": "peer",
+        "listen": {"endpoints": [f"tcp/127.0.0.1:{port}"]},
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+    }
+    sink = ZenohSink("pss/t/7", cfg, status=lambda: json.dumps({"state": "active"}))
+    client_cfg = {
+        "mode": "client",
+        "connect": {"endpoints": [f"tcp/127.0.0.1:{port}"]},
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+    }
+    client = zenoh.open(zenoh.Config.from_json5(json.dumps(client_cfg)))
+    got: list[dict[str, object]] = []
+    sub = client.declare_subscriber(
+        "pss/t/7/telemetry/**", lambda s: got.append(json.loads(s.payload.to_bytes()))
+    )
+    try:
+        time.sleep(0.5)
+        pub = TelemetryPublisher(sink, "pss/t/7")
+        for i in range(50):
+            pub.offer("telemetry/fast", {"cycle": i})
+            pub.flush()
+            time.sleep(0.005)
+        deadline = time.monotonic() + 3.0
+        while len(got) < 50 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert [g["cycle"] for g in got] == list(range(50))
+        replies = list(client.get("pss/t/7/status"))
+        assert json.loads(replies[0].ok.payload.to_bytes()) == {"state": "active"}
+        alive = list(client.liveliness().get("pss/t/7/alive"))
+        assert alive and alive[0].ok is not None
+    finally:
+        sub.undeclare()
+        client.close()
+        sink.close()
