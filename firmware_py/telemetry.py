@@ -30,12 +30,47 @@ import cmath
 import json
 import logging
 import math
+import threading
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
 _LOG = logging.getLogger(__name__)
+
+COMMAND_MODES = ("apss", "cpss", "off")
+COMMAND_WAIT_S = 1.0
+"""How long the ``cmd`` queryable waits for the loop to apply a command (≫ one period)."""
+
+
+class CommandRequest:
+    """One operator command handed from zenoh's thread to the control loop.
+
+    The loop applies it at the start of its next cycle, fills :attr:`result` and sets
+    :attr:`done`; the queryable then replies with the result.
+    """
+
+    def __init__(self, mode: str) -> None:
+        self.mode = mode
+        self.done = threading.Event()
+        self.result: dict[str, Any] = {}
+
+
+def parse_command(payload: bytes | None) -> str:
+    """Validate a ``cmd`` payload ``{"mode": "apss"|"cpss"|"off"}``; ValueError says why."""
+    if not payload:
+        raise ValueError('empty command; expected {"mode": "apss"|"cpss"|"off"}')
+    try:
+        obj = json.loads(payload)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise ValueError(f"command is not JSON: {exc}") from None
+    if not isinstance(obj, dict) or set(obj) != {"mode"}:
+        raise ValueError('expected exactly {"mode": ...}')
+    mode = obj["mode"]
+    if mode not in COMMAND_MODES:
+        raise ValueError(f"mode must be one of {list(COMMAND_MODES)}, got {mode!r}")
+    return str(mode)
+
 
 LOOPBACK_PEER = {
     "mode": "peer",
@@ -92,6 +127,7 @@ class ZenohSink:
         prefix: str,
         config: dict[str, Any] | None = None,
         status: Callable[[], str] | None = None,
+        commands: deque[CommandRequest] | None = None,
     ) -> None:
         import zenoh
 
@@ -104,6 +140,30 @@ class ZenohSink:
         self._queryable: Any = None
         if status is not None:
             self._queryable = self.session.declare_queryable(f"{prefix}/status", self._answer)
+        self._commands = commands
+        self._cmd_queryable: Any = None
+        if commands is not None:
+            self._cmd_queryable = self.session.declare_queryable(f"{prefix}/cmd", self._command)
+
+    def _command(self, query: Any) -> None:
+        key = f"{self.prefix}/cmd"
+        try:
+            raw = query.payload.to_bytes() if query.payload is not None else None
+            try:
+                mode = parse_command(raw)
+            except ValueError as exc:
+                query.reply_err(json.dumps({"ok": False, "error": str(exc)}).encode())
+                return
+            req = CommandRequest(mode)
+            assert self._commands is not None
+            self._commands.append(req)  # deque.append is atomic: no lock with the loop
+            if req.done.wait(COMMAND_WAIT_S):
+                query.reply(key, json.dumps(req.result).encode())
+            else:
+                msg = {"ok": False, "error": "controller did not apply the command in time"}
+                query.reply_err(json.dumps(msg).encode())
+        except Exception:  # never let an operator query hurt the process
+            _LOG.exception("cmd query failed")
 
     def _answer(self, query: Any) -> None:
         try:
@@ -128,6 +188,8 @@ class ZenohSink:
         self._pubs.clear()
         if self._queryable is not None:
             self._queryable.undeclare()
+        if self._cmd_queryable is not None:
+            self._cmd_queryable.undeclare()
         self._token.undeclare()
         self.session.close()
 

@@ -28,6 +28,7 @@ import json
 import logging
 import math
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -42,7 +43,7 @@ from firmware_py.service.receive import InputReceiver
 from firmware_py.service.sdnotify import SdNotifier
 from firmware_py.service.snapshot import restore_snapshot, write_snapshot
 from firmware_py.service.stats import DeadlineStats
-from firmware_py.telemetry import TelemetryPublisher, dominant_mode
+from firmware_py.telemetry import CommandRequest, TelemetryPublisher, dominant_mode
 from protocol.codec import PssCodec, default_codec
 from protocol.e2e import E2EState, SequenceCounter
 from protocol.frames import AvrPssCmd, CommandFlags, FrameValue, PssMode, PssState, PssStatus
@@ -151,6 +152,8 @@ class ControllerService:
         self.config = config
         self.bus = bus
         self.telemetry = telemetry
+        self.commands: deque[CommandRequest] = deque()
+        """Operator commands from the ``cmd`` queryable, applied at the start of a cycle."""
         self.status_text = "{}"
         """Latest full status as JSON (swapped once a second; read by the status queryable)."""
         self._last_state_mode: tuple[str, str] | None = None
@@ -340,9 +343,36 @@ class ControllerService:
                     logging.INFO, "%d on-time cycles: DEGRADED released", self._ontime_run
                 )
 
+    def _apply_commands(self) -> None:
+        """Operator mode changes: applied here, once per cycle; bumpless by the rate limit."""
+        while self.commands:
+            req = self.commands.popleft()
+            new = OutputMode(req.mode)
+            old = self.controller.set_mode(new)
+            req.result = {
+                "ok": True,
+                "mode": new.value,
+                "previous": old.value,
+                "cycle": self.counters.cycles,
+            }
+            _LOG.info("operator command: mode %s -> %s", old.value, new.value)
+            if self.telemetry is not None:
+                self.telemetry.offer(
+                    "events",
+                    {
+                        "cycle": self.counters.cycles,
+                        "event": "command",
+                        "mode": new.value,
+                        "previous": old.value,
+                    },
+                )
+            req.done.set()
+
     def _tick(self, wake: int) -> None:
         c = self.counters
         c.cycles += 1
+        if self.commands:
+            self._apply_commands()
         rx = self.receiver
         rx.drain(self.bus, wake + self._rx_budget_ns)
         sample = rx.end_tick(self.clock.now_ns())

@@ -19,11 +19,13 @@ from types import FrameType
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:  # imported where used: building the parser stays cheap for ``pss``
+    from collections import deque
+
     import can
 
     from firmware_py.service.config import ServiceConfig
     from firmware_py.service.loop import ControllerService
-    from firmware_py.telemetry import TelemetryPublisher
+    from firmware_py.telemetry import CommandRequest, TelemetryPublisher
     from protocol.bus import CanFilter
 
 __all__ = [
@@ -105,7 +107,11 @@ def add_controller_parser(sub: argparse._SubParsersAction[argparse.ArgumentParse
     )
 
 
-def open_telemetry(config: ServiceConfig, status: Callable[[], str]) -> TelemetryPublisher | None:
+def open_telemetry(
+    config: ServiceConfig,
+    status: Callable[[], str],
+    commands: deque[CommandRequest] | None = None,
+) -> TelemetryPublisher | None:
     """The zenoh telemetry publisher, or None when disabled or zenoh cannot start (warned)."""
     from firmware_py.telemetry import TelemetryPublisher, ZenohSink
 
@@ -114,7 +120,7 @@ def open_telemetry(config: ServiceConfig, status: Callable[[], str]) -> Telemetr
         return None
     prefix = f"pss/{tcfg.site}/{config.unit}"
     try:
-        sink = ZenohSink(prefix, tcfg.zenoh_config(), status)
+        sink = ZenohSink(prefix, tcfg.zenoh_config(), status, commands)
     except Exception as exc:  # telemetry is never a reason not to control
         _LOG.warning("telemetry disabled: zenoh did not start: %s", exc)
         return None
@@ -168,7 +174,9 @@ def run_controller(args: argparse.Namespace) -> int:
     service: ControllerService | None = None
     try:
         service = ControllerService(config, bus, bus_factory=factory)
-        tel = open_telemetry(config, lambda: service.status_text if service else "{}")
+        tel = open_telemetry(
+            config, lambda: service.status_text if service else "{}", service.commands
+        )
         service.telemetry = tel
         restore_handlers = install_stop_handlers(service)
         try:

@@ -93,3 +93,68 @@ def test_zenoh_sink_on_loopback_publishes_answers_status_and_is_alive() -> None:
         sub.undeclare()
         client.close()
         sink.close()
+
+
+def test_parse_command_validates() -> None:
+    from firmware_py.telemetry import parse_command
+
+    assert parse_command(b'{"mode": "cpss"}') == "cpss"
+    for bad in (None, b"", b"not json", b'{"mode": "turbo"}', b'{"mode": "apss", "x": 1}', b"[1]"):
+        with pytest.raises(ValueError):
+            parse_command(bad)
+
+
+def test_cmd_queryable_over_zenoh() -> None:
+    """A valid command is queued for the loop and answered with its result; an invalid one
+    gets an error reply and queues nothing."""
+    import threading
+    from collections import deque
+
+    import zenoh
+
+    from firmware_py.telemetry import CommandRequest
+
+    port = _free_port()
+    scouting = {"multicast": {"enabled": False}, "gossip": {"enabled": False}}
+    cmds: deque[CommandRequest] = deque()
+    sink = ZenohSink(
+        "pss/t/8",
+        {"mode": "peer", "listen": {"endpoints": [f"tcp/127.0.0.1:{port}"]}, "scouting": scouting},
+        commands=cmds,
+    )
+    client = zenoh.open(
+        zenoh.Config.from_json5(
+            json.dumps(
+                {
+                    "mode": "client",
+                    "connect": {"endpoints": [f"tcp/127.0.0.1:{port}"]},
+                    "scouting": scouting,
+                }
+            )
+        )
+    )
+    stop = threading.Event()
+
+    def fake_loop() -> None:  # what ControllerService does once per cycle
+        while not stop.is_set():
+            while cmds:
+                r = cmds.popleft()
+                r.result = {"ok": True, "mode": r.mode}
+                r.done.set()
+            time.sleep(0.05)
+
+    th = threading.Thread(target=fake_loop)
+    th.start()
+    try:
+        time.sleep(0.5)
+        ok = list(client.get("pss/t/8/cmd", payload=b'{"mode": "cpss"}'))
+        assert json.loads(ok[0].ok.payload.to_bytes()) == {"ok": True, "mode": "cpss"}
+        bad = list(client.get("pss/t/8/cmd", payload=b'{"mode": "warp"}'))
+        err = json.loads(bad[0].err.payload.to_bytes())
+        assert err["ok"] is False and "mode must be one of" in err["error"]
+        assert not cmds
+    finally:
+        stop.set()
+        th.join()
+        client.close()
+        sink.close()

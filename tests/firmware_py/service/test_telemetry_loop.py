@@ -43,3 +43,30 @@ def test_a_failing_sink_does_not_touch_control(make_rig: Callable[..., Rig]) -> 
     assert sum(1 for f in frames if f.kind.name == "AVR_PSS_CMD") == 40  # a command every cycle
     assert rig.service.counters.exceptions == 0
     assert rig.service.telemetry.counters.errors > 0
+
+
+def test_operator_command_takes_effect_within_one_period_and_is_bumpless(
+    make_rig: Callable[..., Rig],
+) -> None:
+    from firmware_py.telemetry import CommandRequest
+
+    rig = make_rig()
+    sink = MemorySink()
+    rig.service.telemetry = TelemetryPublisher(sink, "pss/test/1")
+    rig.cycles(60)
+    cfg = rig.service.config.controller
+    step_max = cfg.rate_limit * cfg.period_s
+    prev = rig.service.last_result.u if rig.service.last_result else 0.0
+    req = CommandRequest("off")
+    rig.service.commands.append(req)
+    rig.cycle()
+    assert req.done.is_set() and req.result["ok"] and req.result["mode"] == "off"
+    assert rig.service.last_result is not None
+    assert rig.service.last_result.mode.value == "off"  # in effect in the very next cycle
+    for _ in range(10):
+        u = rig.service.last_result.u
+        assert abs(u - prev) <= step_max + 1e-12  # no jump larger than the rate limit
+        prev = u
+        rig.cycle()
+    assert rig.service.last_result.u == 0.0
+    assert any(e.get("event") == "command" for e in sink.on("/events"))
