@@ -18,20 +18,25 @@ from typing import Any
 from firmware_py.errors import PssError
 
 
-def _client(connect: list[str]) -> Any:
+def _client(connect: list[str], config_file: str | None = None) -> Any:
     import zenoh
 
-    if not connect:
+    if config_file:
+        try:
+            zcfg = zenoh.Config.from_file(config_file)
+        except Exception as exc:
+            raise PssError(f"--config {config_file}: not a zenoh configuration: {exc}") from exc
+    elif not connect:
         raise PssError("--connect: give at least one zenoh endpoint, e.g. tcp/127.0.0.1:7447")
-    cfg = {
-        "mode": "client",
-        "connect": {"endpoints": connect},
-        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
-    }
+    else:
+        scouting = {"multicast": {"enabled": False}, "gossip": {"enabled": False}}
+        cfg = {"mode": "client", "connect": {"endpoints": connect}, "scouting": scouting}
+        zcfg = zenoh.Config.from_json5(json.dumps(cfg))
     try:
-        return zenoh.open(zenoh.Config.from_json5(json.dumps(cfg)))
+        return zenoh.open(zcfg)
     except Exception as exc:
-        raise PssError(f"cannot open a zenoh session to {connect}: {exc}") from exc
+        where = connect or config_file
+        raise PssError(f"cannot open a zenoh session to {where}: {exc}") from exc
 
 
 def _selector(site: str, units: list[str]) -> list[str]:
@@ -54,6 +59,11 @@ def add_operator_parsers(sub: Any) -> None:
         metavar="ENDPOINT",
         help="zenoh endpoint (repeatable), e.g. tcp/127.0.0.1:7447",
     )
+    rec.add_argument(
+        "--config",
+        metavar="FILE",
+        help="zenoh client configuration (TLS), e.g. from site-client.json5",
+    )
     rec.add_argument("--site", default="*")
     rec.add_argument("--unit", action="append", default=[], metavar="U")
     rec.add_argument("--duration", type=float, help="stop after this many seconds")
@@ -63,6 +73,11 @@ def add_operator_parsers(sub: Any) -> None:
         description="Alive/dead, state, mode, Vs, α and health per unit.",
     )
     mon.add_argument("--connect", action="append", default=[], metavar="ENDPOINT")
+    mon.add_argument(
+        "--config",
+        metavar="FILE",
+        help="zenoh client configuration (TLS), e.g. from site-client.json5",
+    )
     mon.add_argument("--site", default="*")
     mon.add_argument("--unit", action="append", default=[], metavar="U")
     mon.add_argument("--duration", type=float, help="stop after this many seconds")
@@ -74,7 +89,7 @@ def run_record(args: argparse.Namespace) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     lock = threading.Lock()
     count = [0]
-    session = _client(args.connect)
+    session = _client(args.connect, args.config)
     subs: list[Any] = []
     try:
         with out.open("w", encoding="utf-8") as fh:
@@ -120,7 +135,7 @@ def run_monitor(args: argparse.Namespace) -> int:
     units: dict[str, dict[str, Any]] = {}
     trend: dict[str, deque[float]] = {}
     lock = threading.Lock()
-    session = _client(args.connect)
+    session = _client(args.connect, args.config)
     handles: list[Any] = []
 
     def on_sample(s: Any) -> None:

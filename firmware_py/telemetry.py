@@ -116,7 +116,8 @@ class ZenohSink:
     prefix:
         ``pss/<site>/<unit>``.
     config:
-        zenoh configuration as a mapping (JSON5); loopback-only peer by default.
+        zenoh configuration as a mapping, or the path of a JSON5 file (the site's TLS and
+        access-control configuration); a loopback-only peer by default.
     status:
         Called by the ``status`` queryable (on zenoh's thread): returns the JSON text of the
         latest snapshot. The loop only swaps a prepared string, so no lock is needed.
@@ -125,7 +126,7 @@ class ZenohSink:
     def __init__(
         self,
         prefix: str,
-        config: dict[str, Any] | None = None,
+        config: dict[str, Any] | str | None = None,
         status: Callable[[], str] | None = None,
         commands: deque[CommandRequest] | None = None,
     ) -> None:
@@ -133,7 +134,12 @@ class ZenohSink:
 
         self._zenoh = zenoh
         self.prefix = prefix
-        self.session: Any = zenoh.open(zenoh.Config.from_json5(json.dumps(config or LOOPBACK_PEER)))
+        zcfg = (
+            zenoh.Config.from_file(config)
+            if isinstance(config, str)
+            else zenoh.Config.from_json5(json.dumps(config or LOOPBACK_PEER))
+        )
+        self.session: Any = zenoh.open(zcfg)
         self._pubs: dict[str, Any] = {}
         self._token: Any = self.session.liveliness().declare_token(f"{prefix}/alive")
         self._status = status

@@ -182,6 +182,9 @@ class TelemetryConfig:
         empty: a loopback-only peer that listens on ``listen``.
     listen:
         Endpoints to listen on as a peer (default ``["tcp/127.0.0.1:0"]``).
+    config_file:
+        A full zenoh configuration (JSON5) instead of ``connect``/``listen``: the site's
+        TLS and access control (``deploy/zenoh/site-controller.json5``).
     """
 
     enabled: bool = False
@@ -189,12 +192,17 @@ class TelemetryConfig:
     ident_every: int = 5
     connect: tuple[str, ...] = ()
     listen: tuple[str, ...] = ("tcp/127.0.0.1:0",)
+    config_file: str | None = None
 
     def __post_init__(self) -> None:
         _bool("telemetry.enabled", self.enabled)
         if not isinstance(self.site, str) or not self.site or any(c in self.site for c in "/*?#$"):
             raise ConfigError("telemetry.site", f"must be a plain name, got {self.site!r}")
         _int("telemetry.ident_every", self.ident_every, 1, 10**6)
+        if self.config_file is not None and (
+            not isinstance(self.config_file, str) or not self.config_file
+        ):
+            raise ConfigError("telemetry.config_file", f"must be a path, got {self.config_file!r}")
         for name in ("connect", "listen"):
             eps = getattr(self, name)
             if not isinstance(eps, tuple) or not all(isinstance(e, str) and e for e in eps):

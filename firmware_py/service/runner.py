@@ -120,7 +120,8 @@ def open_telemetry(
         return None
     prefix = f"pss/{tcfg.site}/{config.unit}"
     try:
-        sink = ZenohSink(prefix, tcfg.zenoh_config(), status, commands)
+        zcfg = tcfg.config_file if tcfg.config_file else tcfg.zenoh_config()
+        sink = ZenohSink(prefix, zcfg, status, commands)
     except Exception as exc:  # telemetry is never a reason not to control
         _LOG.warning("telemetry disabled: zenoh did not start: %s", exc)
         return None
