@@ -21,7 +21,8 @@ Publishing never delays the control loop: :meth:`TelemetryPublisher.offer` appen
 bounded queue (a full queue drops the sample and counts it) and :meth:`flush`, called once
 per cycle after the command is sent, puts at most ``max_per_flush`` items. The zenoh
 publishers use ``CongestionControl.DROP``: a slow subscriber or a dead router costs dropped
-samples, not time. Payloads are JSON (zenoh's own serializer encodes a plain int as int32).
+samples, not time. They are not ``express``: with express, 20 units through one router lost
+about 1 sample in 1000 (``benchmarks/fleet.py``, 10 s); batched, none, at lower latency. Payloads are JSON (zenoh's own serializer encodes a plain int as int32).
 """
 
 from __future__ import annotations
@@ -109,7 +110,7 @@ class MemorySink:
 
 
 class ZenohSink:
-    """A zenoh session with DROP publishers, the ``alive`` token and the ``status`` queryable.
+    """A zenoh session with DROP (batched, non-express) publishers, the ``alive`` token and the ``status`` queryable.
 
     Parameters
     ----------
@@ -183,7 +184,7 @@ class ZenohSink:
         if pub is None:
             z = self._zenoh
             pub = self.session.declare_publisher(
-                key, congestion_control=z.CongestionControl.DROP, express=True
+                key, congestion_control=z.CongestionControl.DROP, express=False
             )
             self._pubs[key] = pub
         pub.put(payload)
