@@ -22,7 +22,8 @@ bounded queue (a full queue drops the sample and counts it) and :meth:`flush`, c
 per cycle after the command is sent, puts at most ``max_per_flush`` items. The zenoh
 publishers use ``CongestionControl.DROP``: a slow subscriber or a dead router costs dropped
 samples, not time. They are not ``express``: with express, 20 units through one router lost
-about 1 sample in 1000 (``benchmarks/fleet.py``, 10 s); batched, none, at lower latency. Payloads are JSON (zenoh's own serializer encodes a plain int as int32).
+about 1 sample in 1000 (``benchmarks/fleet.py``, 10 s); batched, none, at lower latency.
+Payloads are JSON (zenoh's own serializer encodes a plain int as int32).
 """
 
 from __future__ import annotations
@@ -110,7 +111,7 @@ class MemorySink:
 
 
 class ZenohSink:
-    """A zenoh session with DROP (batched, non-express) publishers, the ``alive`` token and the ``status`` queryable.
+    """A zenoh session: DROP (batched) publishers, the ``alive`` token, ``status`` and ``cmd``.
 
     Parameters
     ----------
