@@ -120,7 +120,9 @@ def test_controller_sigkill_and_restart(tmp_path: Path) -> None:
     dead = (t > 2.6) & (t < 4.0)
     assert np.all(vs[dead] == 0.0)
     assert valid[-1] == 1.0  # commands VALID again after the restart
-    back = t[(t > 4.0) & (valid == 1.0)]
+    age = cap["G1.cmd_age_ms"]
+    assert np.all(age[dead] > 150.0)  # no command arrived while the controller was dead
+    back = t[(t > 4.0) & (age < 100.0)]
     assert back.size and back[0] - 4.0 <= 1.5  # control resumes within ~1 s of the restart
     mode = cap["G1.cmd_mode"]
     assert np.all(mode[t >= back[0]] == 2.0)  # APSS at once: no warm-up, no relearning
