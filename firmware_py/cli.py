@@ -285,10 +285,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             from firmware_py.service.runner import run_controller
 
             return run_controller(args)
-        if args.command in ("record", "monitor"):
-            from firmware_py.operator_tools import run_monitor, run_record
+        if args.command in ("record", "monitor", "plot"):
+            from firmware_py import operator_tools as ot
 
-            return run_record(args) if args.command == "record" else run_monitor(args)
+            runs = {"record": ot.run_record, "monitor": ot.run_monitor, "plot": ot.run_plot}
+            return runs[args.command](args)
         if args.command == "plant":
             from sim_hil.hil.plant_main import run_plant
 

@@ -67,6 +67,14 @@ def add_operator_parsers(sub: Any) -> None:
     rec.add_argument("--site", default="*")
     rec.add_argument("--unit", action="append", default=[], metavar="U")
     rec.add_argument("--duration", type=float, help="stop after this many seconds")
+    plot = sub.add_parser(
+        "plot",
+        help="plot a pss record file to PNG",
+        description="One figure per unit: y and Vs from telemetry/fast, the identified "
+        "mode's damping and α from telemetry/ident.",
+    )
+    plot.add_argument("file", metavar="FILE", help="a JSON-lines file written by pss record")
+    plot.add_argument("--out", metavar="DIR", default=".", help="output directory (default .)")
     mon = sub.add_parser(
         "monitor",
         help="live dashboard of one or many units",
@@ -228,4 +236,64 @@ def run_monitor(args: argparse.Namespace) -> int:
         for h in handles:
             h.undeclare()
         session.close()
+    return 0
+
+
+def run_plot(args: argparse.Namespace) -> int:
+    """``pss plot``: PNG per unit from a ``pss record`` file; bad lines are counted, skipped."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    path = Path(args.file)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise PssError(f"{path}: cannot read: {exc.strerror or exc}") from exc
+    fast: dict[str, list[dict[str, Any]]] = {}
+    ident: dict[str, list[dict[str, Any]]] = {}
+    bad = 0
+    for line in text.splitlines():
+        try:
+            rec = json.loads(line)
+            key, payload = str(rec["key"]), rec["payload"]
+            unit = "/".join(key.split("/")[1:3])
+            if key.endswith("/telemetry/fast"):
+                float(payload["t_ns"]), float(payload["y"]), float(payload["vs"])
+                fast.setdefault(unit, []).append(payload)
+            elif key.endswith("/telemetry/ident"):
+                ident.setdefault(unit, []).append(payload)
+        except (ValueError, KeyError, TypeError):
+            bad += 1
+    if not fast:
+        raise PssError(f"{path}: no telemetry/fast samples ({bad} unreadable lines)")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for unit, samples in sorted(fast.items()):
+        t0 = samples[0]["t_ns"]
+        t = [(s["t_ns"] - t0) / 1e9 for s in samples]
+        fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+        axes[0].plot(t, [s["y"] for s in samples], lw=0.9)
+        axes[0].set_ylabel("controller input y")
+        axes[1].plot(t, [s["vs"] for s in samples], lw=0.9, color="tab:red")
+        axes[1].set_ylabel("Vs (pu)")
+        ids = ident.get(unit, [])
+        if ids:
+            c0 = samples[0]["cycle"]
+            ti = [(s["cycle"] - c0) / 20.0 for s in ids]
+            axes[2].plot(ti, [s.get("mode_damping") for s in ids], label="identified ζ")
+            axes[2].plot(ti, [s.get("alpha") for s in ids], label="α")
+            axes[2].legend(fontsize=8)
+        axes[2].set_xlabel("time (s)")
+        axes[0].set_title(f"{unit}: {len(samples)} fast samples")
+        for ax in axes:
+            ax.grid(alpha=0.3)
+        fig.tight_layout()
+        png = out / f"{unit.replace('/', '-')}.png"
+        fig.savefig(png, dpi=100)
+        plt.close(fig)
+        print(f"wrote {png}")
+    if bad:
+        print(f"skipped {bad} unreadable lines")
     return 0

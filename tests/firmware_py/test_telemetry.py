@@ -158,3 +158,32 @@ def test_cmd_queryable_over_zenoh() -> None:
         th.join()
         client.close()
         sink.close()
+
+
+def test_pss_plot_writes_png_and_skips_bad_lines(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from firmware_py.cli import main
+
+    rec = tmp_path / "r.jsonl"
+    lines = [
+        json.dumps(
+            {
+                "key": "pss/s/1/telemetry/fast",
+                "t_rx_ns": 0,
+                "payload": {
+                    "cycle": i,
+                    "t_ns": i * 50_000_000,
+                    "y": 0.01 * i,
+                    "vs": 0.0,
+                    "mode": "APSS",
+                    "state": "active",
+                },
+            }
+        )
+        for i in range(40)
+    ]
+    lines.insert(3, "not json")
+    rec.write_text("\n".join(lines) + "\n")
+    assert main(["plot", str(rec), "--out", str(tmp_path / "png")]) == 0
+    assert (tmp_path / "png" / "s-1.png").stat().st_size > 5_000
+    (tmp_path / "empty.jsonl").write_text("garbage\n")
+    assert main(["plot", str(tmp_path / "empty.jsonl")]) == 2
