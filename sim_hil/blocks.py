@@ -148,9 +148,7 @@ def clamp_array(u: FloatArray, lo: FloatArray | float, hi: FloatArray | float) -
     return np.minimum(np.maximum(u, lo), hi)
 
 
-def nonwindup_lag_derivative(
-    x: float, u: float, K: float, T: float, lo: float, hi: float
-) -> float:
+def nonwindup_lag_derivative(x: float, u: float, K: float, T: float, lo: float, hi: float) -> float:
     """First-order lag ``K / (1 + sT)`` with non-windup limits ``[lo, hi]``: derivative.
 
     Parameters

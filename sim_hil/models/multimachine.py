@@ -179,16 +179,26 @@ class MultiMachinePlant:
                 raise ConfigError(
                     f"units.{u.name}.exciter.{'VRMAX' if efd > hi else 'VRMIN'}",
                     f"the operating point needs E_FD = {efd:.4f} pu, outside"
-                    f" [{exc.params.VRMIN}, {hi:.4f}] pu")
+                    f" [{exc.params.VRMIN}, {hi:.4f}] pu",
+                )
             exc_x, vref = exc.steady_state(efd, float(ifd[k]), vt)
             x += [*exc_x, 0.0]
             pss = self.psss[k]
             if pss is not None:
                 x += pss.steady_state(0.0)
-            units.append(UnitEquilibrium(
-                name=u.name, P=float(pf.S_gen[k].real), Q=float(pf.S_gen[k].imag), V=vt,
-                delta_terminal=float(sched.delta[k]), delta=float(ss.delta[k]), Efd=efd,
-                Tm=float(ss.Te[k]), Vref=vref))
+            units.append(
+                UnitEquilibrium(
+                    name=u.name,
+                    P=float(pf.S_gen[k].real),
+                    Q=float(pf.S_gen[k].imag),
+                    V=vt,
+                    delta_terminal=float(sched.delta[k]),
+                    delta=float(ss.delta[k]),
+                    Efd=efd,
+                    Tm=float(ss.Te[k]),
+                    Vref=vref,
+                )
+            )
         # the mechanical states come first, then the units' blocks in unit order
         return MultiMachineEquilibrium(units=tuple(units), x=np.array(x, dtype=float))
 
@@ -205,7 +215,8 @@ class MultiMachinePlant:
                     raise ConfigError(
                         "plant.max_step",
                         f"RK4 with a {h * 1e3:.2f} ms step is unstable in topology {topo.name}"
-                        f" (amplification {float(gain.max()):.3f} > 1); use a smaller step")
+                        f" (amplification {float(gain.max()):.3f} > 1); use a smaller step",
+                    )
         finally:
             self._topology, self._fault, self._Y = saved
 
@@ -215,7 +226,7 @@ class MultiMachinePlant:
         n = self.n
         c = np.exp(1j * x[:n])
         Yr = self._Y * np.outer(c.conj(), c)
-        e = x[4 * n:5 * n] + 1j * x[3 * n:4 * n]
+        e = x[4 * n : 5 * n] + 1j * x[3 * n : 4 * n]
         rhs = Yr @ e
         G = Yr * self.beta
         M = self._M
@@ -238,9 +249,9 @@ class MultiMachinePlant:
         pe, qe = s.real, s.imag
         te = pe + mach.ra * (i.real**2 + i.imag**2)
         vt = np.abs(v)
-        omega = x[n:2 * n]
+        omega = x[n : 2 * n]
         delta_dot = mach.omega0 * omega
-        ifd = mach.field_current(x[2 * n:3 * n], i.real)
+        ifd = mach.field_current(x[2 * n : 3 * n], i.real)
         xl = x.tolist()
         dx = [0.0] * len(xl)
         efd, vs_tot, g = np.empty(n), np.empty(n), np.empty(n)
@@ -250,11 +261,11 @@ class MultiMachinePlant:
             vs = float(self.vs_external[k])
             pss = self.psss[k]
             if pss is not None:
-                xp = xl[o_p:o_p + N_PSS_STATES]
+                xp = xl[o_p : o_p + N_PSS_STATES]
                 vsi = dd_k if self._pss_speed[k] else float(pe[k]) - self._pe0[k]
                 u6 = xp[0] if pss.params.T6 > 0.0 else vsi
                 vs_c, p_w, p_z, p_y1 = pss.signals(xp, u6)
-                dx[o_p:o_p + N_PSS_STATES] = pss.derivatives(xp, vsi, u6, p_w, p_z, p_y1)
+                dx[o_p : o_p + N_PSS_STATES] = pss.derivatives(xp, vsi, u6, p_w, p_z, p_y1)
                 vs += vs_c
             exc = self.exciters[k]
             xe = xl[o_e:o_g]
@@ -263,10 +274,19 @@ class MultiMachinePlant:
             dx[o_e:o_g] = exc.derivatives(xe, vt_k, v_i, y1, y2, va)
             g[k], dx[o_g] = self.governors[k].evaluate(xl[o_g], dd_k)
             vs_tot[k] = vs
-        dm = mach.derivatives(omega, x[2 * n:3 * n], x[3 * n:4 * n], x[4 * n:5 * n],
-                              i.real, i.imag, efd, self.Tm + g, te)
+        dm = mach.derivatives(
+            omega,
+            x[2 * n : 3 * n],
+            x[3 * n : 4 * n],
+            x[4 * n : 5 * n],
+            i.real,
+            i.imag,
+            efd,
+            self.Tm + g,
+            te,
+        )
         out = np.array(dx)
-        out[:5 * n] = np.concatenate(dm)
+        out[: 5 * n] = np.concatenate(dm)
         return out, (pe, qe, te, vt, efd, vs_tot)
 
     def derivative(self, x: FloatArray, vs: FloatArray | None = None) -> FloatArray:
@@ -345,7 +365,8 @@ class MultiMachinePlant:
         for name, value in zip(self.state_names, x, strict=True):
             if not math.isfinite(value):
                 raise SimulationError(
-                    f"simulation diverged at t = {t:.4f} s: state {name} = {value}")
+                    f"simulation diverged at t = {t:.4f} s: state {name} = {value}"
+                )
         raise SimulationError(f"simulation diverged at t = {t:.4f} s")
 
     # ----------------------------------------------------------------- signals, state
@@ -354,11 +375,22 @@ class MultiMachinePlant:
         pe, qe, te, vt, efd, vs = self._evaluate(self._x)[1]
         n = self.n
         x = self._x
-        return MultiMachineOutputs(t=self.t, machines={
-            name: MachineOutputs(Pe=float(pe[k]), Qe=float(qe[k]), Te=float(te[k]),
-                                 domega=float(x[n + k]), Vt=float(vt[k]), delta=float(x[k]),
-                                 Efd=float(efd[k]), Vs=float(vs[k]))
-            for k, name in enumerate(self.names)})
+        return MultiMachineOutputs(
+            t=self.t,
+            machines={
+                name: MachineOutputs(
+                    Pe=float(pe[k]),
+                    Qe=float(qe[k]),
+                    Te=float(te[k]),
+                    domega=float(x[n + k]),
+                    Vt=float(vt[k]),
+                    delta=float(x[k]),
+                    Efd=float(efd[k]),
+                    Vs=float(vs[k]),
+                )
+                for k, name in enumerate(self.names)
+            },
+        )
 
     def signals(self, x: FloatArray | None = None) -> dict[str, FloatArray]:
         """Output signals at state ``x`` (default: the present state) with the present inputs.

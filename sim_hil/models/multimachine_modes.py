@@ -103,9 +103,17 @@ def electromechanical_modes(
         speeds = speeds / speeds[np.argmax(np.abs(speeds))]
         shape = {u: complex(s) for u, s in zip(machines, speeds, strict=True)}
         found_kind = _kind(shape, significant)
-        found.append(ElectromechanicalMode(
-            eigenvalue=li, freq_hz=f, damping_ratio=-li.real / abs(li), participation=part,
-            shape=shape, mechanical_share=mech, kind=found_kind))
+        found.append(
+            ElectromechanicalMode(
+                eigenvalue=li,
+                freq_hz=f,
+                damping_ratio=-li.real / abs(li),
+                participation=part,
+                shape=shape,
+                mechanical_share=mech,
+                kind=found_kind,
+            )
+        )
     return sorted(found, key=lambda m: m.freq_hz)
 
 

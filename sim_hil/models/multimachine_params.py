@@ -70,7 +70,11 @@ smaller machine (G3's exciter-to-torque gain is about 1/8 of G1's): G3's local m
 (1.38 Hz) goes from ζ = 0.080 to 0.155, the other modes barely change."""
 
 THESIS_CPSS: dict[str, PSS1AParams] = {
-    "G1": CPSS_LARGE, "G2": CPSS_LARGE, "G3": CPSS_SMALL, "G4": CPSS_G4, "G5": CPSS_SMALL,
+    "G1": CPSS_LARGE,
+    "G2": CPSS_LARGE,
+    "G3": CPSS_SMALL,
+    "G4": CPSS_G4,
+    "G5": CPSS_SMALL,
 }
 """The CPSS of each unit when a study installs one, all with input ΔP_e."""
 
@@ -103,7 +107,8 @@ class UnitParams:
         except ValueError:
             raise ConfigError(
                 f"units.{self.name}.pss_input",
-                f"must be one of {[m.value for m in PssInput]}, got {self.pss_input!r}") from None
+                f"must be one of {[m.value for m in PssInput]}, got {self.pss_input!r}",
+            ) from None
 
 
 THESIS_UNITS: tuple[UnitParams, ...] = tuple(
@@ -137,7 +142,8 @@ class MultiMachineParams:
     def __post_init__(self) -> None:
         if not (math.isfinite(self.max_step) and 0.0 < self.max_step <= MAX_STEP_LIMIT):
             raise ConfigError(
-                "plant.max_step", f"must be in (0, {MAX_STEP_LIMIT}] s, got {self.max_step}")
+                "plant.max_step", f"must be in (0, {MAX_STEP_LIMIT}] s, got {self.max_step}"
+            )
         n = self.network.n_generators
         if len(self.units) != n or len(self.schedule.V) != n:
             raise ConfigError("plant.units", f"need {n} units and {n} scheduled generators")

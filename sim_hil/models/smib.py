@@ -112,13 +112,15 @@ class SmibParams:
     def __post_init__(self) -> None:
         if not (math.isfinite(self.max_step) and 0.0 < self.max_step <= MAX_STEP_LIMIT):
             raise ConfigError(
-                "plant.max_step", f"must be in (0, {MAX_STEP_LIMIT}] s, got {self.max_step}")
+                "plant.max_step", f"must be in (0, {MAX_STEP_LIMIT}] s, got {self.max_step}"
+            )
         try:
             PssInput(self.pss_input)
         except ValueError:
             raise ConfigError(
-                "plant.pss_input", f"must be one of {[m.value for m in PssInput]},"
-                f" got {self.pss_input!r}") from None
+                "plant.pss_input",
+                f"must be one of {[m.value for m in PssInput]}, got {self.pss_input!r}",
+            ) from None
         if self.exciter.TR <= 0.0:
             raise ConfigError(
                 "exciter.TR",
@@ -217,8 +219,12 @@ class SmibPlant:
         self.exciter = ST1A(params.exciter)
         self.governor = ThesisGovernor(params.governor)
         self.pss = PSS1A(params.pss) if params.pss is not None else None
-        names = (self.machine.state_names + self.network.state_names
-                 + self.exciter.state_names + self.governor.state_names)
+        names = (
+            self.machine.state_names
+            + self.network.state_names
+            + self.exciter.state_names
+            + self.governor.state_names
+        )
         inactive = self.exciter.inactive_states()
         if self.pss is not None:
             names += tuple("pss_" + n for n in self.pss.state_names)
@@ -277,8 +283,15 @@ class SmibPlant:
         if self.pss is not None:
             x += self.pss.steady_state(0.0)
         return SmibEquilibrium(
-            Tm=te, Vref=vref, V_inf=v_inf, Pe=e_d * i_d + e_q * i_q,
-            Qe=e_q * i_d - e_d * i_q, Vt=vt, delta=delta, Efd=efd, x=np.array(x),
+            Tm=te,
+            Vref=vref,
+            V_inf=v_inf,
+            Pe=e_d * i_d + e_q * i_q,
+            Qe=e_q * i_d - e_d * i_q,
+            Vt=vt,
+            delta=delta,
+            Efd=efd,
+            x=np.array(x),
         )
 
     # ----------------------------------------------------------------- dynamics
@@ -309,16 +322,20 @@ class SmibPlant:
         # the unlimited E_FD first and, only if the ceiling binds, once more with the limited
         # value (the second pass changes V_T by ~1e-3 of the E_FD step, so one pass suffices).
         dlam_f, dlam_kd, dlam_kq, h_d, h_q = mach.stator_source(
-            omega, lam_d, lam_q, i_d, i_q, i_f, i_kd, i_kq, v5)
+            omega, lam_d, lam_q, i_d, i_q, i_f, i_kd, i_kq, v5
+        )
         e_d, e_q, di_ad, di_aq, di_bd, di_bq = self.network.evaluate(
-            w0, omega, y_d, y_q, h_d, h_q, i_d, i_q, i_ad, i_aq, i_bd, i_bq, vb_d, vb_q)
+            w0, omega, y_d, y_q, h_d, h_q, i_d, i_q, i_ad, i_aq, i_bd, i_bq, vb_d, vb_q
+        )
         vt = math.sqrt(e_d * e_d + e_q * e_q)
         efd = exc.ceiling(v5, vt, ifd)
         if efd != v5:
             dlam_f, dlam_kd, dlam_kq, h_d, h_q = mach.stator_source(
-                omega, lam_d, lam_q, i_d, i_q, i_f, i_kd, i_kq, efd)
+                omega, lam_d, lam_q, i_d, i_q, i_f, i_kd, i_kq, efd
+            )
             e_d, e_q, di_ad, di_aq, di_bd, di_bq = self.network.evaluate(
-                w0, omega, y_d, y_q, h_d, h_q, i_d, i_q, i_ad, i_aq, i_bd, i_bq, vb_d, vb_q)
+                w0, omega, y_d, y_q, h_d, h_q, i_d, i_q, i_ad, i_aq, i_bd, i_bq, vb_d, vb_q
+            )
             vt = math.sqrt(e_d * e_d + e_q * e_q)
         dlam_d, dlam_q = mach.stator_derivatives(omega, lam_d, lam_q, i_d, i_q, e_d, e_q)
         te = lam_d * i_q - lam_q * i_d
@@ -329,8 +346,21 @@ class SmibPlant:
         m = mach.params
         domega = (self.Tm + g + m.Kd * delta_dot - te) / (2.0 * m.H)
         dxe = exc.derivatives(xe, vt, v_i, y1, y2, va)
-        dx = [delta_dot, domega, dlam_d, dlam_q, dlam_f, dlam_kd, dlam_kq,
-              di_ad, di_aq, di_bd, di_bq, *dxe, dxg]
+        dx = [
+            delta_dot,
+            domega,
+            dlam_d,
+            dlam_q,
+            dlam_f,
+            dlam_kd,
+            dlam_kq,
+            di_ad,
+            di_aq,
+            di_bd,
+            di_bq,
+            *dxe,
+            dxg,
+        ]
         if pss is not None:
             vsi = delta_dot if self._pss_speed_input else pe - self._pe0
             dx += pss.derivatives(xp, vsi, p_u6, p_w, p_z, p_y1)
@@ -377,14 +407,15 @@ class SmibPlant:
                 k2 = f([a + hh * b for a, b in zip(x, k1, strict=False)])[0]
                 k3 = f([a + hh * b for a, b in zip(x, k2, strict=False)])[0]
                 k4 = f([a + h * b for a, b in zip(x, k3, strict=False)])[0]
-                x = [a + h6 * (b + c + c + d + d + e)
-                     for a, b, c, d, e in zip(x, k1, k2, k3, k4, strict=False)]
+                x = [
+                    a + h6 * (b + c + c + d + d + e)
+                    for a, b, c, d, e in zip(x, k1, k2, k3, k4, strict=False)
+                ]
                 # NaN and inf propagate through the sum; one check per step is enough
                 if not isfinite(sum(x)):
                     self._diverged(x, t0 + (k + 1) * h)
         except (OverflowError, ValueError) as exc:
-            raise SimulationError(
-                f"simulation diverged near t = {self.t:.4f} s: {exc}") from exc
+            raise SimulationError(f"simulation diverged near t = {self.t:.4f} s: {exc}") from exc
         self._x = x
         self.t = t0 + dt
         return self.outputs()
@@ -392,16 +423,25 @@ class SmibPlant:
     def _diverged(self, x: list[float], t: float) -> None:
         for name, v in zip(self.state_names, x, strict=True):
             if not math.isfinite(v):
-                raise SimulationError(
-                    f"simulation diverged at t = {t:.4f} s: state {name} = {v}")
+                raise SimulationError(f"simulation diverged at t = {t:.4f} s: state {name} = {v}")
         raise SimulationError(f"simulation diverged at t = {t:.4f} s")
 
     # ----------------------------------------------------------------- signals, state
     def outputs(self) -> SmibOutputs:
         """Signals at the present state and time."""
         pe, qe, te, vt, efd, ifd, vs = self._evaluate(self._x)[1]
-        return SmibOutputs(t=self.t, Pe=pe, Qe=qe, Te=te, domega=self._x[1], Vt=vt,
-                           delta=self._x[0], Efd=efd, Ifd=ifd, Vs=vs)
+        return SmibOutputs(
+            t=self.t,
+            Pe=pe,
+            Qe=qe,
+            Te=te,
+            domega=self._x[1],
+            Vt=vt,
+            delta=self._x[0],
+            Efd=efd,
+            Ifd=ifd,
+            Vs=vs,
+        )
 
     @property
     def x(self) -> FloatArray:
@@ -475,7 +515,8 @@ class SmibPlant:
             return
         x = self._x
         dld, dlq = self.network.open_line1_flux_jump(
-            x[7], x[8], self.machine.xd_pp, self.machine.xq_pp)
+            x[7], x[8], self.machine.xd_pp, self.machine.xq_pp
+        )
         x[2] += dld
         x[3] += dlq
         x[7:11] = [0.0, 0.0, 0.0, 0.0]

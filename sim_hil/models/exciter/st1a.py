@@ -104,8 +104,12 @@ class ST1AParams:
                 raise ConfigError(f"exciter.{name}", f"must be >= 0, got {getattr(self, name)}")
         if self.KA <= 0.0:
             raise ConfigError("exciter.KA", f"must be > 0, got {self.KA}")
-        for lo, hi in (("VIMIN", "VIMAX"), ("VAMIN", "VAMAX"), ("VRMIN", "VRMAX"),
-                       ("VUEL", "VOEL")):
+        for lo, hi in (
+            ("VIMIN", "VIMAX"),
+            ("VAMIN", "VAMAX"),
+            ("VRMIN", "VRMAX"),
+            ("VUEL", "VOEL"),
+        ):
             if getattr(self, lo) > getattr(self, hi):
                 raise ConfigError(
                     f"exciter.{lo}",
@@ -195,8 +199,9 @@ class ST1A:
         d_vc = (vt - x[0]) / p.TR if p.TR > 0.0 else 0.0
         d_ll1 = lead_lag_derivative(x[1], v_i, p.TB) if p.TB > 0.0 else 0.0
         d_ll2 = lead_lag_derivative(x[2], y1, p.TB1) if p.TB1 > 0.0 else 0.0
-        d_va = (nonwindup_lag_derivative(x[3], y2, p.KA, p.TA, p.VAMIN, p.VAMAX)
-                if p.TA > 0.0 else 0.0)
+        d_va = (
+            nonwindup_lag_derivative(x[3], y2, p.KA, p.TA, p.VAMIN, p.VAMAX) if p.TA > 0.0 else 0.0
+        )
         d_xf = washout_derivative(x[4], va, p.TF) if p.KF > 0.0 else 0.0
         return d_vc, d_ll1, d_ll2, d_va, d_xf
 

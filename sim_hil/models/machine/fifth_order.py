@@ -273,5 +273,6 @@ class FifthOrderMachine:
         eqp = eqpp + (self.xdp - self.xdpp) * i_d
         efd = eqp + (self.xd - self.xdp) * i_d
         te = (v * np.conj(i)).real + self.ra * np.abs(i) ** 2
-        return MachineSteadyState(delta=delta, eqp=eqp, eqpp=eqpp, edpp=edpp, Efd=efd,
-                                  Te=te, i_d=i_d, i_q=i_q)
+        return MachineSteadyState(
+            delta=delta, eqp=eqp, eqpp=eqpp, edpp=edpp, Efd=efd, Te=te, i_d=i_d, i_q=i_q
+        )

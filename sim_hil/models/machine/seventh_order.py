@@ -102,8 +102,13 @@ class SeventhOrderMachineParams:
                 raise ConfigError(f"machine.{name}", f"must be > 0, got {getattr(self, name)}")
         if self.ra < 0.0:
             raise ConfigError("machine.ra", f"must be >= 0, got {self.ra}")
-        for own, mutual in (("xd", "xmd"), ("xf", "xmd"), ("xkd", "xmd"),
-                            ("xq", "xmq"), ("xkq", "xmq")):
+        for own, mutual in (
+            ("xd", "xmd"),
+            ("xf", "xmd"),
+            ("xkd", "xmd"),
+            ("xq", "xmq"),
+            ("xkq", "xmq"),
+        ):
             if getattr(self, own) <= getattr(self, mutual):
                 raise ConfigError(
                     f"machine.{own}",
@@ -204,14 +209,22 @@ class SeventhOrderMachine:
         return dlam_f, dlam_kd, dlam_kq, h_d, h_q
 
     def stator_derivatives(
-        self, omega: float, lam_d: float, lam_q: float, i_d: float, i_q: float,
-        e_d: float, e_q: float,
+        self,
+        omega: float,
+        lam_d: float,
+        lam_q: float,
+        i_d: float,
+        i_q: float,
+        e_d: float,
+        e_q: float,
     ) -> tuple[float, float]:
         """``(dλ_d/dt, dλ_q/dt)`` in pu/s for terminal voltage ``(e_d, e_q)`` (eqs. B.3-B.4)."""
         p = self.params
         sp = 1.0 + omega
-        return (p.omega0 * (e_d + p.ra * i_d + sp * lam_q),
-                p.omega0 * (e_q + p.ra * i_q - sp * lam_d))
+        return (
+            p.omega0 * (e_d + p.ra * i_d + sp * lam_q),
+            p.omega0 * (e_q + p.ra * i_q - sp * lam_d),
+        )
 
     def steady_state(
         self, e_d: float, e_q: float, i_d: float, i_q: float

@@ -76,8 +76,10 @@ class LineData:
         if self.X <= 0.0:
             raise ConfigError("network.line.X", f"must be > 0, got {self.X}")
         if self.from_bus == self.to_bus or min(self.from_bus, self.to_bus) < 1:
-            raise ConfigError("network.line.to_bus",
-                              f"needs two distinct buses >= 1, got {self.from_bus}-{self.to_bus}")
+            raise ConfigError(
+                "network.line.to_bus",
+                f"needs two distinct buses >= 1, got {self.from_bus}-{self.to_bus}",
+            )
 
     @property
     def y_series(self) -> complex:
@@ -193,8 +195,9 @@ class FiveMachineNetworkParams:
             raise ConfigError("network.n_generators", "must be in [1, n_buses)")
         for ln in self.lines:
             if max(ln.from_bus, ln.to_bus) > self.n_buses:
-                raise ConfigError("network.lines", f"line {ln.from_bus}-{ln.to_bus} beyond bus"
-                                  f" {self.n_buses}")
+                raise ConfigError(
+                    "network.lines", f"line {ln.from_bus}-{ln.to_bus} beyond bus {self.n_buses}"
+                )
         for bus, y in self.loads:
             if not (1 <= bus <= self.n_buses and math.isfinite(y.real) and math.isfinite(y.imag)):
                 raise ConfigError("network.loads", f"bad load {y} at bus {bus}")
@@ -397,7 +400,7 @@ def fit_load_admittances(
     names += [f"KCL{b}.{part}" for b in sorted(known_buses) for part in ("re", "im")]
 
     def residual(z: np.ndarray) -> np.ndarray:
-        V = np.concatenate([VG, z[: nb - ng] * np.exp(1j * z[nb - ng:])])
+        V = np.concatenate([VG, z[: nb - ng] * np.exp(1j * z[nb - ng :])])
         current = Y @ V
         S = V[:ng] * np.conj(current[:ng])
         out = {f"P{k + 1}": S[k].real - schedule.P[k] for k in range(ng)}
@@ -418,12 +421,15 @@ def fit_load_admittances(
         z = z + step
         if float(np.max(np.abs(step))) < 1e-12:
             break
-    V = np.concatenate([VG, z[: nb - ng] * np.exp(1j * z[nb - ng:])])
+    V = np.concatenate([VG, z[: nb - ng] * np.exp(1j * z[nb - ng :])])
     current = Y @ V
     loads = list(known)
     for b in range(ng + 1, nb + 1):
         if b not in known_buses:
             loads.append((b, complex(-current[b - 1] / V[b - 1])))
     r = residual(z)
-    return LoadFit(loads=tuple(sorted(loads)), V_load=V[ng:],
-                   residuals={n: float(v) for n, v in zip(names, r, strict=True)})
+    return LoadFit(
+        loads=tuple(sorted(loads)),
+        V_load=V[ng:],
+        residuals={n: float(v) for n, v in zip(names, r, strict=True)},
+    )

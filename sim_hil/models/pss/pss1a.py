@@ -115,8 +115,14 @@ class PSS1A:
     def inactive_states(self) -> tuple[str, ...]:
         """Names of states whose block the data bypasses (their derivative is always 0)."""
         p = self.params
-        flags = (p.T6 == 0.0, False, p.A1 == 0.0 and p.A2 == 0.0, p.A2 == 0.0,
-                 p.T2 == 0.0, p.T4 == 0.0)
+        flags = (
+            p.T6 == 0.0,
+            False,
+            p.A1 == 0.0 and p.A2 == 0.0,
+            p.A2 == 0.0,
+            p.T2 == 0.0,
+            p.T4 == 0.0,
+        )
         return tuple(n for n, off in zip(STATE_NAMES, flags, strict=True) if off)
 
     def signals(self, x: Sequence[float], u6: float) -> tuple[float, float, float, float]:
