@@ -89,8 +89,11 @@ def _bare(rate_hz: float, seconds: float, relative: bool) -> DeadlineStats:
     return stats
 
 
-def _service(rate_hz: float, seconds: float, relative: bool) -> tuple[DeadlineStats, Any]:
-    channel = f"bench-{os.getpid()}"
+def _service(
+    rate_hz: float, seconds: float, relative: bool, telemetry: Any = None
+) -> tuple[DeadlineStats, Any]:
+    """Run the full ControllerService for ``seconds``; ``telemetry``: a TelemetryPublisher."""
+    channel = f"bench-{os.getpid()}-{time.monotonic_ns()}"
     config = service_config_from_mapping(
         {
             "bus": {"interface": "virtual", "channel": channel},
@@ -108,6 +111,7 @@ def _service(rate_hz: float, seconds: float, relative: bool) -> tuple[DeadlineSt
             clock=PlantClock(plant, rate_hz, relative),
             notifier=SdNotifier({}),
             stats_window=n,
+            telemetry=telemetry,
         )
         svc.run(max_cycles=n)
         svc.shutdown()

@@ -26,12 +26,8 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import can
-from loop_latency import PlantClock
+from loop_latency import _service
 
-from firmware_py.service.config import service_config_from_mapping
-from firmware_py.service.loop import ControllerService
-from firmware_py.service.sdnotify import SdNotifier
 from firmware_py.telemetry import TelemetryPublisher, ZenohSink
 
 SCOUT = {"multicast": {"enabled": False}, "gossip": {"enabled": False}}
@@ -44,28 +40,8 @@ def _free_port() -> int:
 
 
 def _run(rate: float, seconds: float, telemetry: TelemetryPublisher | None) -> dict[str, Any]:
-    channel = f"iso-{time.monotonic_ns()}"
-    config = service_config_from_mapping(
-        {"bus": {"interface": "virtual", "channel": channel}, "rate_hz": rate}
-    )
-    n = round(rate * seconds)
-    ctl_bus = can.Bus(interface="virtual", channel=channel, ignore_config=True)
-    plant = can.Bus(interface="virtual", channel=channel, ignore_config=True)
-    try:
-        svc = ControllerService(
-            config,
-            ctl_bus,
-            clock=PlantClock(plant, rate, False),
-            notifier=SdNotifier({}),
-            stats_window=n,
-            telemetry=telemetry,
-        )
-        svc.run(max_cycles=n)
-        svc.shutdown()
-    finally:
-        ctl_bus.shutdown()
-        plant.shutdown()
-    return dict(svc.stats.summary())
+    stats, _ = _service(rate, seconds, False, telemetry)
+    return dict(stats.summary())
 
 
 def main() -> None:
