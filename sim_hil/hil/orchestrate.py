@@ -366,22 +366,20 @@ def _result_from_capture(scenario: Scenario, path: Path, units: dict[str, int]) 
         data = {k: z[k] for k in z.files}
     t = data["t"]
     # one sample per controller period, as in the lock-step study
+    vs_all = np.max(np.abs(np.stack([data[f"{u}.vs_applied"] for u in units], axis=1)), axis=1)
     if scenario.system == "smib":
         dw = data["G1.domega"]
         name = "G1"
+        metrics = compute_metrics(t, dw, vs_all, scenario)
     else:
         from sim_hil.models.multimachine_params import THESIS_MULTIMACHINE
+        from sim_hil.studies.runner_mm import relative_speed_metrics
 
         names = [u.name for u in THESIS_MULTIMACHINE.units]
         H = np.array([u.machine.H for u in THESIS_MULTIMACHINE.units])
         W = np.stack([data[f"{n}.domega"] for n in names], axis=1)
-        rel = W - (W @ H / H.sum())[:, None]
-        j = int(np.argmax(np.max(np.abs(rel), axis=0)))
+        metrics, rel, j = relative_speed_metrics(t, W, H, vs_all, scenario)
         dw, name = rel[:, j], names[j]
-    vs_all = np.max(np.abs(np.stack([data[f"{u}.vs_applied"] for u in units], axis=1)), axis=1)
-    metrics = compute_metrics(t, dw, vs_all, scenario)
-    if scenario.system != "smib":
-        metrics["iae_domega"] = float(np.sum(np.abs(rel)) * (t[1] - t[0]))
     res = RunResult(
         scenario.name,
         "apss",

@@ -40,6 +40,22 @@ from sim_hil.studies.runner import (
 )
 
 
+def relative_speed_metrics(
+    t: FloatArray, dw: FloatArray, H: FloatArray, vs_abs: FloatArray, scenario: Scenario
+) -> tuple[dict[str, float], FloatArray, int]:
+    """Metrics of the five machines (see the module docstring).
+
+    ``dw`` holds one column of Δω per machine, ``H`` their inertias, ``vs_abs`` the largest
+    |Vs| over the units at each sample. Returns the metrics, the speeds relative to the
+    centre of inertia and the column of the machine with the largest relative swing.
+    """
+    rel = dw - (dw @ H / H.sum())[:, None]
+    worst = int(np.argmax(np.max(np.abs(rel), axis=0)))
+    metrics = compute_metrics(t, rel[:, worst], vs_abs, scenario)
+    metrics["iae_domega"] = float(np.sum(np.abs(rel)) * (t[1] - t[0]))
+    return metrics, rel, worst
+
+
 def mm_apss_config(input_signal: str) -> ControllerConfig:
     """APSS configuration for the five machines: 3 s washout on either input."""
     sig = InputSignal.DP if input_signal == "dp" else InputSignal.SPEED
@@ -157,11 +173,9 @@ def run_multimachine(
             raise SimulationError(f"{scenario.name} with {pss}: {exc}") from exc
         record(i + 1)
     wall = time.perf_counter() - t0
-    rel = dw - (dw @ H / H.sum())[:, None]
-    worst = int(np.argmax(np.max(np.abs(rel), axis=0)))
-    metrics = compute_metrics(t_log, rel[:, worst], logs["vs"].max(axis=1), scenario)
-    metrics["iae_domega"] = float(np.sum(np.abs(rel)) * h)
-    metrics["max_abs_u"] = float(np.max(np.abs(logs["vs"])))
+    metrics, rel, worst = relative_speed_metrics(
+        t_log, dw, H, np.max(np.abs(logs["vs"]), axis=1), scenario
+    )
     result = RunResult(
         scenario.name,
         pss,
@@ -181,4 +195,4 @@ def run_multimachine(
     return result
 
 
-__all__ = ["commission_mm", "mm_apss_config", "run_multimachine"]
+__all__ = ["commission_mm", "mm_apss_config", "relative_speed_metrics", "run_multimachine"]
