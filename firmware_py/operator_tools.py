@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from firmware_py.errors import PssError
+from firmware_py.telemetry import zenoh_config
 
 
 def _client(connect: list[str], config_file: str | None = None) -> Any:
@@ -29,9 +30,7 @@ def _client(connect: list[str], config_file: str | None = None) -> Any:
     elif not connect:
         raise PssError("--connect: give at least one zenoh endpoint, e.g. tcp/127.0.0.1:7447")
     else:
-        scouting = {"multicast": {"enabled": False}, "gossip": {"enabled": False}}
-        cfg = {"mode": "client", "connect": {"endpoints": connect}, "scouting": scouting}
-        zcfg = zenoh.Config.from_json5(json.dumps(cfg))
+        zcfg = zenoh.Config.from_json5(json.dumps(zenoh_config(connect=connect)))
     try:
         return zenoh.open(zcfg)
     except Exception as exc:

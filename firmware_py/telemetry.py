@@ -34,7 +34,7 @@ import logging
 import math
 import threading
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -74,11 +74,18 @@ def parse_command(payload: bytes | None) -> str:
     return str(mode)
 
 
-LOOPBACK_PEER = {
-    "mode": "peer",
-    "listen": {"endpoints": ["tcp/127.0.0.1:0"]},
-    "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
-}
+def zenoh_config(
+    *, connect: Sequence[str] = (), listen: Sequence[str] = ("tcp/127.0.0.1:0",)
+) -> dict[str, Any]:
+    """A zenoh configuration without multicast or gossip scouting: a client of ``connect``
+    when given, else a peer listening on ``listen`` (loopback by default)."""
+    scouting = {"multicast": {"enabled": False}, "gossip": {"enabled": False}}
+    if connect:
+        return {"mode": "client", "connect": {"endpoints": list(connect)}, "scouting": scouting}
+    return {"mode": "peer", "listen": {"endpoints": list(listen)}, "scouting": scouting}
+
+
+LOOPBACK_PEER = zenoh_config()
 """Default zenoh configuration: loopback only, no multicast scouting."""
 
 

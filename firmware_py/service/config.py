@@ -210,14 +210,9 @@ class TelemetryConfig:
 
     def zenoh_config(self) -> dict[str, Any]:
         """The zenoh configuration mapping: a client of ``connect``, or a loopback peer."""
-        scouting = {"multicast": {"enabled": False}, "gossip": {"enabled": False}}
-        if self.connect:
-            return {
-                "mode": "client",
-                "connect": {"endpoints": list(self.connect)},
-                "scouting": scouting,
-            }
-        return {"mode": "peer", "listen": {"endpoints": list(self.listen)}, "scouting": scouting}
+        from firmware_py.telemetry import zenoh_config
+
+        return zenoh_config(connect=self.connect, listen=self.listen)
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any]) -> TelemetryConfig:
