@@ -3,7 +3,8 @@
 Usage:
   python benchmarks/loop_latency.py [--rate HZ] [--seconds S] [--stress] [--bare]
                                     [--relative-sleep] [--fifo PRIO] [--cpu N]
-                                    [--mlockall] [--gc-freeze] [--json PATH]
+                                    [--mlockall] [--gc-freeze] [--idle-latency US]
+                                    [--json PATH]
 
 Default: the full ControllerService at 20 Hz for 60 s on an in-process python-can
 ``virtual`` bus. A plant frame (PSS_INPUT) is sent just before each sleep from the same
@@ -15,8 +16,10 @@ clock loop (sleep until the deadline, record), to separate the OS from the servi
 The real-time options apply the service's real-time setup; a refused step prints a warning
 and the run goes on without it.
 
-Prints wake-up latency and execution time (p50/p99/p99.9/max, µs), overruns, missed cycles
-and the CPU use of the process (user + system time over wall time).
+Prints wake-up latency, execution time and the frame-read → command-sent latency (from
+reading the sample used off the bus to the return of the AVR_PSS_CMD send) (p50/p99/p99.9/
+max, µs), overruns, missed cycles and the CPU use of the process (user + system time over
+wall time).
 """
 
 from __future__ import annotations
@@ -134,6 +137,12 @@ def main() -> int:
     ap.add_argument("--cpu", type=int, action="append", metavar="N", help="pin to CPU N")
     ap.add_argument("--mlockall", action="store_true")
     ap.add_argument("--gc-freeze", action="store_true")
+    ap.add_argument(
+        "--idle-latency",
+        type=int,
+        metavar="US",
+        help="PM QoS idle exit-latency limit, µs (0: poll); per --cpu CPU, else all CPUs",
+    )
     ap.add_argument("--json", metavar="PATH", help="write the results as JSON")
     args = ap.parse_args()
     rate = args.rate if args.rate is not None else (1000.0 if args.stress else 20.0)
@@ -144,6 +153,7 @@ def main() -> int:
         mlockall=args.mlockall,
         gc_freeze=args.gc_freeze,
         timer_slack=True,
+        idle_latency_us=args.idle_latency,
     )
     rt_report = apply_realtime(rt)
     ru0, wall0 = resource.getrusage(resource.RUSAGE_SELF), time.monotonic()
@@ -153,6 +163,7 @@ def main() -> int:
     else:
         stats, report = _service(rate, args.seconds, args.relative_sleep)
     ru1, wall1 = resource.getrusage(resource.RUSAGE_SELF), time.monotonic()
+    rt_report.release()
     cpu_s = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
     s = stats.summary()
     result = {
@@ -179,6 +190,12 @@ def main() -> int:
         f"  execution time  µs: p50 {exe['p50']:.1f}  p99 {exe['p99']:.1f}  "
         f"p99.9 {exe['p999']:.1f}  max {exe['max']:.1f}"
     )
+    if not args.bare:
+        io = s["io_us"]
+        print(
+            f"  frame read → command sent µs: p50 {io['p50']:.1f}  p99 {io['p99']:.1f}  "
+            f"p99.9 {io['p999']:.1f}  max {io['max']:.1f}  ({s['io_count']} samples)"
+        )
     print(
         f"  cycles {s['cycles']}  overruns {s['overruns']}  missed {s['missed']} "
         f"({100 * s['missed_fraction']:.3f} %)  CPU {result['cpu_percent']:.1f} %"

@@ -15,6 +15,7 @@ realtime:
   cpu_affinity: [1]
   mlockall: true
   gc_freeze: true
+  # idle_latency_us: the unit file keeps CPU 1 out of deep idle states (needs root, so there)
 controller:
   input_signal: speed
   u_max: 0.1

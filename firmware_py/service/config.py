@@ -15,7 +15,8 @@ field by its dotted path (:class:`~firmware_py.errors.ConfigError`). Example::
     nominal_frequency_hz: 60     # ω0 = 2π·f0 for the speed input
     e2e: {max_delta_counter: 3, window_size: 4}
     snapshot: {path: /var/lib/pss/unit1.json, period_s: 60}
-    realtime: {sched_fifo_priority: 80, cpu_affinity: [1], mlockall: true, gc_freeze: true}
+    realtime: {sched_fifo_priority: 80, cpu_affinity: [1], mlockall: true, gc_freeze: true,
+               idle_latency_us: 0}
     controller: {...}            # firmware_py.config.ControllerConfig
 
 ``rate_hz``, ``max_missing`` and ``recovery_frames`` are the service's; they set the
@@ -133,6 +134,15 @@ class RealtimeConfig:
         ``gc.freeze()`` after start-up, so the collector never walks the start-up objects.
     timer_slack:
         ``prctl(PR_SET_TIMERSLACK, 1)``: 1 ns timer slack instead of the default 50 µs.
+    idle_latency_us:
+        Limit the exit latency of the CPU idle states the loop's CPUs may enter, µs (PM QoS);
+        ``0`` keeps them polling. With ``cpu_affinity`` it is set per CPU
+        (``/sys/devices/system/cpu/cpuN/power/pm_qos_resume_latency_us``, restored at
+        shutdown), otherwise for all CPUs through ``/dev/cpu_dma_latency`` (held open while
+        the process runs). ``None`` (default) leaves the idle states alone. Deep idle states
+        make the first cycle after each sleep several times slower (BENCHMARKS.md: a
+        ``Controller.step`` of ≈ 50 µs takes ≈ 600 µs after a 50 ms sleep on the development
+        VM, ≈ 75 µs with ``0``); the price is the power of a polling CPU.
     """
 
     sched_fifo_priority: int | None = None
@@ -140,6 +150,7 @@ class RealtimeConfig:
     mlockall: bool = False
     gc_freeze: bool = True
     timer_slack: bool = True
+    idle_latency_us: int | None = None
 
     def __post_init__(self) -> None:
         if self.sched_fifo_priority is not None:
@@ -151,6 +162,8 @@ class RealtimeConfig:
         _bool("realtime.mlockall", self.mlockall)
         _bool("realtime.gc_freeze", self.gc_freeze)
         _bool("realtime.timer_slack", self.timer_slack)
+        if self.idle_latency_us is not None:
+            _int("realtime.idle_latency_us", self.idle_latency_us, 0, 1_000_000)
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any]) -> RealtimeConfig:

@@ -421,10 +421,12 @@ class ControllerService:
         mode = self._effective_mode(result)
         self._tx_ok = True
         self._send(AvrPssCmd(vs, mode, flags), self._cmd_counter)
+        now = self.clock.now_ns()
+        if sample is not None:
+            self.stats.record_io(now - sample.rx_ns)
         self._last_vs = vs
         self._overrun_pending = False
 
-        now = self.clock.now_ns()
         periodic = bool(self._status_period_ns) and now >= self._next_status_ns
         if self.telemetry is not None:
             self._offer_telemetry(result, x, vs, mode, now, periodic)

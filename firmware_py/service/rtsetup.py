@@ -2,10 +2,13 @@
 
 In order: CPU affinity (``os.sched_setaffinity``), timer slack (``prctl(PR_SET_TIMERSLACK,
 1)``), memory locking (``mlockall(MCL_CURRENT | MCL_FUTURE)``), SCHED_FIFO
-(``os.sched_setscheduler``) and ``gc.freeze()``. Each needs privileges or limits
-(``CAP_SYS_NICE`` or ``LimitRTPRIO=``, ``CAP_IPC_LOCK`` or ``LimitMEMLOCK=infinity``); when
-one is refused the process goes on without it and says so once. The system calls sit behind
-:class:`RealtimeOps` so tests can refuse them without touching the test process.
+(``os.sched_setscheduler``), the CPU idle-state limit (PM QoS, see
+:attr:`~firmware_py.service.config.RealtimeConfig.idle_latency_us`) and ``gc.freeze()``.
+Each needs privileges or limits (``CAP_SYS_NICE`` or ``LimitRTPRIO=``, ``CAP_IPC_LOCK`` or
+``LimitMEMLOCK=infinity``, root for the PM QoS files); when one is refused the process goes
+on without it and says so once. The system calls sit behind :class:`RealtimeOps` so tests
+can refuse them without touching the test process. :meth:`RealtimeReport.release` undoes
+what must be undone (the per-CPU idle limit) and is called at shutdown.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ import ctypes.util
 import gc
 import logging
 import os
+import struct
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -28,6 +32,8 @@ _LOG = logging.getLogger("firmware_py.service.rtsetup")
 MCL_CURRENT = 1
 MCL_FUTURE = 2
 PR_SET_TIMERSLACK = 29
+CPU_DMA_LATENCY = "/dev/cpu_dma_latency"
+CPU_RESUME_LATENCY = "/sys/devices/system/cpu/cpu{cpu}/power/pm_qos_resume_latency_us"
 
 
 class RealtimeOps(Protocol):
@@ -51,6 +57,11 @@ class RealtimeOps(Protocol):
 
     def freeze_gc(self) -> None:
         """Move every tracked object to the permanent generation."""
+        ...
+
+    def limit_idle_latency(self, cpus: set[int], us: int) -> Callable[[], None]:
+        """Keep ``cpus`` (all CPUs when empty) out of idle states slower than ``us`` to
+        leave; returns the call that lifts the limit."""
         ...
 
 
@@ -88,12 +99,60 @@ class LinuxRealtimeOps:
         gc.collect()
         gc.freeze()
 
+    def limit_idle_latency(self, cpus: set[int], us: int) -> Callable[[], None]:
+        """Per CPU: write ``pm_qos_resume_latency_us`` (``"n/a"`` for 0, which the kernel
+        reads as "no idle state with any exit latency"; a plain ``0`` there means "no
+        limit"), remembering the old values. No CPUs: hold ``/dev/cpu_dma_latency`` open
+        with the 32-bit limit written, which the kernel drops when the file is closed, also
+        when the process dies.
+        """
+        if not cpus:
+            fd = os.open(CPU_DMA_LATENCY, os.O_WRONLY | os.O_CLOEXEC)
+            try:
+                os.write(fd, struct.pack("=i", us))
+            except OSError:
+                os.close(fd)
+                raise
+
+            def close() -> None:
+                os.close(fd)
+
+            return close
+        old: dict[str, str] = {}
+        try:
+            for cpu in sorted(cpus):
+                path = CPU_RESUME_LATENCY.format(cpu=cpu)
+                with open(path, encoding="ascii") as f:
+                    previous = f.read().strip()
+                with open(path, "w", encoding="ascii") as f:
+                    f.write("n/a" if us == 0 else str(us))
+                old[path] = previous
+        except OSError:
+            _restore(old)
+            raise
+        return lambda: _restore(old)
+
+
+def _restore(values: dict[str, str]) -> None:
+    for path, value in values.items():
+        try:
+            with open(path, "w", encoding="ascii") as f:
+                f.write(value)
+        except OSError as exc:
+            _LOG.warning("could not restore %s to %s: %s", path, value, exc)
+
 
 @dataclass
 class RealtimeReport:
     """What the setup did: step name → ``"applied"``, ``"skipped"`` or ``"refused: …"``."""
 
     steps: dict[str, str] = field(default_factory=dict)
+    undo: list[Callable[[], None]] = field(default_factory=list)
+
+    def release(self) -> None:
+        """Undo the steps that outlive the process (the per-CPU idle limit); idempotent."""
+        while self.undo:
+            self.undo.pop()()
 
     @property
     def refused(self) -> list[str]:
@@ -141,6 +200,14 @@ def apply_realtime(
     step("mlockall", config.mlockall, "mlockall", ops.lock_memory)
     prio = config.sched_fifo_priority
     step("sched_fifo", prio is not None, f"SCHED_FIFO priority {prio}", ops.set_fifo, prio)
+    idle = config.idle_latency_us
+    where = f"CPUs {sorted(cpus)}" if cpus else "all CPUs"
+
+    def limit_idle() -> None:
+        assert idle is not None
+        report.undo.append(ops.limit_idle_latency(cpus, idle))
+
+    step("idle_latency", idle is not None, f"idle exit latency ≤ {idle} µs on {where}", limit_idle)
     step("gc_freeze", config.gc_freeze, "gc.freeze", ops.freeze_gc)
     log.info("real-time setup: %s", report.steps)
     return report

@@ -180,11 +180,14 @@ def run_controller(args: argparse.Namespace) -> int:
         )
         service.telemetry = tel
         restore_handlers = install_stop_handlers(service)
+        realtime = None
         try:
-            apply_realtime(config.realtime, logger=_LOG)
+            realtime = apply_realtime(config.realtime, logger=_LOG)
             service.run(duration_s=args.duration)
         finally:
             service.shutdown()
+            if realtime is not None:
+                realtime.release()
             restore_handlers()
             if tel is not None:
                 tel.close()  # always close the zenoh session (exit hang otherwise)

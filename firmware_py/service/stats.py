@@ -44,6 +44,8 @@ class DeadlineStats:
         Period slots skipped without a cycle (late wake-ups and overruns), never run late.
     latency_max_ns, exec_max_ns:
         Largest wake-up latency and execution time since start (or :meth:`reset`), ns.
+    io_max_ns:
+        Largest input-to-output latency (:meth:`record_io`) since start, ns.
     """
 
     def __init__(self, period_ns: int, window: int = 4096) -> None:
@@ -53,6 +55,7 @@ class DeadlineStats:
         self.window = int(window)
         self._lat = array("q", bytes(8 * self.window))
         self._exe = array("q", bytes(8 * self.window))
+        self._io = array("q", bytes(8 * self.window))
         self.reset()
 
     def reset(self) -> None:
@@ -62,8 +65,12 @@ class DeadlineStats:
         self.missed = 0
         self.latency_max_ns = 0
         self.exec_max_ns = 0
+        self.io_max_ns = 0
+        self.io_count = 0
         self._i = 0
         self._n = 0
+        self._io_i = 0
+        self._io_n = 0
 
     def record(self, latency_ns: int, exec_ns: int, overrun: bool, missed: int) -> None:
         """Enter one cycle: wake-up latency, execution time, overrun and slots skipped."""
@@ -82,6 +89,25 @@ class DeadlineStats:
         if exec_ns > self.exec_max_ns:
             self.exec_max_ns = exec_ns
 
+    def record_io(self, io_ns: int) -> None:
+        """Enter one input-to-output latency: from reading the sample used off the bus to
+        the return of the command frame's send, ns (cycles without a new sample have none).
+        """
+        i = self._io_i
+        self._io[i] = io_ns
+        self._io_i = i + 1 if i + 1 < self.window else 0
+        if self._io_n < self.window:
+            self._io_n += 1
+        self.io_count += 1
+        if io_ns > self.io_max_ns:
+            self.io_max_ns = io_ns
+
+    def io_latencies_ns(self) -> list[int]:
+        """Input-to-output latencies in the window, oldest first, ns."""
+        if self._io_n < self.window:
+            return list(self._io[: self._io_n])
+        return list(self._io[self._io_i :]) + list(self._io[: self._io_i])
+
     def latencies_ns(self) -> list[int]:
         """Wake-up latencies in the window, oldest first, ns."""
         return self._ordered(self._lat)
@@ -99,7 +125,8 @@ class DeadlineStats:
         """Percentiles (µs, over the window), maxima (µs, all cycles) and counts.
 
         Keys: ``cycles``, ``overruns``, ``missed``, ``missed_fraction``, ``window``,
-        ``latency_us`` and ``exec_us`` (each with ``p50``, ``p99``, ``p999``, ``max``).
+        ``latency_us``, ``exec_us`` and ``io_us`` (input-to-output, see :meth:`record_io`),
+        each with ``p50``, ``p99``, ``p999``, ``max``; ``io_count``.
         """
         out: dict[str, Any] = {
             "cycles": self.cycles,
@@ -108,10 +135,12 @@ class DeadlineStats:
             "missed_fraction": self.missed / max(1, self.cycles + self.missed),
             "window": self._n,
             "period_us": self.period_ns / 1e3,
+            "io_count": self.io_count,
         }
         for key, values, peak in (
             ("latency_us", self.latencies_ns(), self.latency_max_ns),
             ("exec_us", self.exec_times_ns(), self.exec_max_ns),
+            ("io_us", self.io_latencies_ns(), self.io_max_ns),
         ):
             values.sort()
             out[key] = {

@@ -8,7 +8,7 @@ from pathlib import Path
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from firmware_py.fileio import write_json
-from sim_hil.hil.orchestrate import run_hil
+from sim_hil.hil.orchestrate import HIL_REALTIME, run_hil
 from sim_hil.scenarios import resolve
 from sim_hil.studies.report import make_console
 from sim_hil.studies.run_report import plot_scenario, print_run_table
@@ -44,6 +44,7 @@ def run_hil_command(args: argparse.Namespace) -> int:
             lockstep=not args.no_lockstep,
             scenario_arg=args.scenario,
             telemetry_port=args.telemetry,
+            realtime=HIL_REALTIME if getattr(args, "realtime", False) else None,
         )
     rows = [run.result]
     if run.lockstep is not None:
@@ -61,6 +62,16 @@ def run_hil_command(args: argparse.Namespace) -> int:
         f"AVR side: {st.get('avr', {})}; controllers exited "
         f"{run.controller_exit_codes}; files in {run.workdir}"
     )
+    for name, rep in sorted(run.controller_reports.items()):
+        d = rep.get("deadline", {})
+        lat, io = d.get("latency_us", {}), d.get("io_us", {})
+        if lat:
+            console.print(
+                f"controller {name}: {d.get('cycles', 0)} cycles, {d.get('missed', 0)} missed; "
+                f"wake-up p99 {lat.get('p99', float('nan')):.0f} µs; frame read → command "
+                f"sent p50 {io.get('p50', float('nan')):.0f} µs, p99 "
+                f"{io.get('p99', float('nan')):.0f} µs"
+            )
     if args.json:
         write_json(
             args.json,

@@ -25,7 +25,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -68,6 +68,18 @@ class HilRun:
     controller_reports: dict[str, Any] = field(default_factory=dict)
     """Each controller's exit report (counters, deadline statistics, state)."""
     extra: dict[str, Any] = field(default_factory=dict)
+
+
+HIL_REALTIME: dict[str, Any] = {
+    "sched_fifo_priority": 80,
+    "cpu_affinity": [(os.cpu_count() or 1) - 1],
+    "mlockall": True,
+    "gc_freeze": True,
+    "idle_latency_us": 0,
+}
+"""The controllers' real-time setup with ``pss hil --realtime``: SCHED_FIFO 80 on the last CPU,
+memory locked, the collector frozen and that CPU kept out of deep idle states. Each step
+needs privileges (root, or the limits of the systemd unit) and degrades with a warning."""
 
 
 def parse_bus(spec: str) -> dict[str, Any] | None:
@@ -194,6 +206,7 @@ def run_hil(
     scenario_arg: str | None = None,
     actions: list[tuple[float, str, str]] | None = None,
     telemetry_port: int | None = None,
+    realtime: Mapping[str, Any] | None = None,
 ) -> HilRun:
     """Run ``scenario`` in real time; see the module docstring.
 
@@ -203,6 +216,8 @@ def run_hil(
     controller, ``(t, "restart", unit)`` starts it again (it restores its snapshot file).
     With ``telemetry_port`` P, the i-th unit's controller publishes zenoh telemetry as a
     loopback peer on ``tcp/127.0.0.1:P+i`` (site ``hil``), for ``pss monitor``/``record``.
+    ``realtime`` is the controllers' ``realtime:`` section (:data:`HIL_REALTIME` for
+    ``pss hil --realtime``); by default they run with the service's defaults.
     """
     pending = sorted(actions or [])
     bus_cfg = parse_bus(bus)
@@ -272,6 +287,8 @@ def run_hil(
                 "snapshot": {"path": str(snap_path), "period_s": 0},
                 "controller": to_mapping(cfg),
             }
+            if realtime is not None:
+                svc["realtime"] = dict(realtime)
             if telemetry_port is not None:
                 svc["telemetry"] = {
                     "enabled": True,

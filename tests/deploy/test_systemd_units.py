@@ -53,6 +53,11 @@ def test_controller_unit_has_the_required_settings() -> None:
         "User=pss",
     ):
         assert setting in text, setting
+    # the idle-state limit is on the CPU the loop is pinned to, and lifted again
+    cpu = next(line.split("=")[1] for line in text.splitlines() if line.startswith("CPUAffinity="))
+    path = f"/sys/devices/system/cpu/cpu{cpu}/power/pm_qos_resume_latency_us"
+    assert f"ExecStartPre=+/bin/sh -c 'echo n/a > {path}'" in text
+    assert f"ExecStopPost=+/bin/sh -c 'echo 0 > {path}'" in text
 
 
 def test_board_config_is_a_valid_service_config() -> None:

@@ -95,3 +95,16 @@ def test_deadline_stats_window_and_summary() -> None:
     assert stats.summary()["cycles"] == 0 and math.isnan(stats.summary()["latency_us"]["p50"])
     with pytest.raises(ValueError):
         DeadlineStats(1, window=0)
+
+
+def test_io_latency_window_is_separate_from_the_cycles() -> None:
+    stats = DeadlineStats(period_ns=1_000_000, window=3)
+    stats.record(0, 10, False, 0)
+    for v in (5_000, 1_000, 9_000, 2_000):
+        stats.record_io(v)
+    assert stats.io_latencies_ns() == [1_000, 9_000, 2_000]  # newest three, oldest first
+    s = stats.summary()
+    assert s["io_count"] == 4 and s["cycles"] == 1
+    assert s["io_us"]["max"] == 9.0 and s["io_us"]["p50"] == 2.0
+    stats.reset()
+    assert stats.summary()["io_count"] == 0 and math.isnan(stats.summary()["io_us"]["p50"])

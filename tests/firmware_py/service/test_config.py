@@ -94,6 +94,8 @@ controller:
         ({"realtime": {"cpu_affinity": 1}}, "realtime.cpu_affinity"),
         ({"realtime": {"cpu_affinity": [0, -1]}}, "realtime.cpu_affinity[1]"),
         ({"realtime": {"mlockall": 1}}, "realtime.mlockall"),
+        ({"realtime": {"idle_latency_us": -1}}, "realtime.idle_latency_us"),
+        ({"realtime": {"idle_latency_us": "poll"}}, "realtime.idle_latency_us"),
         ({"realtime": {"turbo": True}}, "realtime.turbo"),
         ({"controller": {"rate_hz": 50}}, "controller.rate_hz"),
         ({"controller": {"max_invalid": 7}}, "controller.max_invalid"),

@@ -409,3 +409,15 @@ def test_a_failing_sleep_is_counted_and_the_loop_goes_on(make_rig: Callable[...,
     rig.cycles(3)
     c = rig.service.counters
     assert c.exceptions == 3 and c.cycles == 3 and len(commands(rig.received)) == 3
+
+
+def test_frame_to_command_latency_is_recorded_for_new_samples_only(
+    make_rig: Callable[..., Rig],
+) -> None:
+    rig = make_rig()
+    rig.cycles(4)
+    rig.cycles(2, send=False)  # held samples: no input, so no input-to-output latency
+    s = rig.service.stats.summary()
+    held = rig.service.counters.held_samples  # the two silent cycles and the E2E start-up
+    assert s["cycles"] == 6 and held >= 2 and s["io_count"] == 6 - held > 0
+    assert s["io_us"]["max"] == 0.0  # the fake clock does not move inside a tick
