@@ -172,7 +172,12 @@ def build_parser() -> argparse.ArgumentParser:
 def _run_scenarios(args: argparse.Namespace) -> int:
     from firmware_py.fileio import write_json
     from sim_hil.scenarios import resolve
-    from sim_hil.studies.run_report import plot_scenario, print_run_table
+    from sim_hil.studies.run_report import (
+        plot_scenario,
+        print_mode_table,
+        print_run_table,
+        study_json,
+    )
     from sim_hil.studies.runner import PSS_KINDS, runner_for
 
     kinds = [k.strip() for k in args.pss.split(",") if k.strip()]
@@ -200,8 +205,9 @@ def _run_scenarios(args: argparse.Namespace) -> int:
             if args.plot:
                 plot_scenario(per, args.plot)
     print_run_table(results)
+    print_mode_table(results)
     if args.json:
-        write_json(args.json, {"runs": [r.as_json() for r in results]})
+        write_json(args.json, study_json(results))
     if args.plot:
         print(f"wrote {len(scenarios)} figure(s) to {args.plot}")
     return EXIT_OK

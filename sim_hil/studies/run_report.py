@@ -1,16 +1,20 @@
-"""Tables, JSON and figures for ``pss study run`` (after thesis Figs 4.2-4.16)."""
+"""Tables, JSON and figures for ``pss study run`` (after thesis Figs 4.2-4.16), and the
+five-machine mode table (:func:`mode_summary`, :func:`print_mode_table`)."""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from rich.console import Console
 from rich.table import Table
 
+from sim_hil.studies.modal_fit import FittedMode
 from sim_hil.studies.report import make_console
 from sim_hil.studies.runner import RunResult
+from sim_hil.studies.runner_mm import MultiMachineRunResult
 
 COLOURS = {"none": "0.55", "cpss": "tab:blue", "apss": "tab:red"}
 LABELS = {"none": "no PSS", "cpss": "CPSS (PSS1A)", "apss": "APSS (FLN + pole shift)"}
@@ -95,3 +99,180 @@ def plot_scenario(results: Sequence[RunResult], out_dir: str | Path) -> Path:
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
+
+
+DAMPING_MARGIN = 0.02
+"""A stabiliser damps a mode when its fitted ζ beats the reference by this much (absolute):
+twice the estimator's tolerance on noisy synthetic data (0.01, :mod:`.modal_fit`)."""
+SPREAD_POOR = 0.3
+"""A merged mode whose single-sinusoid misfit exceeds this is marked ``~`` (the window
+shows a drifting frequency or damping, not one linear mode)."""
+
+
+def _zeta(mode: FittedMode | None) -> float | None:
+    return None if mode is None else mode.damping_ratio
+
+
+def _verdict(diffs: list[tuple[float, bool] | None], present_without: bool) -> str:
+    """Verdict over the windows from (ζ_pss − ζ_ref, drifting fit) per window (None: not
+    excited with the stabiliser); a verdict resting on a drifting fit ends in ``~``."""
+    seen = [d for d in diffs if d is not None]
+    if not seen:
+        return "not seen with it" if present_without else "not excited"
+    up = [poor for d, poor in seen if d >= DAMPING_MARGIN]
+    down = [poor for d, poor in seen if d <= -DAMPING_MARGIN]
+    if up and down:
+        return "mixed"
+    if down:
+        return "less damped" + (" ~" if all(down) else "")
+    if up:
+        return "damps" + (" ~" if all(up) else "")
+    return "no change"
+
+
+def mode_summary(results: Sequence[RunResult]) -> list[dict[str, Any]]:
+    """Per five-machine scenario and reference mode: ζ per window and stabiliser, verdicts.
+
+    The reference of a window is ζ fitted without stabiliser in that window, or the
+    linearised ζ when the mode is not excited there; a stabiliser ``damps`` a mode when its
+    ζ is above the reference by :data:`DAMPING_MARGIN` in a window and below it in none,
+    ``less damped`` the other way round, ``mixed`` when both happen, ``no change``
+    otherwise (a trailing ``~``: every window behind the verdict has a drifting fit,
+    spread > :data:`SPREAD_POOR`); ``not excited`` when the mode appears in no window of
+    either run, ``not seen with it`` when it appears only without the stabiliser.
+    """
+    by_sc: dict[str, dict[str, MultiMachineRunResult]] = {}
+    for r in results:
+        if isinstance(r, MultiMachineRunResult):
+            by_sc.setdefault(r.scenario, {})[r.pss] = r
+    out: list[dict[str, Any]] = []
+    for sc, runs in by_sc.items():
+        any_run = next(iter(runs.values()))
+        n_win = max(len(r.modal) for r in runs.values())
+        for lm in any_run.references:
+            name = lm.ref.name
+            windows = []
+            for k in range(n_win):
+                row: dict[str, Any] = {}
+                for pss, r in runs.items():
+                    w = r.modal[k] if k < len(r.modal) else None
+                    fm = w.matched.get(name) if w else None
+                    row["window_s"] = list(w.window_s) if w else row.get("window_s")
+                    row[pss] = _zeta(fm)
+                    row[f"{pss}_spread"] = None if fm is None else fm.spread
+                windows.append(row)
+            verdicts = {}
+            for pss in runs:
+                if pss == "none":
+                    continue
+                diffs: list[tuple[float, bool] | None] = []
+                for row in windows:
+                    z = row.get(pss)
+                    ref = row.get("none")
+                    ref = lm.damping_ratio if ref is None else ref
+                    poor = (row.get(f"{pss}_spread") or 0.0) > SPREAD_POOR
+                    diffs.append(None if z is None else (z - ref, poor))
+                without = any(row.get("none") is not None for row in windows)
+                verdicts[pss] = _verdict(diffs, without)
+            out.append(
+                {
+                    "scenario": sc,
+                    "mode": name,
+                    "freq_hz": lm.ref.freq_hz,
+                    "damping_ratio_linear": lm.damping_ratio,
+                    "kind": lm.kind,
+                    "participation": lm.participation,
+                    "windows": windows,
+                    "verdict": verdicts,
+                    "margin": DAMPING_MARGIN,
+                }
+            )
+        for pss, r in runs.items():
+            for k, w in enumerate(r.modal):
+                for o in w.others:
+                    out.append(
+                        {
+                            "scenario": sc,
+                            "mode": None,
+                            "pss": pss,
+                            "window": k,
+                            "window_s": list(w.window_s),
+                            "freq_hz": o.freq_hz,
+                            "damping_ratio": o.damping_ratio,
+                            "energy_share": o.energy_share,
+                            "spread": o.spread,
+                            "machines": [u for u, v in o.shape.items() if abs(v) >= 0.5],
+                        }
+                    )
+    return out
+
+
+def _cell(z: float | None, spread: float | None) -> str:
+    if z is None:
+        return "—"
+    mark = "~" if spread is not None and spread > SPREAD_POOR else ""
+    return f"{mark}{z:.3f}"
+
+
+def print_mode_table(results: Sequence[RunResult], console: Console | None = None) -> None:
+    """The modes of the five-machine runs: ζ per window (after the disturbance · after the
+    return) for each stabiliser, and the APSS's verdict; then the modes no reference
+    matches. Prints nothing without five-machine results."""
+    summary = mode_summary(results)
+    if not summary:
+        return
+    con = console or make_console()
+    kinds = [k for k in ("none", "cpss", "apss") if any(r.pss == k for r in results)]
+    table = Table(
+        title="five-machine modes (matrix pencil fit of the relative speeds; "
+        "ζ per window: after the disturbance · after the return; ~: drifting fit)",
+        header_style="bold",
+    )
+    table.add_column("scenario")
+    table.add_column("mode (no PSS, linearised)")
+    table.add_column("ζ lin", justify="right")
+    for k in kinds:
+        table.add_column(f"ζ {k}", justify="right")
+    table.add_column("APSS" if "apss" in kinds else "", justify="left")
+    for s in summary:
+        if s["mode"] is None:
+            continue
+        cells = [
+            " · ".join(_cell(w.get(k), w.get(f"{k}_spread")) for w in s["windows"]) for k in kinds
+        ]
+        v = s["verdict"].get("apss", "")
+        colour = {"damps": "green", "less damped": "red", "mixed": "yellow"}.get(v.rstrip(" ~"))
+        table.add_row(
+            s["scenario"],
+            s["mode"],
+            f"{s['damping_ratio_linear']:.3f}",
+            *cells,
+            f"[{colour}]{v}[/{colour}]" if colour else v,
+        )
+    con.print(table)
+    others = [s for s in summary if s["mode"] is None]
+    if others:
+        ot = Table(title="modes matching no reference mode (energy ≥ 1 %)", header_style="bold")
+        for col in ("scenario", "pss", "window", "f (Hz)", "ζ", "energy", "machines"):
+            ot.add_column(col, justify="left" if col in ("scenario", "pss") else "right")
+        for s in others:
+            ot.add_row(
+                s["scenario"],
+                s["pss"],
+                str(s["window"]),
+                f"{s['freq_hz']:.3f}",
+                _cell(s["damping_ratio"], s["spread"]),
+                f"{100 * s['energy_share']:.0f} %",
+                " ".join(s["machines"]),
+            )
+        con.print(ot)
+
+
+def study_json(results: Sequence[RunResult]) -> dict[str, Any]:
+    """The JSON of ``pss study run``: ``{"runs": [...]}``, plus ``"mode_summary"`` when
+    five-machine runs are present (README, study JSON)."""
+    out: dict[str, Any] = {"runs": [r.as_json() for r in results]}
+    summary = mode_summary(results)
+    if summary:
+        out["mode_summary"] = summary
+    return out

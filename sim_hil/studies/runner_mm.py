@@ -15,11 +15,25 @@ therefore taken relative to the centre of inertia, Δω_i − Σ H_k Δω_k / Σ
 single-machine runner computed on the unit with the largest relative swing; ``max_abs_u``
 is over all units. The APSS input is the unit's ω0·Δω through a 3 s washout (the common
 frequency offset would otherwise be a standing error).
+
+Modes (:func:`modal_analysis`, :mod:`sim_hil.studies.modal_fit`): after each disturbance the
+five relative speeds are fitted with damped sinusoids by the multi-channel matrix pencil
+method, over a window from :data:`WINDOW_SKIP_S` after the disturbance's last event (the
+fault clearing, say) to the next disturbance or the end of the run (events less than
+:data:`DISTURBANCE_GAP_S` apart are one disturbance; windows shorter than
+:data:`MIN_WINDOW_S` are not fitted). The poles are named after the electromechanical modes
+of the plant without stabiliser, linearised at the initial operating point
+(:func:`reference_modes`), by frequency (±30 %) and mode shape (MAC ≥ 0.5, the shapes
+taken relative to the centre of inertia like the data); modes that match none are reported
+as new.
 """
 
 from __future__ import annotations
 
+import functools
+import math
 import time
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -30,6 +44,7 @@ from firmware_py.errors import ScenarioError, SimulationError
 from sim_hil.models.multimachine import MultiMachinePlant
 from sim_hil.models.multimachine_params import THESIS_CPSS, THESIS_MULTIMACHINE
 from sim_hil.scenarios import Event, Scenario
+from sim_hil.studies.modal_fit import FittedMode, ReferenceMode, fit_modes, match_modes
 from sim_hil.studies.runner import (
     COMMISSION_NOISE_PU,
     OMEGA0,
@@ -54,6 +69,142 @@ def relative_speed_metrics(
     metrics = compute_metrics(t, rel[:, worst], vs_abs, scenario)
     metrics["iae_domega"] = float(np.sum(np.abs(rel)) * (t[1] - t[0]))
     return metrics, rel, worst
+
+
+DISTURBANCE_GAP_S = 0.2
+"""Events less than this apart (s) are one disturbance (a fault and its clearing)."""
+WINDOW_SKIP_S = 0.1
+"""A fitting window starts this long (two controller periods, s) after a disturbance ends."""
+MIN_WINDOW_S = 3.0
+"""Shortest window fitted, s (two periods of the slowest mode of interest, 0.64 Hz)."""
+
+
+@dataclass(frozen=True)
+class LinearMode:
+    """An electromechanical mode of the plant without stabiliser (the reference of the fits).
+
+    ``ref.shape`` is the speed part of the right eigenvector relative to the centre of
+    inertia; ``damping_ratio``, ``kind`` and ``participation`` are those of
+    :class:`~sim_hil.models.multimachine_modes.ElectromechanicalMode`.
+    """
+
+    ref: ReferenceMode
+    damping_ratio: float
+    kind: str
+    participation: dict[str, float]
+
+
+@dataclass(frozen=True)
+class WindowModes:
+    """Modes found in one window of a run (see the module docstring).
+
+    ``matched`` maps each reference mode's name to the window's mode or ``None`` (not
+    excited); ``others`` are the present modes that match no reference.
+    """
+
+    window_s: tuple[float, float]
+    order: int
+    residual: float
+    matched: dict[str, FittedMode | None]
+    mac: dict[str, float]
+    others: list[FittedMode]
+
+
+def _mode_name(freq_hz: float, kind: str, participation: dict[str, float]) -> str:
+    main = [u for u, p in sorted(participation.items(), key=lambda kv: -kv[1]) if p >= 0.25]
+    return f"{freq_hz:.2f} Hz {kind} {'/'.join(main)}"
+
+
+@functools.cache
+def _reference_modes_case1() -> tuple[LinearMode, ...]:
+    plant = MultiMachinePlant(THESIS_MULTIMACHINE)
+    H = np.array([u.machine.H for u in plant.params.units])
+    out = []
+    for m in plant.electromechanical_modes():
+        s = np.array([m.shape[u] for u in plant.names])
+        s = s - (s @ H) / H.sum()
+        name = _mode_name(m.freq_hz, m.kind, m.participation)
+        ref = ReferenceMode(
+            name, m.freq_hz, {u: complex(v) for u, v in zip(plant.names, s, strict=True)}
+        )
+        out.append(LinearMode(ref, m.damping_ratio, m.kind, dict(m.participation)))
+    return tuple(out)
+
+
+def reference_modes(scenario: Scenario) -> tuple[LinearMode, ...]:
+    """Electromechanical modes of the scenario's plant with no stabiliser, slowest first."""
+    _plant(scenario, "none")  # validates the operating point (only case 1 exists)
+    return _reference_modes_case1()
+
+
+def fit_windows(scenario: Scenario, t_end: float) -> list[tuple[float, float]]:
+    """The fitting windows (start, end) in s of a run ending at ``t_end`` (module docstring)."""
+    groups: list[list[float]] = []
+    for ev in scenario.plant_events:
+        if groups and ev.t - groups[-1][-1] < DISTURBANCE_GAP_S:
+            groups[-1].append(ev.t)
+        else:
+            groups.append([ev.t])
+    out = []
+    for k, g in enumerate(groups):
+        start = g[-1] + WINDOW_SKIP_S
+        end = groups[k + 1][0] if k + 1 < len(groups) else t_end
+        if end - start >= MIN_WINDOW_S:
+            out.append((start, end))
+    return out
+
+
+def modal_analysis(
+    t: FloatArray, rel: FloatArray, names: tuple[str, ...], scenario: Scenario
+) -> list[WindowModes]:
+    """Fit and name the modes of the relative speeds ``rel`` (one column per machine)."""
+    refs = reference_modes(scenario)
+    out = []
+    for win in fit_windows(scenario, float(t[-1])):
+        fit = fit_modes(t, rel, names, win)
+        m = match_modes(fit, [r.ref for r in refs])
+        out.append(WindowModes(fit.window_s, fit.order, fit.residual, m.matched, m.mac, m.others))
+    return out
+
+
+def _mode_json(mode: FittedMode, window: int, ref: LinearMode | None, mac: float) -> dict[str, Any]:
+    return {
+        "window": window,
+        "mode": ref.ref.name if ref else None,
+        "ref_freq_hz": ref.ref.freq_hz if ref else None,
+        "freq_hz": mode.freq_hz,
+        "damping_ratio": mode.damping_ratio,
+        "energy_share": mode.energy_share,
+        "mac": mac,
+        "poles": mode.poles,
+        "spread": mode.spread,
+        "shape": {u: [v.real, v.imag] for u, v in mode.shape.items()},
+    }
+
+
+@dataclass
+class MultiMachineRunResult(RunResult):
+    """A five-machine run: :class:`RunResult` plus the modes found after each disturbance."""
+
+    modal: list[WindowModes] = field(default_factory=list)
+    references: tuple[LinearMode, ...] = ()
+
+    def as_json(self) -> dict[str, Any]:
+        """``{"scenario", "pss", "metrics", "modal_fit", "modes"}`` (README, study JSON)."""
+        out = super().as_json()
+        out["modal_fit"] = [
+            {"window": k, "window_s": list(w.window_s), "order": w.order, "residual": w.residual}
+            for k, w in enumerate(self.modal)
+        ]
+        modes: list[dict[str, Any]] = []
+        for k, w in enumerate(self.modal):
+            for r in self.references:
+                fm = w.matched.get(r.ref.name)
+                if fm is not None:
+                    modes.append(_mode_json(fm, k, r, w.mac[r.ref.name]))
+            modes += [_mode_json(o, k, None, math.nan) for o in w.others]
+        out["modes"] = modes
+        return out
 
 
 def mm_apss_config(input_signal: str) -> ControllerConfig:
@@ -125,7 +276,7 @@ def run_multimachine(
     config: ControllerConfig | None = None,
     input_signal: str = "speed",
     commission_s: float = 30.0,
-) -> RunResult:
+) -> MultiMachineRunResult:
     """Run one five-machine scenario with stabiliser ``pss`` (none, cpss, apss)."""
     check_run_args(pss, input_signal)
     cfg = config or mm_apss_config(input_signal)
@@ -176,7 +327,7 @@ def run_multimachine(
     metrics, rel, worst = relative_speed_metrics(
         t_log, dw, H, np.max(np.abs(logs["vs"]), axis=1), scenario
     )
-    result = RunResult(
+    result = MultiMachineRunResult(
         scenario.name,
         pss,
         t_log,
@@ -192,7 +343,20 @@ def run_multimachine(
     result.metrics = metrics
     result.unit = names[worst]
     result.all_domega = {name: rel[:, j] for j, name in enumerate(names)}
+    result.references = reference_modes(scenario)
+    result.modal = modal_analysis(t_log, rel, names, scenario)
     return result
 
 
-__all__ = ["commission_mm", "mm_apss_config", "relative_speed_metrics", "run_multimachine"]
+__all__ = [
+    "LinearMode",
+    "MultiMachineRunResult",
+    "WindowModes",
+    "commission_mm",
+    "fit_windows",
+    "mm_apss_config",
+    "modal_analysis",
+    "reference_modes",
+    "relative_speed_metrics",
+    "run_multimachine",
+]
