@@ -36,7 +36,7 @@ from firmware_py.config import ControllerConfig, OutputMode, WarmupOutput, to_ma
 from firmware_py.cpss import DigitalPSS1A
 from firmware_py.dsp import washout
 from firmware_py.errors import SnapshotError
-from firmware_py.identifier import FlnIdentifier, enhanced_inputs
+from firmware_py.identifier import FlnIdentifier
 from firmware_py.poleshift import PoleShiftController, PsFlag
 
 
@@ -298,11 +298,13 @@ class Controller:
         ident = self.identifier
         error = math.nan
         if self._clean >= 4 and not self._failsafe:
-            res = ident.update(enhanced_inputs(yh[1], yh[2], yh[3], uh[0], uh[1], uh[2]), y)
-            error = res.error
-            if res.frozen:
+            # update() with φ = enhanced_inputs(y(t−1) … u(t−3)), in plain floats
+            error, _, diverged, frozen = ident.update_signals(
+                yh[1], yh[2], yh[3], uh[0], uh[1], uh[2], y
+            )
+            if frozen:
                 flags |= _IDENT_LOW_EXCITATION
-            if res.diverged:
+            if diverged:
                 flags |= _IDENT_DIVERGED
                 self.counters["ident_diverged"] += 1
                 ident.reset()
@@ -332,7 +334,7 @@ class Controller:
             elif self._external_degrade:
                 target, flags = u_cpss, flags | _FALLBACK_CPSS
             else:
-                ps = self.pole_shift.compute(
+                ps_u, alpha, _, _, _, _, pf = self.pole_shift.compute_values(
                     (arma[0], arma[1], arma[2]),
                     (arma[3], arma[4], arma[5]),
                     yh[0],
@@ -342,8 +344,6 @@ class Controller:
                     uh[1],
                     y_ref,
                 )
-                alpha = ps.alpha
-                pf = int(ps.flags)
                 if pf & _PS_B1:
                     flags |= _PS_B1_SMALL
                 if pf & _PS_LIMITED:
@@ -357,7 +357,7 @@ class Controller:
                     state = ControllerState.DEGRADED
                     target, flags = u_cpss, flags | _FALLBACK_CPSS
                 else:
-                    target = ps.u
+                    target = ps_u
 
         # Clamp, rate limit, finite guard.
         u_prev = uh[0]

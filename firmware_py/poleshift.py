@@ -33,6 +33,11 @@ Exact optimiser (default)
 Newton (``optimizer: newton``)
     The damped iteration of eq. 4.27 from α0, projected onto the stability interval; the
     result is then limited as in section 3.2.6.2. It can stop at a local minimum.
+
+Numerics: the hot path (:meth:`PoleShiftController.compute_values`) runs in plain floats.
+M⁻¹ (needed whole for the 1-norm condition number) comes from a block elimination on M's
+structure (:func:`_sylvester_inverse`), or from LAPACK when some |a_i| > :data:`_A_MAX`;
+λ of eq. 4.21 from :func:`firmware_py.poly.max_root_modulus` (closed-form cubic).
 """
 
 from __future__ import annotations
@@ -40,6 +45,7 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 import numpy.typing as npt
@@ -54,6 +60,7 @@ from firmware_py.poly import (
 )
 
 FloatArray = npt.NDArray[np.float64]
+Triple = tuple[float, float, float]
 
 ALPHA_CEILING = 100.0
 """Hard bound on |α| whatever λ and ``alpha_cap`` say: with A ≈ 1 (λ → 0) eq. 4.21 allows any
@@ -133,6 +140,103 @@ def sylvester_matrix(a: tuple[float, float, float], b: tuple[float, float, float
     )
 
 
+Inverse25 = tuple[
+    float, float, float, float, float, float, float, float, float, float, float, float, float,
+    float, float, float, float, float, float, float, float, float, float, float, float,
+]  # fmt: skip
+"""A 5×5 matrix, row by row."""
+
+
+def _sylvester_inverse(
+    a1: float, a2: float, a3: float, b1: float, b2: float, b3: float
+) -> Inverse25 | None:
+    """M⁻¹ of eq. 4.11 in plain floats, row by row; ``None`` when M is singular or overflows.
+
+    Block elimination on M's structure: with the unknowns split as f = [f1, f2] and
+    g = [g0, g1, g2] and the equations as rows 1-2 and 3-5,
+
+        M = [[A, B], [C, D]],   A = [[1, 0], [a1, 1]]   (unit lower triangular, A⁻¹ exact)
+        Q = A⁻¹ B = [[b1, 0, 0], [e, b1, 0]],  e = b2 − a1 b1
+        R = C A⁻¹ = [[a2 − a1², a1], [a3 − a1 a2, a2], [−a1 a3, a3]]
+        S = D − C Q  (3×3 Schur complement; det M = det S, the resultant of A and B)
+        M⁻¹ = [[A⁻¹ − Q L, −Q S⁻¹], [L, S⁻¹]],   L = −S⁻¹ R
+
+    and S⁻¹ = adj(S)/det S. The pivots of the first two columns are the unit diagonal of A
+    (no pivoting), so against LAPACK's partially pivoted LU the rounding error carries an
+    extra factor of up to ~max(1, |a_i|)²; it is used only for |a_i| ≤ :data:`_A_MAX`, where
+    its 1-norm error is below ε·cond₁(M) like LAPACK's (measured, see :data:`_A_MAX`; the
+    agreement with ``numpy.linalg.inv`` is tested in ``tests/firmware_py/test_fast_paths.py``).
+    Cost: about 100 multiplications, no numpy call.
+    """
+    e = b2 - a1 * b1
+    s11 = b3 - a2 * b1 - a1 * e
+    s12 = e
+    s13 = b1
+    s21 = -a3 * b1 - a2 * e
+    s22 = b3 - a2 * b1
+    s23 = b2
+    s31 = -a3 * e
+    s32 = -a3 * b1
+    s33 = b3
+    # cofactors of S (c_ij of s_ij)
+    c11 = s22 * s33 - s23 * s32
+    c12 = s23 * s31 - s21 * s33
+    c13 = s21 * s32 - s22 * s31
+    det = s11 * c11 + s12 * c12 + s13 * c13
+    if not (det != 0.0 and math.isfinite(det)):
+        return None
+    inv_det = 1.0 / det
+    # S⁻¹ = adj(S)/det, adj(S)_ij = c_ji
+    t11 = c11 * inv_det
+    t21 = c12 * inv_det
+    t31 = c13 * inv_det
+    t12 = (s13 * s32 - s12 * s33) * inv_det
+    t22 = (s11 * s33 - s13 * s31) * inv_det
+    t32 = (s12 * s31 - s11 * s32) * inv_det
+    t13 = (s12 * s23 - s13 * s22) * inv_det
+    t23 = (s13 * s21 - s11 * s23) * inv_det
+    t33 = (s11 * s22 - s12 * s21) * inv_det
+    # R = C A⁻¹ (first column; the second is a1, a2, a3)
+    r11 = a2 - a1 * a1
+    r21 = a3 - a1 * a2
+    r31 = -a1 * a3
+    # L = −S⁻¹ R (rows g0, g1, g2; columns: equations 1-2)
+    l11 = -(t11 * r11 + t12 * r21 + t13 * r31)
+    l12 = -(t11 * a1 + t12 * a2 + t13 * a3)
+    l21 = -(t21 * r11 + t22 * r21 + t23 * r31)
+    l22 = -(t21 * a1 + t22 * a2 + t23 * a3)
+    l31 = -(t31 * r11 + t32 * r21 + t33 * r31)
+    l32 = -(t31 * a1 + t32 * a2 + t33 * a3)
+    # rows f1, f2: A⁻¹ − Q L (A⁻¹ = [[1, 0], [−a1, 1]]) and −Q S⁻¹
+    return (
+        1.0 - b1 * l11, -b1 * l12, -b1 * t11, -b1 * t12, -b1 * t13,
+        -a1 - e * l11 - b1 * l21, 1.0 - e * l12 - b1 * l22,
+        -(e * t11 + b1 * t21), -(e * t12 + b1 * t22), -(e * t13 + b1 * t23),
+        l11, l12, t11, t12, t13,
+        l21, l22, t21, t22, t23,
+        l31, l32, t31, t32, t33,
+    )  # fmt: skip
+
+
+_A_MAX = 8.0
+"""Largest |a_i| for which :func:`_sylvester_inverse` is used; beyond it, LAPACK's pivoted LU.
+
+Measured against exact rational inverses (1500 random M with cond₁ < 1e8): for max|a_i| < 10
+the structured inverse's 1-norm error stays below 0.8·ε·cond₁(M), as LAPACK's does (≤ 0.8);
+for |a_i| ≫ 10 the unpivoted unit-triangular block lets it grow to ~700·ε·cond₁(M)."""
+
+
+def _lu_inverse(
+    a1: float, a2: float, a3: float, b1: float, b2: float, b3: float
+) -> Inverse25 | None:
+    """M⁻¹ by ``numpy.linalg.inv`` (partially pivoted LU), row by row; ``None`` if singular."""
+    try:
+        Minv = np.linalg.inv(sylvester_matrix((a1, a2, a3), (b1, b2, b3)))
+    except np.linalg.LinAlgError:
+        return None
+    return cast(Inverse25, tuple(float(v) for v in Minv.ravel()))
+
+
 def shift_vector(a: tuple[float, float, float], alpha: float) -> FloatArray:
     """L(α) of eq. 4.11: [a1(α − 1), a2(α² − 1), a3(α³ − 1), 0, 0]."""
     a1, a2, a3 = a
@@ -167,7 +271,7 @@ class PoleShiftController:
         self.u_min = u_min
         self.u_max = u_max
         self._alpha_prev = config.newton_alpha0
-        self._last: tuple[tuple[float, float, float], FloatArray, float] | None = None
+        self._last: tuple[Triple, Triple, float] | None = None  # a, b, α of the last result
 
     def compute(
         self,
@@ -184,6 +288,26 @@ class PoleShiftController:
 
         ``y_ref`` is y_r(t+1). Never raises: numerical trouble gives u = 0 and a flag.
         """
+        u, alpha, alpha_s, rho, J, u_mv, flags = self.compute_values(
+            a, b, y0, y1, y2, u1, u2, y_ref
+        )
+        return PoleShiftResult(u, alpha, alpha_s, rho, J, u_mv, PsFlag(flags))
+
+    def compute_values(
+        self,
+        a: tuple[float, float, float],
+        b: tuple[float, float, float],
+        y0: float,
+        y1: float,
+        y2: float,
+        u1: float,
+        u2: float,
+        y_ref: float = 0.0,
+    ) -> tuple[float, float, float, float, float, float, int]:
+        """:meth:`compute` as a plain tuple (u, alpha, alpha_bound, pole_radius, J, u_mv, flags).
+
+        The controller's hot path: no result object, flags as an int of :class:`PsFlag` bits.
+        """
         cfg = self.config
         flags = 0
         a1, a2, a3 = a
@@ -191,20 +315,31 @@ class PoleShiftController:
         # one sum: any NaN or ±inf (or an overflow) makes it non-finite
         if not math.isfinite(a1 + a2 + a3 + b1 + b2 + b3 + y0 + y1 + y2 + u1 + u2 + y_ref):
             return self._safe(_NONFINITE)
-        M = sylvester_matrix(a, b)
-        try:
-            Minv: FloatArray = np.asarray(np.linalg.inv(M), dtype=np.float64)
-        except np.linalg.LinAlgError:
+        if abs(a1) <= _A_MAX and abs(a2) <= _A_MAX and abs(a3) <= _A_MAX:
+            inv = _sylvester_inverse(a1, a2, a3, b1, b2, b3)
+        else:
+            inv = _lu_inverse(a1, a2, a3, b1, b2, b3)
+        if inv is None:
             return self._safe(_ILL)
+        (m11, m12, m13, m14, m15, m21, m22, m23, m24, m25, m31, m32, m33, m34, m35,
+         m41, m42, m43, m44, m45, m51, m52, m53, m54, m55) = inv  # fmt: skip
         # 1-norm condition number; M's column sums are 1 + Σ|a| (columns 1-2) and Σ|b|
         norm_m = max(1.0 + abs(a1) + abs(a2) + abs(a3), abs(b1) + abs(b2) + abs(b3))
-        cond = norm_m * float(np.abs(Minv).sum(axis=0).max())
+        norm_inv = max(
+            abs(m11) + abs(m21) + abs(m31) + abs(m41) + abs(m51),
+            abs(m12) + abs(m22) + abs(m32) + abs(m42) + abs(m52),
+            abs(m13) + abs(m23) + abs(m33) + abs(m43) + abs(m53),
+            abs(m14) + abs(m24) + abs(m34) + abs(m44) + abs(m54),
+            abs(m15) + abs(m25) + abs(m35) + abs(m45) + abs(m55),
+        )
+        cond = norm_m * norm_inv
         if not (math.isfinite(cond) and cond <= cfg.max_condition):
             return self._safe(_ILL)
 
-        X = np.array([-u1, -u2, -y0, -y1, -y2])
-        r = Minv.T @ X  # r_j: j-th term of Xᵀ M⁻¹ (eq. 4.15)
-        r1, r2, r3 = float(r[0]), float(r[1]), float(r[2])
+        # r_j: j-th term of Xᵀ M⁻¹ (eq. 4.15), X = [−u(t−1), −u(t−2), −y(t), −y(t−1), −y(t−2)]
+        r1 = -(m11 * u1 + m21 * u2 + m31 * y0 + m41 * y1 + m51 * y2)
+        r2 = -(m12 * u1 + m22 * u2 + m32 * y0 + m42 * y1 + m52 * y2)
+        r3 = -(m13 * u1 + m23 * u2 + m33 * y0 + m43 * y1 + m53 * y2)
         k = [-(r1 * a1 + r2 * a2 + r3 * a3), r1 * a1, r2 * a2, r3 * a3]
         if cfg.reference_feedforward and y_ref != 0.0:
             b_sum = b1 + b2 + b3
@@ -237,20 +372,21 @@ class PoleShiftController:
                 u, alpha, f = self._exact(k, u_mv, alpha_s)
             flags |= f
 
-        J = (c + b1 * u - y_ref) ** 2
+        d = c + b1 * u - y_ref
+        J = d * d  # a product, not **: an overflow gives inf instead of raising
         if not (math.isfinite(u) and math.isfinite(alpha) and math.isfinite(J)):
             return self._safe(flags | _NONFINITE)
         self._alpha_prev = alpha
-        self._last = (a, Minv, alpha)
-        return PoleShiftResult(u, alpha, alpha_s, rho, J, u_mv, PsFlag(flags))
+        self._last = (a, b, alpha)
+        return u, alpha, alpha_s, rho, J, u_mv, flags
 
     @property
     def last_w(self) -> tuple[float, float, float, float, float]:
         """w = [f1, f2, g0, g1, g2] of the last successful computation (zeros before one)."""
         if self._last is None:
             return (0.0, 0.0, 0.0, 0.0, 0.0)
-        a, Minv, alpha = self._last
-        w = Minv @ shift_vector(a, alpha)
+        a, b, alpha = self._last
+        w = np.linalg.solve(sylvester_matrix(a, b), shift_vector(a, alpha))
         return (float(w[0]), float(w[1]), float(w[2]), float(w[3]), float(w[4]))
 
     # -- optimisers ------------------------------------------------------------------------
@@ -329,5 +465,6 @@ class PoleShiftController:
             u = limit
         return u, alpha, flags
 
-    def _safe(self, flags: int) -> PoleShiftResult:
-        return PoleShiftResult(0.0, math.nan, math.nan, math.nan, math.nan, math.nan, PsFlag(flags))
+    @staticmethod
+    def _safe(flags: int) -> tuple[float, float, float, float, float, float, int]:
+        return (0.0, math.nan, math.nan, math.nan, math.nan, math.nan, flags)
