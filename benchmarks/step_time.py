@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import gc
+import os
 import platform
 import time
 
@@ -45,6 +46,7 @@ def main() -> None:
         y = plant.step(ctl.step(y).u)
         if t % 100 == 10:
             y = plant.kick(0.05)
+    load_before = os.getloadavg()
     times = np.empty(args.steps, dtype=np.int64)
     active = 0
     gc.collect()
@@ -60,6 +62,7 @@ def main() -> None:
         y = plant.step(r.u)
         if t % 100 == 10:
             y = plant.kick(0.05)
+    load_after = os.getloadavg()
     us = times / 1000.0
     p50, p99, p999 = np.percentile(us, [50, 99, 99.9])
     print(
@@ -75,6 +78,12 @@ def main() -> None:
         f"p99.9 {p999:.1f} µs  max {us.max():.1f} µs"
     )
     print(f"share of a 50 ms period at p99: {p99 / 50_000:.3%}")
+    print(
+        "load average (1, 5, 15 min) before / after: "
+        + " ".join(f"{v:.2f}" for v in load_before)
+        + " / "
+        + " ".join(f"{v:.2f}" for v in load_after)
+    )
 
 
 if __name__ == "__main__":
