@@ -166,6 +166,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="controllers publish zenoh telemetry on tcp/127.0.0.1:PORT(+i), "
         "for pss monitor / pss record",
     )
+    hil.add_argument(
+        "--realtime",
+        action="store_true",
+        help="controllers run with SCHED_FIFO 80 pinned to the last CPU, mlockall, gc.freeze "
+        "and that CPU kept out of deep idle states (needs root; each refused step is a "
+        "warning in the controller log)",
+    )
     return parser
 
 
