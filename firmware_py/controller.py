@@ -110,6 +110,9 @@ _PS_ILL = int(PsFlag.ILL_CONDITIONED)
 _PS_NONFINITE = int(PsFlag.NONFINITE)
 _PS_UNUSABLE = _PS_ILL | _PS_NONFINITE
 
+_STATUS: dict[int, Status] = {}
+"""Status(flags) by flags value (at most 2¹⁸ entries: the bits of :class:`Status`)."""
+
 SNAPSHOT_FORMAT = "fln-apss-controller/1"
 
 
@@ -376,8 +379,11 @@ class Controller:
         if not math.isfinite(u):  # unreachable while u_prev is finite; kept as the last guard
             u, flags = 0.0, flags | _OUTPUT_NONFINITE
         uh[2], uh[1], uh[0] = uh[1], uh[0], u
+        status = _STATUS.get(flags)
+        if status is None:  # IntFlag(...) costs ~0.3 µs; a dozen combinations occur in practice
+            status = _STATUS[flags] = Status(flags)
         return StepResult(
-            self.cycle, u, state, self.mode, Status(flags), y, alpha, ident.lam, error, arma, u_cpss
+            self.cycle, u, state, self.mode, status, y, alpha, ident.lam, error, arma, u_cpss
         )
 
     # -- snapshot ----------------------------------------------------------------------------

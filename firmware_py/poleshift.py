@@ -393,7 +393,10 @@ class PoleShiftController:
     def _exact(self, k: list[float], u_mv: float, alpha_s: float) -> tuple[float, float, int]:
         lo, hi = self.config.alpha_min_ratio * alpha_s, alpha_s
         pts = [lo, *critical_points(k, lo, hi), hi]
-        vals = [polyval3(k, x) for x in pts]
+        k0, k1, k2, k3 = k
+        vals = []
+        for x in pts:  # polyval3(k, x), inlined (Horner)
+            vals.append(((k3 * x + k2) * x + k1) * x + k0)
         reach_lo, reach_hi = min(vals), max(vals)
         feas_lo, feas_hi = max(reach_lo, self.u_min), min(reach_hi, self.u_max)
         flags = 0

@@ -38,23 +38,30 @@ def _dpolyval3(c: Sequence[float], x: float) -> float:
 def critical_points(c: Sequence[float], lo: float, hi: float) -> list[float]:
     """Real roots of the derivative c1 + 2 c2 x + 3 c3 x² strictly inside (lo, hi), sorted."""
     qa, qb, qc = 3.0 * c[3], 2.0 * c[2], c[1]
-    out: list[float] = []
     scale = max(abs(qa), abs(qb), abs(qc))
     if scale == 0.0:
-        return out
+        return []
     if abs(qa) <= 1e-14 * scale:
         if qb != 0.0:
-            out.append(-qc / qb)
-    else:
-        disc = qb * qb - 4.0 * qa * qc
-        if disc >= 0.0:
-            # Numerically stable quadratic formula (no cancellation).
-            sq = math.sqrt(disc)
-            q = -0.5 * (qb + math.copysign(sq, qb))
-            out.append(q / qa)
-            if q != 0.0:
-                out.append(qc / q)
-    return sorted(x for x in out if lo < x < hi)
+            x = -qc / qb
+            return [x] if lo < x < hi else []
+        return []
+    disc = qb * qb - 4.0 * qa * qc
+    if not disc >= 0.0:
+        return []
+    # Numerically stable quadratic formula (no cancellation).
+    sq = math.sqrt(disc)
+    q = -0.5 * (qb + math.copysign(sq, qb))
+    x1 = q / qa
+    if q == 0.0:
+        return [x1] if lo < x1 < hi else []
+    x2 = qc / q
+    in1, in2 = lo < x1 < hi, lo < x2 < hi
+    if in1 and in2:
+        return [x1, x2] if x1 <= x2 else [x2, x1]
+    if in1:
+        return [x1]
+    return [x2] if in2 else []
 
 
 def root_in_bracket(c: Sequence[float], lo: float, hi: float, flo: float) -> float:
