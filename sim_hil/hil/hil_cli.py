@@ -62,6 +62,14 @@ def run_hil_command(args: argparse.Namespace) -> int:
         f"AVR side: {st.get('avr', {})}; controllers exited "
         f"{run.controller_exit_codes}; files in {run.workdir}"
     )
+    ct = st.get("command_timing", {})
+    if ct.get("commands"):
+        ph = ct["phase_ms"]
+        console.print(
+            f"commands: {ct['commands']} arrived {ph['p50']:.2f} ms (p50), {ph['p99']:.2f} ms "
+            f"(p99) after their sample; {ct['late']} later than one plant step (act later "
+            "than in the lock-step run)"
+        )
     for name, rep in sorted(run.controller_reports.items()):
         d = rep.get("deadline", {})
         lat, io = d.get("latency_us", {}), d.get("io_us", {})

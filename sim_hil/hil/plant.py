@@ -62,6 +62,14 @@ class PlantRunConfig:
         Machine name → CAN unit number for every stabilised unit.
     seed:
         Seed of the bus-fault random numbers.
+    phase_lead_ms:
+        With a controller (:meth:`HilPlant.align`): how long before the controllers'
+        commands arrive the plant takes the sample of each controller period. The window
+        of one plant step (5 ms) is shared by the sample's transport and the wait for the
+        controller's tick (the lead) and by the command's way back (the rest): a sample
+        that misses the tick is answered a step late, so is a command that misses the next
+        plant step. 3 ms leaves ≈ 2 ms on either side on the development VM (wake-up,
+        frame-to-command and hub latencies in BENCHMARKS.md).
     """
 
     rate_hz: float = 20.0
@@ -70,6 +78,7 @@ class PlantRunConfig:
     avr_timeout_periods: int = 3
     units: dict[str, int] = field(default_factory=lambda: {"G1": 1})
     seed: int = 0
+    phase_lead_ms: float = 3.0
 
 
 @dataclass
@@ -171,35 +180,61 @@ class HilPlant:
             msg = self.bus.recv(timeout=0)
             if msg is None:
                 return
+            self._handle(msg, now_ns)
+
+    def _wait_until(self, deadline_ns: int) -> None:
+        """Sleep until ``deadline_ns``. With the real sleep the wait is spent in ``bus.recv``,
+        so each command is handled and stamped when it arrives, not at the next plant step
+        (the alignment and :meth:`command_timing` need the arrival times)."""
+        if self._sleep is not time.sleep:
+            now = self._clock_ns()
+            if deadline_ns > now:
+                self._sleep((deadline_ns - now) / 1e9)
+            return
+        while (now := self._clock_ns()) < deadline_ns:
             try:
-                frame = self.codec.decode(msg)
-            except ProtocolError as exc:
+                msg = self.bus.recv(timeout=(deadline_ns - now) / 1e9)
+            except (can.CanError, OSError, ValueError) as exc:
                 self.stats["rx_errors"] += 1
-                unit = msg.arbitration_id & 0x0F
-                name = self._by_unit.get(unit)
-                if name is not None:
-                    self.avr[name].count(type(exc).__name__)
-                    if type(exc).__name__ == "E2ECrcError":
-                        self.avr[name].e2e.update(None, crc_valid=False)
-                continue
-            if frame.kind is not FrameKind.AVR_PSS_CMD:
-                continue  # our own kind of traffic (status frames, other plants' inputs)
-            name = self._by_unit.get(frame.unit)
-            if name is None:
-                self.stats["rx_unknown"] += 1
-                continue
-            side = self.avr[name]
-            self._arrivals.append(now_ns)
-            res = side.e2e.update(frame.counter)
-            side.count(res.status.name)
-            if res.status is E2EStatus.REPEATED:
-                continue  # never act on a repeated command
-            value = frame.value
-            assert isinstance(value, AvrPssCmd)
-            if res.usable and math.isfinite(value.vs):
-                side.vs = value.vs
-                side.mode = int(value.mode)
-                side.last_ok_ns = now_ns
+                log.debug("receive failed: %s", exc)
+                now = self._clock_ns()
+                if deadline_ns > now:
+                    self._sleep((deadline_ns - now) / 1e9)
+                return
+            if msg is not None:
+                self._handle(msg, self._clock_ns())
+
+    def _handle(self, msg: can.Message, now_ns: int) -> None:
+        """One received frame: AVR-side checks of a command (see the module docstring)."""
+        try:
+            frame = self.codec.decode(msg)
+        except ProtocolError as exc:
+            self.stats["rx_errors"] += 1
+            unit = msg.arbitration_id & 0x0F
+            name = self._by_unit.get(unit)
+            if name is not None:
+                self.avr[name].count(type(exc).__name__)
+                if type(exc).__name__ == "E2ECrcError":
+                    self.avr[name].e2e.update(None, crc_valid=False)
+            return
+        if frame.kind is not FrameKind.AVR_PSS_CMD:
+            return  # our own kind of traffic (status frames, other plants' inputs)
+        name = self._by_unit.get(frame.unit)
+        if name is None:
+            self.stats["rx_unknown"] += 1
+            return
+        side = self.avr[name]
+        self._arrivals.append(now_ns)
+        res = side.e2e.update(frame.counter)
+        side.count(res.status.name)
+        if res.status is E2EStatus.REPEATED:
+            return  # never act on a repeated command
+        value = frame.value
+        assert isinstance(value, AvrPssCmd)
+        if res.usable and math.isfinite(value.vs):
+            side.vs = value.vs
+            side.mode = int(value.mode)
+            side.last_ok_ns = now_ns
 
     def applied_vs(self, now_ns: int) -> dict[str, float]:
         """Vs per unit after the AVR-side checks (stale, not VALID → 0)."""
@@ -245,9 +280,7 @@ class HilPlant:
         while t < end:
             self._send_measurements(0.0)
             t += step_ns
-            now = self._clock_ns()
-            if t > now:
-                self._sleep((t - now) / 1e9)
+            self._wait_until(t)
             self._drain(self._clock_ns())
         now = self._clock_ns()
         if not self._arrivals:
@@ -290,13 +323,15 @@ class HilPlant:
             if wait > 0:
                 self._sleep(wait / 1e9)
         t0 = self._clock_ns()
+        self._run_t0_ns = t0
+        self._arrivals.clear()
         self._send_measurements(0.0)
         self._record(0.0, t0)
         for k in range(n_inner):
             deadline = t0 + (k + 1) * period_ns
             now = self._clock_ns()
             if deadline > now:
-                self._sleep((deadline - now) / 1e9)
+                self._wait_until(deadline)
             else:
                 late = (now - deadline) / 1e6
                 if late > 1.0:
@@ -320,6 +355,34 @@ class HilPlant:
                     progress(t_next)
             if stop is not None and stop():
                 break
+
+    def command_timing(self) -> dict[str, Any]:
+        """When the commands of the last :meth:`run` arrived, against the sampling instants.
+
+        ``phase_ms`` (p1, p50, p99, max) is the arrival time of each AVR_PSS_CMD after the
+        latest controller-period sampling instant (wall time of scenario time k/rate_hz; the
+        sample itself goes out after that step's integration). A command that arrives within
+        one plant step of it (``phase < 1/plant_rate_hz``) acts from the sample's time on,
+        exactly as in the lock-step study; ``late`` counts the others, which act one or
+        more plant steps later.
+        """
+        t0 = getattr(self, "_run_t0_ns", None)
+        if t0 is None or not self._arrivals:
+            return {"commands": 0, "late": 0, "phase_ms": {}}
+        period_ns = round(1e9 / self.config.rate_hz)
+        step_ns = round(1e9 / self.config.plant_rate_hz)
+        phases = sorted((a - t0) % period_ns for a in self._arrivals if a >= t0)
+        if not phases:
+            return {"commands": 0, "late": 0, "phase_ms": {}}
+
+        def q(p: float) -> float:
+            return round(phases[min(len(phases) - 1, int(p * len(phases)))] / 1e6, 3)
+
+        return {
+            "commands": len(phases),
+            "late": sum(1 for x in phases if x >= step_ns),
+            "phase_ms": {"p1": q(0.01), "p50": q(0.5), "p99": q(0.99), "max": q(1.0)},
+        }
 
     def _send_measurements(self, t: float) -> None:
         meas = self.plant.measurements()

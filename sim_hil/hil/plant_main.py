@@ -11,6 +11,7 @@ Configuration (YAML)::
     plant_rate_hz: 200
     measurement_rate_hz: 200   # PSS_INPUT frames
     avr_timeout_periods: 3
+    phase_lead_ms: 3.0         # with --control: sample this long before the commands arrive
     units: {G1: 1}             # machine -> CAN unit
     capture: out/plant.npz     # NPZ capture written at the end
 
@@ -64,6 +65,7 @@ def plant_config_from_mapping(data: Mapping[str, Any]) -> PlantProcessConfig:
         "plant_rate_hz",
         "measurement_rate_hz",
         "avr_timeout_periods",
+        "phase_lead_ms",
         "units",
         "capture",
         "seed",
@@ -102,6 +104,7 @@ def plant_config_from_mapping(data: Mapping[str, Any]) -> PlantProcessConfig:
     timeout = data.get("avr_timeout_periods", 3)
     if isinstance(timeout, bool) or not isinstance(timeout, int) or not 1 <= timeout <= 1000:
         raise ConfigError("avr_timeout_periods", f"must be an integer 1..1000, got {timeout!r}")
+    lead = num("phase_lead_ms", 3.0, 0.0, 1e3 / plant_rate)
     units = data.get("units", {"G1": 1})
     if not isinstance(units, Mapping) or not units:
         raise ConfigError("units", "must be a mapping machine -> CAN unit, e.g. {G1: 1}")
@@ -114,7 +117,7 @@ def plant_config_from_mapping(data: Mapping[str, Any]) -> PlantProcessConfig:
     if isinstance(seed, bool) or not isinstance(seed, int):
         raise ConfigError("seed", f"must be an integer, got {seed!r}")
     capture = data.get("capture")
-    run = PlantRunConfig(rate, plant_rate, meas_rate, timeout, dict(units), seed)
+    run = PlantRunConfig(rate, plant_rate, meas_rate, timeout, dict(units), seed, lead)
     return PlantProcessConfig(bus, hub_port, run, Path(capture) if capture else None)
 
 
@@ -187,11 +190,13 @@ def run_plant(args: argparse.Namespace) -> int:
                 last[0] = t
                 _emit({"event": "progress", "t": round(t, 3)})
 
-        start_ns = plant.align() if args.control else None
+        lead_s = cfg.run.phase_lead_ms / 1e3
+        start_ns = plant.align(lead_s=lead_s) if args.control else None
         plant.run(progress=progress, stop=stop.is_set, start_ns=start_ns)
         stats = {
             **plant.stats,
             "max_late_ms": round(plant.max_late_ms, 3),
+            "command_timing": plant.command_timing(),
             "avr": {n: s.counters for n, s in plant.avr.items()},
             "faults": dataclasses.asdict(plant.bus.stats),
         }

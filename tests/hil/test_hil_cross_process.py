@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import yaml
 
-from sim_hil.hil.orchestrate import HilRun, run_hil
+from sim_hil.hil.orchestrate import HIL_REALTIME, HilRun, run_hil
 from sim_hil.scenarios import NAMED, load_scenario_file
 
 pytestmark = [pytest.mark.hil, pytest.mark.slow]
@@ -47,10 +47,11 @@ def _capture(run: HilRun) -> dict[str, np.ndarray]:
 def test_reproduces_the_lockstep_study_smib_fault(tmp_path: Path) -> None:
     """HIL IAE within 10 % of lock-step. Real time on a shared machine: 1 run in ~8 here
     landed at +13 % (a late tick during the fault moves the saturated response), so a
-    second run is allowed; both ratios are reported if both miss."""
+    second run is allowed; both ratios are reported if both miss. The controller runs with
+    the real-time setup of ``pss hil --realtime`` (steps refused without root are warnings)."""
     ratios = []
     for attempt in range(2):
-        run = run_hil(NAMED["smib-fault"], workdir=tmp_path / f"w{attempt}")
+        run = run_hil(NAMED["smib-fault"], workdir=tmp_path / f"w{attempt}", realtime=HIL_REALTIME)
         assert run.controller_exit_codes == {"G1": 0}
         assert run.lockstep is not None
         ratios.append(run.result.metrics["iae_domega"] / run.lockstep.metrics["iae_domega"])
@@ -75,11 +76,13 @@ def test_measurement_blackout_fails_safe_and_recovers(tmp_path: Path) -> None:
     cap = _capture(run)
     t, mode, vs = cap["t"], cap["G1.cmd_mode"], cap["G1.vs_applied"]
     failsafe = 3.0
-    in_blackout = (t > 3.0 + 0.2) & (t < 4.0)
-    assert np.all(mode[in_blackout] == failsafe), mode[in_blackout]
-    # Vs is 0 at the AVR within 3 periods (+1 for sampling) of the blackout's start
-    later = t >= 3.0 + 4 * 0.05
-    assert np.all(vs[later & (t < 4.0)] == 0.0)
+    # The tick after 3.0 still has the last sample (2.995 s); ticks 3.05, 3.10 and 3.15 hold
+    # (max_missing = 3) and the tick at 3.20, three periods after the first missing sample,
+    # is FAILSAFE with Vs at 0. A capture sample at t holds the command applied over the
+    # period before t, so that tick shows from t = 3.25 on.
+    in_blackout = (t > 3.0 + 4.5 * 0.05) & (t < 4.0)
+    assert np.all(mode[in_blackout] == failsafe), (t[in_blackout], mode[in_blackout])
+    assert np.all(vs[in_blackout] == 0.0), vs[in_blackout]
     assert mode[-1] != failsafe and run.controller_reports["G1"]["state"] != "failsafe"
     assert run.controller_exit_codes == {"G1": 0}
 

@@ -143,3 +143,49 @@ def test_repeated_command_is_not_acted_on(buses: tuple[can.BusABC, can.BusABC]) 
     vs = plant.capture.columns["G1.vs_applied"]
     assert vs[-1] == 0.0  # the repeats did not refresh the command
     assert plant.avr["G1"].counters.get("REPEATED", 0) > 10
+
+
+def test_command_timing_classifies_arrivals_against_the_sampling_instants(
+    buses: tuple[can.BusABC, can.BusABC],
+) -> None:
+    plant_bus, _ = buses
+    plant = HilPlant(scenario_from_mapping(SC), plant_bus, PlantRunConfig())
+    assert plant.command_timing() == {"commands": 0, "late": 0, "phase_ms": {}}
+    t0 = 10_000_000_000
+    plant._run_t0_ns = t0
+    # 20 Hz controller, 200 Hz plant: a command 3 ms after its sample is in time, 6 ms is late
+    plant._arrivals[:] = [t0 - 1_000_000] + [
+        t0 + k * 50_000_000 + d for k, d in enumerate([3_000_000] * 8 + [6_000_000, 49_000_000])
+    ]
+    ct = plant.command_timing()
+    assert ct["commands"] == 10 and ct["late"] == 2  # the one before t0 is not counted
+    assert ct["phase_ms"]["p50"] == 3.0 and ct["phase_ms"]["max"] == 49.0
+
+
+def test_real_sleep_waits_in_recv_and_stamps_commands_on_arrival(
+    buses: tuple[can.BusABC, can.BusABC],
+) -> None:
+    """With the real sleep, a command is handled when it arrives, not at the deadline (the
+    bound is loose: a loaded machine may wake the thread late, never 40 ms late)."""
+    import threading
+    import time
+
+    plant_bus, ctl_bus = buses
+    plant = HilPlant(scenario_from_mapping(SC), plant_bus, PlantRunConfig())
+    codec = default_codec()
+    sent: list[int] = []
+
+    def controller() -> None:
+        time.sleep(0.01)
+        sent.append(time.monotonic_ns())
+        ctl_bus.send(codec.encode(AvrPssCmd(0.01, PssMode.APSS), unit=1, counter=0))
+
+    th = threading.Thread(target=controller)
+    start = time.monotonic_ns()
+    th.start()
+    plant._wait_until(start + 100_000_000)
+    th.join()
+    assert time.monotonic_ns() >= start + 100_000_000  # the wait still lasts to the deadline
+    assert len(plant._arrivals) == 1
+    assert 0 <= plant._arrivals[0] - sent[0] < 40_000_000
+    assert sum(plant.avr["G1"].counters.values()) == 1  # through the AVR-side checks
