@@ -50,8 +50,9 @@ The forgetting factor follows eqs. 2.28-2.31: λ(t) = min{λ0 λ(t−1) + (1 −
 clamped to [λ_min, λ_max].
 
 Numerics: the rank-6 form is the same algorithm as the 10×10 one it replaced (which projected
-P back onto range(T) every 32 updates); on the closed loops of ``benchmarks/step_time.py`` and
-``pss study linear-example`` the two agree to rounding (see BENCHMARKS.md, issue 2).
+P back onto range(T) every 32 updates). From the same state one controller step of the two
+agrees to ~1e-14 in u (``tests/firmware_py/equivalence_check.py``); against the 10×10 update
+θ and P agree to 1e-9 (measured ~1e-14) over 3000 updates (``test_fast_paths.py``).
 """
 
 from __future__ import annotations
