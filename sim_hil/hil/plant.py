@@ -173,6 +173,7 @@ class HilPlant:
         self.max_late_ms = 0.0
         self._arrivals: list[int] = []
         self.phase_lead_ms: float | None = None
+        self._run_t0_ns: int | None = None
 
     # -- commands ---------------------------------------------------------------------------
     def _drain(self, now_ns: int) -> None:
@@ -366,12 +367,12 @@ class HilPlant:
         exactly as in the lock-step study; ``late`` counts the others, which act one or
         more plant steps later.
         """
-        t0 = getattr(self, "_run_t0_ns", None)
+        t0 = self._run_t0_ns
         if t0 is None or not self._arrivals:
             return {"commands": 0, "late": 0, "phase_ms": {}}
         period_ns = round(1e9 / self.config.rate_hz)
         step_ns = round(1e9 / self.config.plant_rate_hz)
-        phases = sorted((a - t0) % period_ns for a in self._arrivals if a >= t0)
+        phases: list[int] = sorted((a - t0) % period_ns for a in self._arrivals if a >= t0)
         if not phases:
             return {"commands": 0, "late": 0, "phase_ms": {}}
 
