@@ -28,7 +28,7 @@ cancelling pairs, which :meth:`ModalFit.merge` and the energy bound below deal w
 
 Naming (:func:`match_modes`): each pole goes to the reference mode (e.g. an eigenvalue of
 the linearised plant) within ±30 % in frequency whose shape it resembles most (modal
-assurance criterion ≥ 0.5); the poles of one reference are merged into one mode.
+assurance criterion ≥ 0.7); the poles of one reference are merged into one mode.
 
 Energy threshold (:meth:`ModalFit.present`, :func:`match_modes`): a mode (a conjugate
 pair, or several merged poles) is *present* when its energy share is at least
@@ -413,8 +413,10 @@ FREQ_TOL = 0.3
 """A pole matches a reference mode only within ±30 % of its frequency (stabilisers move
 modes by tens of per cent; the five-machine modes are 0.64-1.38 Hz, the closest pair 3 %
 apart, which the shape tells apart)."""
-MAC_MIN = 0.5
-"""Smallest modal assurance criterion for a pole to match a reference mode."""
+MAC_MIN = 0.7
+"""Smallest modal assurance criterion for a pole to match a reference mode. The matches of
+stabilised five-machine runs have MAC 0.8-1.0; a 0.50 Hz mode in which G3 swings alone
+against the rest has MAC 0.59 with the 0.64 Hz inter-area mode and is a different mode."""
 CLUSTER_FREQ = 0.1
 """Unmatched poles within 10 % in frequency and MAC ≥ :data:`CLUSTER_MAC` are one mode."""
 CLUSTER_MAC = 0.8

@@ -104,6 +104,8 @@ def plot_scenario(results: Sequence[RunResult], out_dir: str | Path) -> Path:
 DAMPING_MARGIN = 0.02
 """A stabiliser damps a mode when its fitted ζ beats the reference by this much (absolute):
 twice the estimator's tolerance on noisy synthetic data (0.01, :mod:`.modal_fit`)."""
+OTHERS_SHOWN = 0.05
+"""The table lists new modes (matching no linearised mode) from this energy share up."""
 SPREAD_POOR = 0.3
 """A merged mode whose single-sinusoid misfit exceeds this is marked ``~`` (the window
 shows a drifting frequency or damping, not one linear mode)."""
@@ -118,7 +120,7 @@ def _verdict(diffs: list[tuple[float, bool] | None], present_without: bool) -> s
     excited with the stabiliser); a verdict resting on a drifting fit ends in ``~``."""
     seen = [d for d in diffs if d is not None]
     if not seen:
-        return "not seen with it" if present_without else "not excited"
+        return "not seen" if present_without else "not excited"
     up = [poor for d, poor in seen if d >= DAMPING_MARGIN]
     down = [poor for d, poor in seen if d <= -DAMPING_MARGIN]
     if up and down:
@@ -139,7 +141,7 @@ def mode_summary(results: Sequence[RunResult]) -> list[dict[str, Any]]:
     ``less damped`` the other way round, ``mixed`` when both happen, ``no change``
     otherwise (a trailing ``~``: every window behind the verdict has a drifting fit,
     spread > :data:`SPREAD_POOR`); ``not excited`` when the mode appears in no window of
-    either run, ``not seen with it`` when it appears only without the stabiliser.
+    either run, ``not seen`` when it appears only without the stabiliser.
     """
     by_sc: dict[str, dict[str, MultiMachineRunResult]] = {}
     for r in results:
@@ -216,8 +218,9 @@ def _cell(z: float | None, spread: float | None) -> str:
 
 def print_mode_table(results: Sequence[RunResult], console: Console | None = None) -> None:
     """The modes of the five-machine runs: ζ per window (after the disturbance · after the
-    return) for each stabiliser, and the APSS's verdict; then the modes no reference
-    matches. Prints nothing without five-machine results."""
+    return) for each stabiliser and each stabiliser's verdict; then the new modes (no
+    linearised mode matches) with at least :data:`OTHERS_SHOWN` of a window's energy.
+    Prints nothing without five-machine results."""
     summary = mode_summary(results)
     if not summary:
         return
@@ -228,31 +231,36 @@ def print_mode_table(results: Sequence[RunResult], console: Console | None = Non
         "ζ per window: after the disturbance · after the return; ~: drifting fit)",
         header_style="bold",
     )
-    table.add_column("scenario")
-    table.add_column("mode (no PSS, linearised)")
+    table.add_column("scenario", no_wrap=True)
+    table.add_column("mode (linearised, no PSS)", no_wrap=True)
     table.add_column("ζ lin", justify="right")
     for k in kinds:
         table.add_column(f"ζ {k}", justify="right")
-    table.add_column("APSS" if "apss" in kinds else "", justify="left")
+    judged = [k for k in kinds if k != "none"]
+    for k in judged:
+        table.add_column(k.upper(), justify="left")
     for s in summary:
         if s["mode"] is None:
             continue
         cells = [
             " · ".join(_cell(w.get(k), w.get(f"{k}_spread")) for w in s["windows"]) for k in kinds
         ]
-        v = s["verdict"].get("apss", "")
-        colour = {"damps": "green", "less damped": "red", "mixed": "yellow"}.get(v.rstrip(" ~"))
+        verdicts = []
+        for k in judged:
+            v = s["verdict"].get(k, "")
+            colour = {"damps": "green", "less damped": "red", "mixed": "yellow"}.get(v.rstrip(" ~"))
+            verdicts.append(f"[{colour}]{v}[/{colour}]" if colour else v)
         table.add_row(
-            s["scenario"],
-            s["mode"],
-            f"{s['damping_ratio_linear']:.3f}",
-            *cells,
-            f"[{colour}]{v}[/{colour}]" if colour else v,
+            s["scenario"], s["mode"], f"{s['damping_ratio_linear']:.3f}", *cells, *verdicts
         )
     con.print(table)
-    others = [s for s in summary if s["mode"] is None]
+    others = [s for s in summary if s["mode"] is None and s["energy_share"] >= OTHERS_SHOWN]
     if others:
-        ot = Table(title="modes matching no reference mode (energy ≥ 1 %)", header_style="bold")
+        ot = Table(
+            title=f"modes matching no linearised mode (energy ≥ {100 * OTHERS_SHOWN:.0f} %;"
+            " the JSON lists all ≥ 1 %)",
+            header_style="bold",
+        )
         for col in ("scenario", "pss", "window", "f (Hz)", "ζ", "energy", "machines"):
             ot.add_column(col, justify="left" if col in ("scenario", "pss") else "right")
         for s in others:

@@ -23,7 +23,7 @@ fault clearing, say) to the next disturbance or the end of the run (events less 
 :data:`DISTURBANCE_GAP_S` apart are one disturbance; windows shorter than
 :data:`MIN_WINDOW_S` are not fitted). The poles are named after the electromechanical modes
 of the plant without stabiliser, linearised at the initial operating point
-(:func:`reference_modes`), by frequency (±30 %) and mode shape (MAC ≥ 0.5, the shapes
+(:func:`reference_modes`), by frequency (±30 %) and mode shape (MAC ≥ 0.7, the shapes
 taken relative to the centre of inertia like the data); modes that match none are reported
 as new.
 """

@@ -70,7 +70,7 @@ def test_modes_json_five_machines(tmp_path: Path) -> None:
 
 # ----------------------------------------------------------------- modes of the runs
 MODAL = {**SHORT, "name": "mm-modal", "duration_s": 6.0}
-VERDICTS = {"damps", "less damped", "mixed", "no change", "not excited", "not seen with it"}
+VERDICTS = {"damps", "less damped", "mixed", "no change", "not excited", "not seen"}
 
 
 def test_fit_windows_follow_the_disturbances() -> None:
@@ -120,7 +120,7 @@ def test_verdict_rules() -> None:
     assert _verdict([(-0.05, True)], True) == "less damped ~"
     assert _verdict([(0.05, False), (-0.05, False)], True) == "mixed"
     assert _verdict([(0.01, False), (-0.015, False)], True) == "no change"  # within 0.02
-    assert _verdict([None, None], True) == "not seen with it"
+    assert _verdict([None, None], True) == "not seen"
     assert _verdict([None, None], False) == "not excited"
 
 
