@@ -163,7 +163,8 @@ def modal_analysis(
     for win in fit_windows(scenario, float(t[-1])):
         fit = fit_modes(t, rel, names, win)
         m = match_modes(fit, [r.ref for r in refs])
-        out.append(WindowModes(fit.window_s, fit.order, fit.residual, m.matched, m.mac, m.others))
+        span = (round(fit.window_s[0], 6), round(fit.window_s[1], 6))  # t = k·h, no 1e-15 tails
+        out.append(WindowModes(span, fit.order, fit.residual, m.matched, m.mac, m.others))
     return out
 
 
