@@ -18,8 +18,9 @@ and the run goes on without it.
 
 Prints wake-up latency, execution time and the frame-read → command-sent latency (from
 reading the sample used off the bus to the return of the AVR_PSS_CMD send) (p50/p99/p99.9/
-max, µs), overruns, missed cycles and the CPU use of the process (user + system time over
-wall time).
+max, µs), overruns, missed cycles, the CPU use of the process (user + system time over wall
+time) and the hypervisor's steal time over the run (``/proc/stat``; of the pinned CPUs with
+``--cpu``): a stall of the virtual CPU that no guest setting prevents shows up there.
 """
 
 from __future__ import annotations
@@ -71,6 +72,19 @@ class PlantClock(MonotonicClock):
         self.k += 1
         self.plant.send(self.codec.encode(value, unit=1, counter=self.counter.next()))
         super().sleep_until(deadline_ns)
+
+
+def _steal_ms(cpus: list[int] | None) -> float:
+    """Steal time (the hypervisor ran something else on our virtual CPUs), ms since boot;
+    the pinned CPUs' when given, else all CPUs'. NaN where /proc/stat has no steal column."""
+    try:
+        with open("/proc/stat", encoding="ascii") as f:
+            rows = [line.split() for line in f if line.startswith("cpu")]
+    except OSError:
+        return math.nan
+    names = {f"cpu{c}" for c in cpus} if cpus else {"cpu"}
+    ticks = sum(int(r[8]) for r in rows if r[0] in names and len(r) > 8)
+    return 1e3 * ticks / os.sysconf("SC_CLK_TCK")
 
 
 def _bare(rate_hz: float, seconds: float, relative: bool) -> DeadlineStats:
@@ -157,12 +171,14 @@ def main() -> int:
     )
     rt_report = apply_realtime(rt)
     ru0, wall0 = resource.getrusage(resource.RUSAGE_SELF), time.monotonic()
+    steal0 = _steal_ms(args.cpu)
     report: Any = None
     if args.bare:
         stats = _bare(rate, args.seconds, args.relative_sleep)
     else:
         stats, report = _service(rate, args.seconds, args.relative_sleep)
     ru1, wall1 = resource.getrusage(resource.RUSAGE_SELF), time.monotonic()
+    steal = _steal_ms(args.cpu) - steal0
     rt_report.release()
     cpu_s = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
     s = stats.summary()
@@ -176,6 +192,7 @@ def main() -> int:
         f"Linux {platform.release()}, Python {platform.python_version()}",
         "deadline": s,
         "cpu_percent": 100.0 * cpu_s / (wall1 - wall0),
+        "steal_ms": steal,
     }
     if report is not None:
         result["counters"] = {k: v for k, v in report["counters"].items() if v}
@@ -198,7 +215,8 @@ def main() -> int:
         )
     print(
         f"  cycles {s['cycles']}  overruns {s['overruns']}  missed {s['missed']} "
-        f"({100 * s['missed_fraction']:.3f} %)  CPU {result['cpu_percent']:.1f} %"
+        f"({100 * s['missed_fraction']:.3f} %)  CPU {result['cpu_percent']:.1f} %  "
+        f"steal {steal:.0f} ms ({'CPUs ' + str(args.cpu) if args.cpu else 'all CPUs'})"
     )
     if report is not None:
         print(f"  counters: {result['counters']}")
