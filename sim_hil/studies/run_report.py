@@ -1,5 +1,6 @@
 """Tables, JSON and figures for ``pss study run`` (after thesis Figs 4.2-4.16), and the
-five-machine mode table (:func:`mode_summary`, :func:`print_mode_table`)."""
+mode tables of the five-machine and single-machine runs (:func:`mode_summary`,
+:func:`print_mode_table`)."""
 
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ from sim_hil.studies.modal_fit import FittedMode
 from sim_hil.studies.report import make_console
 from sim_hil.studies.runner import RunResult
 from sim_hil.studies.runner_mm import MultiMachineRunResult
+from sim_hil.studies.smib_modal import SmibRunResult
 
 COLOURS = {"none": "0.55", "cpss": "tab:blue", "apss": "tab:red"}
 LABELS = {"none": "no PSS", "cpss": "CPSS (PSS1A)", "apss": "APSS (FLN + pole shift)"}
@@ -133,7 +135,11 @@ def _verdict(diffs: list[tuple[float, bool] | None], present_without: bool) -> s
 
 
 def mode_summary(results: Sequence[RunResult]) -> list[dict[str, Any]]:
-    """Per five-machine scenario and reference mode: ζ per window and stabiliser, verdicts.
+    """Per scenario and reference mode: ζ (and f) per window and stabiliser, verdicts.
+
+    Five-machine and single-machine runs alike (``system`` names which); each window row
+    holds ``window_s``, per stabiliser its ζ, ``<pss>_freq_hz`` and ``<pss>_spread``
+    (``None`` when the mode is not excited).
 
     The reference of a window is ζ fitted without stabiliser in that window, or the
     linearised ζ when the mode is not excited there; a stabiliser ``damps`` a mode when its
@@ -143,13 +149,14 @@ def mode_summary(results: Sequence[RunResult]) -> list[dict[str, Any]]:
     spread > :data:`SPREAD_POOR`); ``not excited`` when the mode appears in no window of
     either run, ``not seen`` when it appears only without the stabiliser.
     """
-    by_sc: dict[str, dict[str, MultiMachineRunResult]] = {}
+    by_sc: dict[str, dict[str, MultiMachineRunResult | SmibRunResult]] = {}
     for r in results:
-        if isinstance(r, MultiMachineRunResult):
+        if isinstance(r, MultiMachineRunResult | SmibRunResult):
             by_sc.setdefault(r.scenario, {})[r.pss] = r
     out: list[dict[str, Any]] = []
     for sc, runs in by_sc.items():
         any_run = next(iter(runs.values()))
+        system = "smib" if isinstance(any_run, SmibRunResult) else "five-machine"
         n_win = max(len(r.modal) for r in runs.values())
         for lm in any_run.references:
             name = lm.ref.name
@@ -161,6 +168,7 @@ def mode_summary(results: Sequence[RunResult]) -> list[dict[str, Any]]:
                     fm = w.matched.get(name) if w else None
                     row["window_s"] = list(w.window_s) if w else row.get("window_s")
                     row[pss] = _zeta(fm)
+                    row[f"{pss}_freq_hz"] = None if fm is None else fm.freq_hz
                     row[f"{pss}_spread"] = None if fm is None else fm.spread
                 windows.append(row)
             verdicts = {}
@@ -179,6 +187,7 @@ def mode_summary(results: Sequence[RunResult]) -> list[dict[str, Any]]:
             out.append(
                 {
                     "scenario": sc,
+                    "system": system,
                     "mode": name,
                     "freq_hz": lm.ref.freq_hz,
                     "damping_ratio_linear": lm.damping_ratio,
@@ -195,6 +204,7 @@ def mode_summary(results: Sequence[RunResult]) -> list[dict[str, Any]]:
                     out.append(
                         {
                             "scenario": sc,
+                            "system": system,
                             "mode": None,
                             "pss": pss,
                             "window": k,
@@ -216,16 +226,12 @@ def _cell(z: float | None, spread: float | None) -> str:
     return f"{mark}{z:.3f}"
 
 
-def print_mode_table(results: Sequence[RunResult], console: Console | None = None) -> None:
-    """The modes of the five-machine runs: ζ per window (after the disturbance · after the
-    return) for each stabiliser and each stabiliser's verdict; then the new modes (no
-    linearised mode matches) with at least :data:`OTHERS_SHOWN` of a window's energy.
-    Prints nothing without five-machine results."""
-    summary = mode_summary(results)
-    if not summary:
-        return
-    con = console or make_console()
-    kinds = [k for k in ("none", "cpss", "apss") if any(r.pss == k for r in results)]
+def _verdict_cell(v: str) -> str:
+    colour = {"damps": "green", "less damped": "red", "mixed": "yellow"}.get(v.rstrip(" ~"))
+    return f"[{colour}]{v}[/{colour}]" if colour else v
+
+
+def _print_mm_modes(summary: list[dict[str, Any]], kinds: list[str], con: Console) -> None:
     table = Table(
         title="five-machine modes (matrix pencil fit of the relative speeds; "
         "ζ per window: after the disturbance · after the return; ~: drifting fit)",
@@ -240,20 +246,58 @@ def print_mode_table(results: Sequence[RunResult], console: Console | None = Non
     for k in judged:
         table.add_column(k.upper(), justify="left")
     for s in summary:
-        if s["mode"] is None:
-            continue
         cells = [
             " · ".join(_cell(w.get(k), w.get(f"{k}_spread")) for w in s["windows"]) for k in kinds
         ]
-        verdicts = []
-        for k in judged:
-            v = s["verdict"].get(k, "")
-            colour = {"damps": "green", "less damped": "red", "mixed": "yellow"}.get(v.rstrip(" ~"))
-            verdicts.append(f"[{colour}]{v}[/{colour}]" if colour else v)
+        verdicts = [_verdict_cell(s["verdict"].get(k, "")) for k in judged]
         table.add_row(
             s["scenario"], s["mode"], f"{s['damping_ratio_linear']:.3f}", *cells, *verdicts
         )
     con.print(table)
+
+
+def _print_smib_modes(summary: list[dict[str, Any]], kinds: list[str], con: Console) -> None:
+    """One row per scenario × (linearised mode, stabilisers): f and ζ per window."""
+    n_win = max(len(s["windows"]) for s in summary)
+    heads = ["after the disturbance", "after the return"]
+    table = Table(
+        title="single-machine modes (matrix pencil fit of Δω; ~: drifting fit)",
+        header_style="bold",
+    )
+    table.add_column("scenario", no_wrap=True)
+    table.add_column("run", no_wrap=True)
+    for j in range(n_win):
+        head = heads[j] if j < len(heads) else f"window {j + 1}"
+        table.add_column(f"f (Hz), {head}", justify="right")
+        table.add_column("ζ", justify="right")
+    table.add_column("verdict", justify="left")
+    for s in summary:
+        lin = [f"{s['freq_hz']:.3f}", f"{s['damping_ratio_linear']:.3f}"]
+        table.add_row(s["scenario"], "linearised, no PSS", *lin, *[""] * (2 * n_win - 2), "")
+        for k in kinds:
+            cells: list[str] = []
+            for w in s["windows"]:
+                f = w.get(f"{k}_freq_hz")
+                cells += ["—" if f is None else f"{f:.3f}", _cell(w.get(k), w.get(f"{k}_spread"))]
+            cells += [""] * (2 * n_win - len(cells))
+            table.add_row("", k, *cells, _verdict_cell(s["verdict"].get(k, "")))
+    con.print(table)
+
+
+def print_mode_table(results: Sequence[RunResult], console: Console | None = None) -> None:
+    """The modes of the five-machine runs (ζ per window, after the disturbance · after the
+    return, for each stabiliser, and each stabiliser's verdict) and of the single-machine
+    runs (f and ζ per window); then the new modes (no linearised mode matches) with at
+    least :data:`OTHERS_SHOWN` of a window's energy. Prints nothing without such results."""
+    summary = mode_summary(results)
+    if not summary:
+        return
+    con = console or make_console()
+    kinds = [k for k in ("none", "cpss", "apss") if any(r.pss == k for r in results)]
+    for system, printer in (("five-machine", _print_mm_modes), ("smib", _print_smib_modes)):
+        rows = [s for s in summary if s["system"] == system and s["mode"] is not None]
+        if rows:
+            printer(rows, kinds, con)
     others = [s for s in summary if s["mode"] is None and s["energy_share"] >= OTHERS_SHOWN]
     if others:
         ot = Table(
@@ -278,7 +322,7 @@ def print_mode_table(results: Sequence[RunResult], console: Console | None = Non
 
 def study_json(results: Sequence[RunResult]) -> dict[str, Any]:
     """The JSON of ``pss study run``: ``{"runs": [...]}``, plus ``"mode_summary"`` when
-    five-machine runs are present (README, study JSON)."""
+    five-machine or single-machine runs are present (README, study JSON)."""
     out: dict[str, Any] = {"runs": [r.as_json() for r in results]}
     summary = mode_summary(results)
     if summary:

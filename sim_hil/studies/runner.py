@@ -35,6 +35,9 @@ Metrics (computed from the Δω samples at the controller rate; Δω in pu):
     event, ζ = δ/√(4π² + δ²); NaN with fewer than two peaks before the next event.
 ``max_abs_u``
     max |Vs| at the AVR summing junction (CPSS or APSS output), pu.
+
+Modes: the result is a :class:`~sim_hil.studies.smib_modal.SmibRunResult`, with the
+electromechanical mode fitted to Δω after each disturbance (:mod:`.smib_modal`).
 """
 
 from __future__ import annotations
@@ -205,7 +208,9 @@ def run_smib(
             raise SimulationError(f"{scenario.name} with {pss}: {exc}") from exc
         record(i + 1)
     wall = time.perf_counter() - t0
-    res = RunResult(
+    from sim_hil.studies.smib_modal import SmibRunResult, add_modes  # imports this module
+
+    res = SmibRunResult(
         scenario.name,
         pss,
         t_log,
@@ -219,7 +224,7 @@ def run_smib(
         wall,
     )
     res.metrics = compute_metrics(t_log, logs["domega"], logs["vs"], scenario)
-    return res
+    return add_modes(res, scenario)
 
 
 def _extrema(x: FloatArray) -> list[int]:
