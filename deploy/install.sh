@@ -25,6 +25,7 @@ for u in $units; do
 done
 install -m 644 "$here/deploy/pss-controller@.service" /etc/systemd/system/
 install -m 644 "$here/deploy/pss-can-setup.service" /etc/systemd/system/
+install -m 644 "$here/deploy/pss-cpu-idle.service" /etc/systemd/system/
 systemctl daemon-reload
 systemctl enable --now pss-can-setup.service
 for u in $units; do systemctl enable --now "pss-controller@$u.service"; done

@@ -95,17 +95,19 @@ class PssCodec:
 
     def __init__(self, database: PssDatabase | None = None, *, fast: bool = True) -> None:
         self.database = database if database is not None else PssDatabase()
-        self.fast = bool(fast)
-        self._layouts: dict[str, _Layout | None] = {}
+        self._fast = bool(fast)
+        self._layouts: dict[str, _Layout | None] = {
+            spec.name: _Layout.compile(spec) if self._fast else None
+            for spec in self.database.specs
+        }
+
+    @property
+    def fast(self) -> bool:
+        """Whether the compiled layouts are in use (fixed at construction)."""
+        return self._fast
 
     def _layout(self, spec: MessageSpec) -> _Layout | None:
-        name = spec.name
-        try:
-            return self._layouts[name]
-        except KeyError:
-            layout = _Layout.compile(spec) if self.fast else None
-            self._layouts[name] = layout
-            return layout
+        return self._layouts.get(spec.name)
 
     def encode(self, value: FrameValue, *, unit: int, counter: int) -> can.Message:
         """Encode one frame for ``unit`` with alive counter ``counter``.

@@ -135,14 +135,14 @@ class RealtimeConfig:
     timer_slack:
         ``prctl(PR_SET_TIMERSLACK, 1)``: 1 ns timer slack instead of the default 50 µs.
     idle_latency_us:
-        Limit the exit latency of the CPU idle states the loop's CPUs may enter, µs (PM QoS);
-        ``0`` keeps them polling. With ``cpu_affinity`` it is set per CPU
-        (``/sys/devices/system/cpu/cpuN/power/pm_qos_resume_latency_us``, restored at
-        shutdown), otherwise for all CPUs through ``/dev/cpu_dma_latency`` (held open while
-        the process runs). ``None`` (default) leaves the idle states alone. Deep idle states
-        make the first cycle after each sleep several times slower (BENCHMARKS.md: a
-        ``Controller.step`` of ≈ 50 µs takes ≈ 600 µs after a 50 ms sleep on the development
-        VM, ≈ 75 µs with ``0``); the price is the power of a polling CPU.
+        Limit the exit latency of the CPU idle states, µs, through PM QoS
+        (``/dev/cpu_dma_latency``, held open while the process runs; it applies to all CPUs
+        and needs root). ``0``: no idle state with any exit latency, i.e. the CPUs poll where
+        polling is an idle state (x86 ``POLL``; on Arm the shallowest state is WFI).
+        ``None`` (default) leaves the idle states alone. Deep idle made the first cycle after
+        each sleep several times slower on the development VM (BENCHMARKS.md, "CPU idle
+        states"); the price is the power of polling CPUs. Under systemd the unit
+        ``pss-cpu-idle.service`` limits only the controllers' CPU instead.
     """
 
     sched_fifo_priority: int | None = None

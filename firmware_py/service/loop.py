@@ -231,7 +231,9 @@ class ControllerService:
             self.restored = restore_snapshot(snap.path, self.controller, self.config.unit, _LOG)
             self._snapshot_updates = self.controller.identifier.updates
         now = self.clock.now_ns()
-        self._t0, self._slot = now, 1
+        # The grid is the period's multiples of CLOCK_MONOTONIC, so that the controllers of
+        # one machine tick together (the HIL plant phase-locks to all of them at once).
+        self._t0, self._slot = now - now % self.period_ns, 1
         self._next_status_ns = now + self.period_ns
         self._next_snapshot_ns = now + self._snapshot_period_ns
         self._send_status(PssState.STARTING, PssMode.OFF)
@@ -422,7 +424,7 @@ class ControllerService:
         self._tx_ok = True
         self._send(AvrPssCmd(vs, mode, flags), self._cmd_counter)
         now = self.clock.now_ns()
-        if sample is not None:
+        if sample is not None and self._tx_ok:
             self.stats.record_io(now - sample.rx_ns)
         self._last_vs = vs
         self._overrun_pending = False

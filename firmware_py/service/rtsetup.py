@@ -7,8 +7,8 @@ In order: CPU affinity (``os.sched_setaffinity``), timer slack (``prctl(PR_SET_T
 Each needs privileges or limits (``CAP_SYS_NICE`` or ``LimitRTPRIO=``, ``CAP_IPC_LOCK`` or
 ``LimitMEMLOCK=infinity``, root for the PM QoS files); when one is refused the process goes
 on without it and says so once. The system calls sit behind :class:`RealtimeOps` so tests
-can refuse them without touching the test process. :meth:`RealtimeReport.release` undoes
-what must be undone (the per-CPU idle limit) and is called at shutdown.
+can refuse them without touching the test process. :meth:`RealtimeReport.release` lifts the
+idle limit (the kernel also drops it when the process dies).
 """
 
 from __future__ import annotations
@@ -33,7 +33,6 @@ MCL_CURRENT = 1
 MCL_FUTURE = 2
 PR_SET_TIMERSLACK = 29
 CPU_DMA_LATENCY = "/dev/cpu_dma_latency"
-CPU_RESUME_LATENCY = "/sys/devices/system/cpu/cpu{cpu}/power/pm_qos_resume_latency_us"
 
 
 class RealtimeOps(Protocol):
@@ -59,9 +58,9 @@ class RealtimeOps(Protocol):
         """Move every tracked object to the permanent generation."""
         ...
 
-    def limit_idle_latency(self, cpus: set[int], us: int) -> Callable[[], None]:
-        """Keep ``cpus`` (all CPUs when empty) out of idle states slower than ``us`` to
-        leave; returns the call that lifts the limit."""
+    def limit_idle_latency(self, us: int) -> Callable[[], None]:
+        """Keep the CPUs out of idle states slower than ``us`` to leave (PM QoS); returns
+        the call that lifts the limit."""
         ...
 
 
@@ -99,47 +98,29 @@ class LinuxRealtimeOps:
         gc.collect()
         gc.freeze()
 
-    def limit_idle_latency(self, cpus: set[int], us: int) -> Callable[[], None]:
-        """Per CPU: write ``pm_qos_resume_latency_us`` (``"n/a"`` for 0, which the kernel
-        reads as "no idle state with any exit latency"; a plain ``0`` there means "no
-        limit"), remembering the old values. No CPUs: hold ``/dev/cpu_dma_latency`` open
-        with the 32-bit limit written, which the kernel drops when the file is closed, also
-        when the process dies.
+    def limit_idle_latency(self, us: int) -> Callable[[], None]:
+        """Open ``/dev/cpu_dma_latency``, write the 32-bit limit and hold the file open.
+
+        The kernel keeps one request per open file, applies the smallest of them to every
+        CPU, and drops a request when its file is closed, also when the process dies (no
+        restore step that a SIGKILL could skip, and two processes cannot undo each other's
+        limit, unlike the per-CPU ``pm_qos_resume_latency_us`` file, which holds one value).
         """
-        if not cpus:
-            fd = os.open(CPU_DMA_LATENCY, os.O_WRONLY | os.O_CLOEXEC)
-            try:
-                os.write(fd, struct.pack("=i", us))
-            except OSError:
-                os.close(fd)
-                raise
-
-            def close() -> None:
-                os.close(fd)
-
-            return close
-        old: dict[str, str] = {}
+        fd = os.open(CPU_DMA_LATENCY, os.O_WRONLY | os.O_CLOEXEC)
         try:
-            for cpu in sorted(cpus):
-                path = CPU_RESUME_LATENCY.format(cpu=cpu)
-                with open(path, encoding="ascii") as f:
-                    previous = f.read().strip()
-                with open(path, "w", encoding="ascii") as f:
-                    f.write("n/a" if us == 0 else str(us))
-                old[path] = previous
+            os.write(fd, struct.pack("=i", us))
         except OSError:
-            _restore(old)
+            os.close(fd)
             raise
-        return lambda: _restore(old)
+        closed = False
 
+        def close() -> None:
+            nonlocal closed
+            if not closed:
+                closed = True
+                os.close(fd)
 
-def _restore(values: dict[str, str]) -> None:
-    for path, value in values.items():
-        try:
-            with open(path, "w", encoding="ascii") as f:
-                f.write(value)
-        except OSError as exc:
-            _LOG.warning("could not restore %s to %s: %s", path, value, exc)
+        return close
 
 
 @dataclass
@@ -150,7 +131,7 @@ class RealtimeReport:
     undo: list[Callable[[], None]] = field(default_factory=list)
 
     def release(self) -> None:
-        """Undo the steps that outlive the process (the per-CPU idle limit); idempotent."""
+        """Lift the idle limit before the process ends; idempotent."""
         while self.undo:
             self.undo.pop()()
 
@@ -201,13 +182,12 @@ def apply_realtime(
     prio = config.sched_fifo_priority
     step("sched_fifo", prio is not None, f"SCHED_FIFO priority {prio}", ops.set_fifo, prio)
     idle = config.idle_latency_us
-    where = f"CPUs {sorted(cpus)}" if cpus else "all CPUs"
 
     def limit_idle() -> None:
         assert idle is not None
-        report.undo.append(ops.limit_idle_latency(cpus, idle))
+        report.undo.append(ops.limit_idle_latency(idle))
 
-    step("idle_latency", idle is not None, f"idle exit latency ≤ {idle} µs on {where}", limit_idle)
+    step("idle_latency", idle is not None, f"CPU idle exit latency ≤ {idle} µs", limit_idle)
     step("gc_freeze", config.gc_freeze, "gc.freeze", ops.freeze_gc)
     log.info("real-time setup: %s", report.steps)
     return report

@@ -8,7 +8,7 @@ from pathlib import Path
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from firmware_py.fileio import write_json
-from sim_hil.hil.orchestrate import HIL_REALTIME, run_hil
+from sim_hil.hil.orchestrate import hil_realtime, run_hil
 from sim_hil.scenarios import resolve
 from sim_hil.studies.report import make_console
 from sim_hil.studies.run_report import plot_scenario, print_run_table
@@ -44,7 +44,7 @@ def run_hil_command(args: argparse.Namespace) -> int:
             lockstep=not args.no_lockstep,
             scenario_arg=args.scenario,
             telemetry_port=args.telemetry,
-            realtime=HIL_REALTIME if getattr(args, "realtime", False) else None,
+            realtime=hil_realtime() if getattr(args, "realtime", False) else None,
         )
     rows = [run.result]
     if run.lockstep is not None:

@@ -17,6 +17,7 @@
 from __future__ import annotations
 
 import contextlib
+import copy
 import json
 import os
 import selectors
@@ -70,16 +71,19 @@ class HilRun:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
-HIL_REALTIME: dict[str, Any] = {
-    "sched_fifo_priority": 80,
-    "cpu_affinity": [(os.cpu_count() or 1) - 1],
-    "mlockall": True,
-    "gc_freeze": True,
-    "idle_latency_us": 0,
-}
-"""The controllers' real-time setup with ``pss hil --realtime``: SCHED_FIFO 80 on the last CPU,
-memory locked, the collector frozen and that CPU kept out of deep idle states. Each step
-needs privileges (root, or the limits of the systemd unit) and degrades with a warning."""
+def hil_realtime() -> dict[str, Any]:
+    """The controllers' ``realtime:`` section for ``pss hil --realtime``: SCHED_FIFO 80 on the
+    highest CPU this process may use, memory locked, the collector frozen and the CPUs kept
+    out of deep idle states (``/dev/cpu_dma_latency``, dropped when the controller ends).
+    Each step needs privileges (root, or the limits of the systemd unit) and degrades with
+    a warning."""
+    return {
+        "sched_fifo_priority": 80,
+        "cpu_affinity": [max(os.sched_getaffinity(0))],
+        "mlockall": True,
+        "gc_freeze": True,
+        "idle_latency_us": 0,
+    }
 
 
 def parse_bus(spec: str) -> dict[str, Any] | None:
@@ -216,7 +220,7 @@ def run_hil(
     controller, ``(t, "restart", unit)`` starts it again (it restores its snapshot file).
     With ``telemetry_port`` P, the i-th unit's controller publishes zenoh telemetry as a
     loopback peer on ``tcp/127.0.0.1:P+i`` (site ``hil``), for ``pss monitor``/``record``.
-    ``realtime`` is the controllers' ``realtime:`` section (:data:`HIL_REALTIME` for
+    ``realtime`` is the controllers' ``realtime:`` section (:func:`hil_realtime` for
     ``pss hil --realtime``); by default they run with the service's defaults.
     """
     pending = sorted(actions or [])
@@ -288,7 +292,7 @@ def run_hil(
                 "controller": to_mapping(cfg),
             }
             if realtime is not None:
-                svc["realtime"] = dict(realtime)
+                svc["realtime"] = copy.deepcopy(dict(realtime))
             if telemetry_port is not None:
                 svc["telemetry"] = {
                     "enabled": True,

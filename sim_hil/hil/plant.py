@@ -124,6 +124,13 @@ class PlantCapture:
         tmp.replace(p)
 
 
+def _mean_phase_ns(times_ns: list[int], period_ns: int) -> int:
+    """Circular mean of ``times_ns`` modulo ``period_ns``, in 0..period_ns."""
+    ang = [2 * math.pi * (a % period_ns) / period_ns for a in times_ns]
+    phase = math.atan2(sum(math.sin(x) for x in ang), sum(math.cos(x) for x in ang))
+    return round((phase % (2 * math.pi)) / (2 * math.pi) * period_ns)
+
+
 class HilPlant:
     """Runs one scenario in real time on an open bus. See the module docstring.
 
@@ -171,7 +178,7 @@ class HilPlant:
             "inner_steps": 0,
         }
         self.max_late_ms = 0.0
-        self._arrivals: list[int] = []
+        self._arrivals: list[tuple[str, int]] = []  # (machine, monotonic ns) per command
         self.phase_lead_ms: float | None = None
         self._run_t0_ns: int | None = None
 
@@ -204,6 +211,14 @@ class HilPlant:
                 return
             if msg is not None:
                 self._handle(msg, self._clock_ns())
+            elif deadline_ns - self._clock_ns() > 500_000:
+                # recv gave up well before its timeout: python-can's socketcand client does
+                # so at once when the hub closed the connection, so sleep instead of spinning
+                self.stats["rx_early_returns"] = self.stats.get("rx_early_returns", 0) + 1
+                now = self._clock_ns()
+                if deadline_ns > now:
+                    self._sleep((deadline_ns - now) / 1e9)
+                return
 
     def _handle(self, msg: can.Message, now_ns: int) -> None:
         """One received frame: AVR-side checks of a command (see the module docstring)."""
@@ -225,7 +240,7 @@ class HilPlant:
             self.stats["rx_unknown"] += 1
             return
         side = self.avr[name]
-        self._arrivals.append(now_ns)
+        self._arrivals.append((name, now_ns))
         res = side.e2e.update(frame.counter)
         side.count(res.status.name)
         if res.status is E2EStatus.REPEATED:
@@ -263,16 +278,21 @@ class HilPlant:
         return FaultConfig(drop=drop, corrupt_crc=corrupt, delay_s=delay)
 
     # -- the run ----------------------------------------------------------------------------
-    def align(self, seconds: float = 1.0, lead_s: float = 0.002) -> int:
+    def align(self, seconds: float = 1.0, lead_s: float | None = None) -> int:
         """Pre-roll on the steady state and return a start time phase-locked to the controller.
 
         For ``seconds`` the plant sends its (unchanging) initial measurements and reads the
         commands without stepping. The controllers' commands arrive at their tick phase; the
         returned monotonic start time puts the plant's sampling instants ``lead_s`` before
         that phase, so each tick sees a sample taken just before it: the timing the lock-step
-        study assumes. Returns ``now`` when no command arrived.
+        study assumes (``lead_s`` defaults to the config's ``phase_lead_ms``). The services
+        tick on the period grid of CLOCK_MONOTONIC, so several controllers share one phase;
+        a spread of more than 1 ms between the units' phases is logged as a warning. Returns
+        ``now`` when no command arrived.
         """
         cfg = self.config
+        if lead_s is None:
+            lead_s = cfg.phase_lead_ms / 1e3
         step_ns = round(1e9 / cfg.measurement_rate_hz)
         period_ns = round(1e9 / cfg.rate_hz)
         t = self._clock_ns()
@@ -286,10 +306,22 @@ class HilPlant:
         now = self._clock_ns()
         if not self._arrivals:
             return now
-        # circular mean of the arrival phases within the controller period
-        ang = [2 * math.pi * (a % period_ns) / period_ns for a in self._arrivals[-20:]]
-        phase = math.atan2(sum(math.sin(x) for x in ang), sum(math.cos(x) for x in ang))
-        phase_ns = round((phase % (2 * math.pi)) / (2 * math.pi) * period_ns)
+        recent = self._arrivals[-20 * len(self.avr) :]
+        phase_ns = _mean_phase_ns([a for _, a in recent], period_ns)
+        per_unit = {
+            n: _mean_phase_ns([a for m, a in recent if m == n], period_ns)
+            for n in {m for m, _ in recent}
+        }
+        spread = max(
+            abs((p - phase_ns + period_ns // 2) % period_ns - period_ns // 2)
+            for p in per_unit.values()
+        )
+        if spread > 1_000_000:
+            log.warning(
+                "controllers' command phases differ by up to %.1f ms: %s",
+                spread / 1e6,
+                {n: round(p / 1e6, 2) for n, p in sorted(per_unit.items())},
+            )
         start = now - (now % period_ns) + (phase_ns - round(lead_s * 1e9)) % period_ns
         while start <= now + step_ns:
             start += period_ns
@@ -319,11 +351,10 @@ class HilPlant:
         n_inner = round(duration * cfg.plant_rate_hz)
         events: list[Event] = list(self.scenario.plant_events)
         period_ns = round(1e9 * dt)
-        if start_ns is not None:
-            wait = start_ns - self._clock_ns()
-            if wait > 0:
-                self._sleep(wait / 1e9)
         t0 = self._clock_ns()
+        if start_ns is not None and start_ns > t0:
+            self._sleep((start_ns - t0) / 1e9)
+            t0 = start_ns  # the grid, not the sleep's overshoot: keeps the phase lead exact
         self._run_t0_ns = t0
         self._arrivals.clear()
         self._send_measurements(0.0)
@@ -364,26 +395,37 @@ class HilPlant:
         latest controller-period sampling instant (wall time of scenario time k/rate_hz; the
         sample itself goes out after that step's integration). A command that arrives within
         one plant step of it (``phase < 1/plant_rate_hz``) acts from the sample's time on,
-        exactly as in the lock-step study; ``late`` counts the others, which act one or
-        more plant steps later.
+        as in the lock-step study (this sees the command side only: a sample that reached
+        the controller after its tick is not detected here); ``late`` counts the others,
+        which act one or more plant steps later. All units together, and per unit under
+        ``per_unit``.
         """
         t0 = self._run_t0_ns
-        if t0 is None or not self._arrivals:
-            return {"commands": 0, "late": 0, "phase_ms": {}}
         period_ns = round(1e9 / self.config.rate_hz)
         step_ns = round(1e9 / self.config.plant_rate_hz)
-        phases: list[int] = sorted((a - t0) % period_ns for a in self._arrivals if a >= t0)
-        if not phases:
-            return {"commands": 0, "late": 0, "phase_ms": {}}
+        arrivals = [(n, a) for n, a in self._arrivals if t0 is not None and a >= t0]
 
-        def q(p: float) -> float:
-            return round(phases[min(len(phases) - 1, int(p * len(phases)))] / 1e6, 3)
+        def summary(phases: list[int]) -> dict[str, Any]:
+            if not phases:
+                return {"commands": 0, "late": 0, "phase_ms": {}}
+            phases.sort()
 
-        return {
-            "commands": len(phases),
-            "late": sum(1 for x in phases if x >= step_ns),
-            "phase_ms": {"p1": q(0.01), "p50": q(0.5), "p99": q(0.99), "max": q(1.0)},
+            def q(p: float) -> float:
+                return round(phases[min(len(phases) - 1, int(p * len(phases)))] / 1e6, 3)
+
+            return {
+                "commands": len(phases),
+                "late": sum(1 for x in phases if x >= step_ns),
+                "phase_ms": {"p1": q(0.01), "p50": q(0.5), "p99": q(0.99), "max": q(1.0)},
+            }
+
+        base = 0 if t0 is None else t0
+        out = summary([(a - base) % period_ns for _, a in arrivals])
+        out["per_unit"] = {
+            name: summary([(a - base) % period_ns for n, a in arrivals if n == name])
+            for name in self.avr
         }
+        return out
 
     def _send_measurements(self, t: float) -> None:
         meas = self.plant.measurements()

@@ -105,6 +105,8 @@ def plant_config_from_mapping(data: Mapping[str, Any]) -> PlantProcessConfig:
     if isinstance(timeout, bool) or not isinstance(timeout, int) or not 1 <= timeout <= 1000:
         raise ConfigError("avr_timeout_periods", f"must be an integer 1..1000, got {timeout!r}")
     lead = num("phase_lead_ms", 3.0, 0.0, 1e3 / plant_rate)
+    if lead >= 1e3 / plant_rate:
+        raise ConfigError("phase_lead_ms", f"must be below one plant step ({1e3 / plant_rate} ms)")
     units = data.get("units", {"G1": 1})
     if not isinstance(units, Mapping) or not units:
         raise ConfigError("units", "must be a mapping machine -> CAN unit, e.g. {G1: 1}")

@@ -34,7 +34,12 @@ def _verify(
     reason="systemd-analyze not installed (.ci/run installs systemd)",
 )
 @pytest.mark.parametrize(
-    "unit, instance", [("pss-controller@.service", "1"), ("pss-can-setup.service", None)]
+    "unit, instance",
+    [
+        ("pss-controller@.service", "1"),
+        ("pss-can-setup.service", None),
+        ("pss-cpu-idle.service", None),
+    ],
 )
 def test_unit_verifies(tmp_path: Path, unit: str, instance: str | None) -> None:
     r = _verify(tmp_path, unit, instance)
@@ -53,11 +58,18 @@ def test_controller_unit_has_the_required_settings() -> None:
         "User=pss",
     ):
         assert setting in text, setting
-    # the idle-state limit is on the CPU the loop is pinned to, and lifted again
-    cpu = next(line.split("=")[1] for line in text.splitlines() if line.startswith("CPUAffinity="))
+    assert "Wants=pss-can-setup.service pss-cpu-idle.service" in text
+
+
+def test_cpu_idle_unit_limits_the_controllers_cpu_and_never_fails_their_start() -> None:
+    ctl = (DEPLOY / "pss-controller@.service").read_text()
+    idle = (DEPLOY / "pss-cpu-idle.service").read_text()
+    cpu = next(line.split("=")[1] for line in ctl.splitlines() if line.startswith("CPUAffinity="))
     path = f"/sys/devices/system/cpu/cpu{cpu}/power/pm_qos_resume_latency_us"
-    assert f"ExecStartPre=+/bin/sh -c 'echo n/a > {path}'" in text
-    assert f"ExecStopPost=+/bin/sh -c 'echo 0 > {path}'" in text
+    assert f"ExecStart=-/bin/sh -c 'echo n/a > {path}'" in idle
+    assert f"ExecStop=-/bin/sh -c 'echo 0 > {path}'" in idle
+    assert "StopWhenUnneeded=yes" in idle and "RemainAfterExit=yes" in idle
+    assert "pss-cpu-idle.service" in (DEPLOY / "install.sh").read_text()
 
 
 def test_board_config_is_a_valid_service_config() -> None:

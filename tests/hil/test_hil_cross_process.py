@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import yaml
 
-from sim_hil.hil.orchestrate import HIL_REALTIME, HilRun, run_hil
+from sim_hil.hil.orchestrate import HilRun, hil_realtime, run_hil
 from sim_hil.scenarios import NAMED, load_scenario_file
 
 pytestmark = [pytest.mark.hil, pytest.mark.slow]
@@ -51,7 +51,9 @@ def test_reproduces_the_lockstep_study_smib_fault(tmp_path: Path) -> None:
     the real-time setup of ``pss hil --realtime`` (steps refused without root are warnings)."""
     ratios = []
     for attempt in range(2):
-        run = run_hil(NAMED["smib-fault"], workdir=tmp_path / f"w{attempt}", realtime=HIL_REALTIME)
+        run = run_hil(
+            NAMED["smib-fault"], workdir=tmp_path / f"w{attempt}", realtime=hil_realtime()
+        )
         assert run.controller_exit_codes == {"G1": 0}
         assert run.lockstep is not None
         ratios.append(run.result.metrics["iae_domega"] / run.lockstep.metrics["iae_domega"])

@@ -104,7 +104,7 @@ def _values_equal(x: Any, y: Any) -> bool:
 @settings(max_examples=2000)
 @given(
     st.sampled_from(_all_ids()),
-    st.binary(min_size=0, max_size=9),
+    st.one_of(st.binary(min_size=8, max_size=8), st.binary(max_size=9)),  # mostly 8 bytes
     st.booleans(),
     st.one_of(st.none(), st.integers(1, 15)),
 )

@@ -150,16 +150,18 @@ def test_command_timing_classifies_arrivals_against_the_sampling_instants(
 ) -> None:
     plant_bus, _ = buses
     plant = HilPlant(scenario_from_mapping(SC), plant_bus, PlantRunConfig())
-    assert plant.command_timing() == {"commands": 0, "late": 0, "phase_ms": {}}
+    assert plant.command_timing()["commands"] == 0
     t0 = 10_000_000_000
     plant._run_t0_ns = t0
     # 20 Hz controller, 200 Hz plant: a command 3 ms after its sample is in time, 6 ms is late
-    plant._arrivals[:] = [t0 - 1_000_000] + [
-        t0 + k * 50_000_000 + d for k, d in enumerate([3_000_000] * 8 + [6_000_000, 49_000_000])
+    plant._arrivals[:] = [("G1", t0 - 1_000_000)] + [
+        ("G1", t0 + k * 50_000_000 + d)
+        for k, d in enumerate([3_000_000] * 8 + [6_000_000, 49_000_000])
     ]
     ct = plant.command_timing()
     assert ct["commands"] == 10 and ct["late"] == 2  # the one before t0 is not counted
     assert ct["phase_ms"]["p50"] == 3.0 and ct["phase_ms"]["max"] == 49.0
+    assert ct["per_unit"]["G1"]["commands"] == 10 and ct["per_unit"]["G1"]["late"] == 2
 
 
 def test_real_sleep_waits_in_recv_and_stamps_commands_on_arrival(
@@ -187,5 +189,5 @@ def test_real_sleep_waits_in_recv_and_stamps_commands_on_arrival(
     th.join()
     assert time.monotonic_ns() >= start + 100_000_000  # the wait still lasts to the deadline
     assert len(plant._arrivals) == 1
-    assert 0 <= plant._arrivals[0] - sent[0] < 40_000_000
+    assert 0 <= plant._arrivals[0][1] - sent[0] < 40_000_000
     assert sum(plant.avr["G1"].counters.values()) == 1  # through the AVR-side checks

@@ -7,6 +7,7 @@ import math
 from collections.abc import Callable
 from typing import Any
 
+import can
 import pytest
 
 from firmware_py.config import OutputMode
@@ -415,9 +416,17 @@ def test_frame_to_command_latency_is_recorded_for_new_samples_only(
     make_rig: Callable[..., Rig],
 ) -> None:
     rig = make_rig()
+    send = rig.ctl_bus.send
+
+    def slow_send(msg: can.Message, timeout: float | None = None) -> None:
+        rig.clock.advance(250_000)  # each send takes 250 µs of fake time
+        send(msg, timeout)
+
+    rig.ctl_bus.send = slow_send  # type: ignore[method-assign]
     rig.cycles(4)
     rig.cycles(2, send=False)  # held samples: no input, so no input-to-output latency
     s = rig.service.stats.summary()
     held = rig.service.counters.held_samples  # the two silent cycles and the E2E start-up
     assert s["cycles"] == 6 and held >= 2 and s["io_count"] == 6 - held > 0
-    assert s["io_us"]["max"] == 0.0  # the fake clock does not move inside a tick
+    # read → command sent: only the AVR_PSS_CMD send's 250 µs (nothing else moves the clock)
+    assert s["io_us"]["p50"] == s["io_us"]["max"] == 250.0

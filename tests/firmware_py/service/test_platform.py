@@ -43,8 +43,8 @@ class RefusingOps:
         self.calls.append("gc")
         raise AttributeError("no gc.freeze")
 
-    def limit_idle_latency(self, cpus: set[int], us: int) -> Callable[[], None]:
-        self.calls.append(f"idle {sorted(cpus)} {us}")
+    def limit_idle_latency(self, us: int) -> Callable[[], None]:
+        self.calls.append(f"idle {us}")
         raise PermissionError(13, "Permission denied")
 
 
@@ -64,8 +64,8 @@ class AcceptingOps(RefusingOps):
     def freeze_gc(self) -> None:
         self.calls.append("gc")
 
-    def limit_idle_latency(self, cpus: set[int], us: int) -> Callable[[], None]:
-        self.calls.append(f"idle {sorted(cpus)} {us}")
+    def limit_idle_latency(self, us: int) -> Callable[[], None]:
+        self.calls.append(f"idle {us}")
         return lambda: self.calls.append("idle released")
 
 
@@ -78,7 +78,7 @@ def test_refused_steps_degrade_with_one_warning_each(caplog: pytest.LogCaptureFi
     ops = RefusingOps()
     with caplog.at_level(logging.WARNING):
         report = apply_realtime(FULL, ops)
-    assert ops.calls == ["affinity", "slack", "mlockall", "fifo 80", "idle [1] 0", "gc"]
+    assert ops.calls == ["affinity", "slack", "mlockall", "fifo 80", "idle 0", "gc"]
     assert sorted(report.refused) == sorted(report.steps)
     warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
     assert len(warnings) == 6
@@ -88,7 +88,7 @@ def test_refused_steps_degrade_with_one_warning_each(caplog: pytest.LogCaptureFi
 def test_accepted_and_skipped_steps() -> None:
     ops = AcceptingOps()
     report = apply_realtime(FULL, ops)
-    assert ops.calls == ["affinity [1]", "slack 1", "mlockall", "fifo 80", "idle [1] 0", "gc"]
+    assert ops.calls == ["affinity [1]", "slack 1", "mlockall", "fifo 80", "idle 0", "gc"]
     assert set(report.steps.values()) == {"applied"} and report.refused == []
     report.release()
     report.release()  # idempotent
@@ -98,37 +98,7 @@ def test_accepted_and_skipped_steps() -> None:
     assert ops.calls == [] and set(report.steps.values()) == {"skipped"}
 
 
-def test_idle_limit_per_cpu_is_written_and_restored(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    from firmware_py.service import rtsetup
-
-    for cpu in (0, 1):
-        (tmp_path / f"cpu{cpu}").write_text("0\n")  # the kernel's "no limit"
-    monkeypatch.setattr(rtsetup, "CPU_RESUME_LATENCY", str(tmp_path / "cpu{cpu}"))
-    release = LinuxRealtimeOps().limit_idle_latency({0, 1}, 0)
-    assert [(tmp_path / f"cpu{c}").read_text() for c in (0, 1)] == ["n/a", "n/a"]
-    release()
-    assert [(tmp_path / f"cpu{c}").read_text() for c in (0, 1)] == ["0", "0"]
-    LinuxRealtimeOps().limit_idle_latency({1}, 20)
-    assert (tmp_path / "cpu1").read_text() == "20"
-
-
-def test_idle_limit_per_cpu_undoes_a_partial_write(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    from firmware_py.service import rtsetup
-
-    (tmp_path / "cpu0").write_text("0\n")  # cpu1 missing: the second write fails
-    monkeypatch.setattr(rtsetup, "CPU_RESUME_LATENCY", str(tmp_path / "cpu{cpu}"))
-    with pytest.raises(OSError):
-        LinuxRealtimeOps().limit_idle_latency({0, 1}, 0)
-    assert (tmp_path / "cpu0").read_text() == "0"
-
-
-def test_idle_limit_for_all_cpus_holds_the_pm_qos_file(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
+def test_idle_limit_holds_the_pm_qos_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     import struct
 
     from firmware_py.service import rtsetup
@@ -137,11 +107,22 @@ def test_idle_limit_for_all_cpus_holds_the_pm_qos_file(
     qos.write_bytes(b"")
     monkeypatch.setattr(rtsetup, "CPU_DMA_LATENCY", str(qos))
     opened = len(os.listdir("/proc/self/fd"))
-    release = LinuxRealtimeOps().limit_idle_latency(set(), 10)
+    release = LinuxRealtimeOps().limit_idle_latency(10)
     assert struct.unpack("=i", qos.read_bytes()) == (10,)
     assert len(os.listdir("/proc/self/fd")) == opened + 1  # held open: the limit stays
     release()
+    release()  # idempotent: the descriptor is closed once
     assert len(os.listdir("/proc/self/fd")) == opened
+
+
+def test_idle_limit_refused_without_the_device(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from firmware_py.service import rtsetup
+
+    monkeypatch.setattr(rtsetup, "CPU_DMA_LATENCY", str(tmp_path / "absent"))
+    report = apply_realtime(RealtimeConfig(gc_freeze=False, timer_slack=False, idle_latency_us=0))
+    assert report.steps["idle_latency"].startswith("refused") and report.undo == []
 
 
 def test_real_affinity_call_with_the_current_set() -> None:
