@@ -1,8 +1,8 @@
 """What a 50 % cut of the single-machine Δω IAE would take (issue 3's acceptance).
 
-Run it (about 5 s)::
+Run it (about 4 s; prints the README table)::
 
-    .venv/bin/python -m sim_hil.studies.iae_budget [SCENARIO ...] [--json PATH] [--markdown]
+    .venv/bin/python -m sim_hil.studies.iae_budget [SCENARIO ...] [--json PATH] [--commission S]
 
 For each single-machine scenario (default: the five named ``smib-*``) it runs no PSS, the
 CPSS and the APSS with the defaults of ``pss study run`` and reports, from the 20 Hz Δω
@@ -12,9 +12,9 @@ First-swing share
     IAE over the first swing of each disturbance, from its first event to half a period of
     the electromechanical mode after its last event, ``[t_first, t_last + 1/(2 f))`` (f: the
     frequency fitted to the no-PSS run in that window), summed over the disturbances, as a
-    share of the run's IAE. No stabiliser can do much in it: the APSS sees the disturbance
-    at the next 50 ms sample at the earliest and holds its output for a period, and any
-    stabiliser acts on the rotor through the exciter and the field flux. The first-swing
+    share of the run's IAE. A stabiliser can do little in it: the APSS sees a torque step at
+    the next 50 ms sample at the earliest and holds its output for a period, and any
+    stabiliser acts on the rotor only through the exciter and the field flux. The first-swing
     IAE of the CPSS and APSS runs against the no-PSS run's shows how much they did. If a
     stabiliser left the first swing as it is, ``1 − share`` bounds its IAE cut.
 
@@ -42,16 +42,16 @@ First-swing share
       the ζ fitted to the CPSS or APSS run in that window, next to their actual IAE change:
       how much of the actual change the fitted damping explains.
 
-Per run also ``vt_change`` (V_t at each window's end minus V_t before the disturbance,
-pu) and ``vs_mean_late`` (mean Vs over the window's second half, pu): a stabiliser that
-holds a standing output against a voltage-reference step takes IAE out of the slow
-rotor-angle drift that follows it, not out of the mode.
-
     ω_n is held at the no-PSS value: the IAE of a fixed initial swing scales with 1/ω_n²
     (a stabiliser that raises the frequency, as the APSS does, gains from that too, which
     ``cut_at_fitted_zeta`` leaves out). ζ is searched up to 1 only: beyond critical damping
     the mode is no longer an oscillation to damp, and the counterfactual with a fixed
     extrapolated initial displacement stops being a meaningful model of a stabilised run.
+
+Per run also ``vt_change`` (V_t at each window's end minus V_t before the disturbance,
+pu) and ``vs_mean_late`` (mean Vs over the window's second half, pu): a stabiliser that
+holds a standing output against a voltage-reference step takes IAE out of the slow
+rotor-angle drift that follows it, not out of the mode.
 
 Tolerances: the ideal responses are evaluated in closed form at the samples; ζ is found by
 bisection to 1e-4; the fit's own tolerance is that of :mod:`.smib_modal`. The numbers are

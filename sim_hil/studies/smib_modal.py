@@ -15,8 +15,10 @@ introduces).
 
 Why Δω alone: the runs are noise-free, so a second channel adds no information on the
 poles, and ΔP_e carries the step to the torque step's new equilibrium, which dominates its
-energy and lowers the energy share of the mode (on ``smib-normal-load`` with no PSS, Δω
-alone gives ζ 0.193-0.195 against the linearised 0.193, Δω + ΔP_e 0.191).
+energy and lowers the energy share of the mode (``smib-normal-load``, no PSS: Δω alone
+gives ζ 0.191 · 0.193 in the two windows against the linearised 0.193; with ΔP_e, both
+channels scaled to unit RMS, 0.191 · 0.191, and the mode's energy share in the first
+window falls from 97 % to 18 %).
 
 Accuracy: the estimator's stated tolerance (:mod:`.modal_fit`: f within 0.1 % and ζ within
 0.001 on the free response of a linearised plant) holds for the no-PSS and CPSS runs after a
