@@ -164,6 +164,20 @@ class PoleShiftConfig:
     b1_min: float = _f(1e-6, "|b1| below this: MV criterion undefined, fixed α used", 0, None)
     alpha_fallback: float = _f(0.7, "α used when the criterion is undefined (b1 ≈ 0)", -1, 1)
     reference_feedforward: bool = _f(True, "add H·y_r with H = A(α)|z=1 / B(1)")
+    effort_weight: float = _f(
+        0.0,
+        "ρ_u, (units of y / units of u)²: J += ρ_u·u² (generalised minimum variance; "
+        "0: the thesis's eq. 4.20)",
+        0,
+        None,
+    )
+    increment_weight: float = _f(
+        0.0,
+        "ρ_Δ, (units of y / units of u)²: J += ρ_Δ·(u − u(t−1))² (penalises the "
+        "sample-to-sample alternation; 0: the thesis's eq. 4.20)",
+        0,
+        None,
+    )
 
     def __post_init__(self) -> None:
         _check_ranges(self, "pole_shift.")

@@ -15,6 +15,17 @@ The one-step prediction ŷ(t+1) = Xᵀβ + b1 u (eq. 4.17, β = [−b2, −b3, a
 criterion J(α) = (ŷ(t+1) − y_r)² (eq. 4.20) equal to b1² (u(α) − u_mv)² with the
 minimum-variance control u_mv = (y_r − Xᵀβ)/b1.
 
+Opt-in control weighting (``effort_weight`` ρ_u, ``increment_weight`` ρ_Δ; both 0 by default,
+which is the thesis's criterion): J(α) = (ŷ(t+1) − y_r)² + ρ_u u(α)² + ρ_Δ (u(α) − u(t−1))²,
+the generalised minimum-variance weighting (Clarke and Gawthrop). J is then
+(b1² + ρ_u + ρ_Δ)(u − u_w)² + const with u_w = (b1² u_mv + ρ_Δ u(t−1))/(b1² + ρ_u + ρ_Δ), so
+both optimisers work as below with u_w in place of u_mv. Why: at 20 Hz the sampled
+Vs → Δω plant has a zero outside the unit circle on the negative real axis (≈ −1.4 in an
+open-loop fit of the single machine; b2/b1 ≈ 2.3 in the identified models), and u_mv, which
+inverts B, then contains ≈ −(b2/b1)·u(t−1): the unweighted α choice alternates the output's
+sign from sample to sample (``benchmarks/apss_chatter.py``). ρ_Δ of the order of |b1 b2|
+cancels that term. The reported J and u_mv stay the unweighted ones.
+
 Constraints: |α| ≤ α_s = (1 − σ)/λ (eqs. 4.21 and 3.27, λ the largest pole modulus of A),
 further capped by ``alpha_cap``; u_min ≤ u ≤ u_max (eq. 4.22). The interval's lower end is
 ``alpha_min_ratio``·α_s: −1 gives the thesis's symmetric interval. On a lightly damped
@@ -366,8 +377,17 @@ class PoleShiftController:
                 flags |= _LIMITED
         else:
             u_mv = (y_ref - c) / b1
+            rho_u, rho_d = cfg.effort_weight, cfg.increment_weight
             if cfg.optimizer == "newton":
-                u, alpha, f = self._newton(k, b1, c, y_ref, alpha_s)
+                u, alpha, f = self._newton(k, b1, c, y_ref, alpha_s, u1)
+            elif rho_u > 0.0 or rho_d > 0.0:
+                # J = b1²(u − u_mv)² + ρ_u u² + ρ_Δ (u − u(t−1))²: a quadratic in u with
+                # its minimum at the weighted mean below; the constrained optimum is that
+                # target clamped to the reachable interval, as for u_mv.
+                bb = b1 * b1
+                u, alpha, f = self._exact(
+                    k, (bb * u_mv + rho_d * u1) / (bb + rho_u + rho_d), alpha_s
+                )
             else:
                 u, alpha, f = self._exact(k, u_mv, alpha_s)
             flags |= f
@@ -434,19 +454,26 @@ class PoleShiftController:
         return u_star, alpha, flags
 
     def _newton(
-        self, k: list[float], b1: float, c: float, y_ref: float, alpha_s: float
+        self, k: list[float], b1: float, c: float, y_ref: float, alpha_s: float, u1: float
     ) -> tuple[float, float, int]:
         cfg = self.config
         alpha0 = cfg.newton_alpha0
         lo = cfg.alpha_min_ratio * alpha_s
         alpha = max(lo, min(alpha_s, alpha0))
         eta = cfg.newton_eta
+        rho_u, rho_d = cfg.effort_weight, cfg.increment_weight
+        weighted = rho_u > 0.0 or rho_d > 0.0
+        curv = b1 * b1 + rho_u + rho_d  # ½ ∂²J/∂u²
         for _ in range(cfg.newton_max_iter):
             q0 = polyval3(k, alpha)  # u(α)                         (eq. 4.24)
             q1 = b1 * (c + b1 * q0 - y_ref)  # ½ ∂J/∂u
             q2 = k[1] + (2.0 * k[2] + 3.0 * k[3] * alpha) * alpha  # ∂u/∂α
             q3 = 2.0 * k[2] + 6.0 * k[3] * alpha  # ∂²u/∂α²
-            den = b1 * b1 * q2 * q2 + q1 * q3 + eta
+            if weighted:  # the control-weighting terms of J (effort_weight, increment_weight)
+                q1 += rho_u * q0 + rho_d * (q0 - u1)
+                den = curv * q2 * q2 + q1 * q3 + eta
+            else:
+                den = b1 * b1 * q2 * q2 + q1 * q3 + eta
             if not den > 0.0:
                 break  # not locally convex: stop where we are (thesis gives no rule)
             step = (q2 * q1 + eta * (alpha - alpha0)) / den  # eq. 4.27
