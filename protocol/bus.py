@@ -259,6 +259,11 @@ def open_bus(config: BusConfig, *, filters: Iterable[CanFilter] = ()) -> can.Bus
     """
     all_filters = [f.to_python_can() for f in (*config.filters, *filters)]
     kwargs: dict[str, Any] = dict(config.options)
+    if config.interface == "socketcand":
+        # python-can's socketcand client leaves Nagle's algorithm on unless tcp_tune is set:
+        # a 200 Hz stream of small frames then waits for the peer's delayed ACK, up to 40 ms
+        # (a HIL controller was handed a 45 ms old sample; BENCHMARKS.md)
+        kwargs.setdefault("tcp_tune", True)
     if config.bitrate is not None:
         kwargs["bitrate"] = config.bitrate
     try:

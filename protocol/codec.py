@@ -97,8 +97,7 @@ class PssCodec:
         self.database = database if database is not None else PssDatabase()
         self._fast = bool(fast)
         self._layouts: dict[str, _Layout | None] = {
-            spec.name: _Layout.compile(spec) if self._fast else None
-            for spec in self.database.specs
+            spec.name: _Layout.compile(spec) if self._fast else None for spec in self.database.specs
         }
 
     @property

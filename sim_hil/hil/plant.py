@@ -181,6 +181,7 @@ class HilPlant:
         self._arrivals: list[tuple[str, int]] = []  # (machine, monotonic ns) per command
         self.phase_lead_ms: float | None = None
         self._run_t0_ns: int | None = None
+        self._sample_lags: list[int] = []  # ns after its instant each period's sample left
 
     # -- commands ---------------------------------------------------------------------------
     def _drain(self, now_ns: int) -> None:
@@ -357,6 +358,7 @@ class HilPlant:
             t0 = start_ns  # the grid, not the sleep's overshoot: keeps the phase lead exact
         self._run_t0_ns = t0
         self._arrivals.clear()
+        self._sample_lags.clear()
         self._send_measurements(0.0)
         self._record(0.0, t0)
         for k in range(n_inner):
@@ -380,6 +382,8 @@ class HilPlant:
             self.bus.faults = self._faults_at(t_next)
             self.bus.release_due()
             if (k + 1) % per_meas == 0:
+                if (k + 1) % inner == 0:  # the sample of a controller period: how late
+                    self._sample_lags.append(self._clock_ns() - deadline)
                 self._send_measurements(t_next)
             if (k + 1) % inner == 0:
                 self._record(t_next, now)
@@ -420,7 +424,17 @@ class HilPlant:
             }
 
         base = 0 if t0 is None else t0
+        lags = sorted(self._sample_lags)
         out = summary([(a - base) % period_ns for _, a in arrivals])
+        out["sample_lag_ms"] = (
+            {
+                "p50": round(lags[len(lags) // 2] / 1e6, 3),
+                "p99": round(lags[min(len(lags) - 1, int(0.99 * len(lags)))] / 1e6, 3),
+                "max": round(lags[-1] / 1e6, 3),
+            }
+            if lags
+            else {}
+        )
         out["per_unit"] = {
             name: summary([(a - base) % period_ns for n, a in arrivals if n == name])
             for name in self.avr

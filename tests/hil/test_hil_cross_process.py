@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import yaml
 
-from sim_hil.hil.orchestrate import HilRun, hil_realtime, run_hil
+from sim_hil.hil.orchestrate import HilRun, run_hil
 from sim_hil.scenarios import NAMED, load_scenario_file
 
 pytestmark = [pytest.mark.hil, pytest.mark.slow]
@@ -45,15 +45,14 @@ def _capture(run: HilRun) -> dict[str, np.ndarray]:
 
 
 def test_reproduces_the_lockstep_study_smib_fault(tmp_path: Path) -> None:
-    """HIL IAE within 10 % of lock-step. Real time on a shared machine: 1 run in ~8 here
-    landed at +13 % (a late tick during the fault moves the saturated response), so a
-    second run is allowed; both ratios are reported if both miss. The controller runs with
-    the real-time setup of ``pss hil --realtime`` (steps refused without root are warnings)."""
+    """HIL IAE within 10 % of lock-step. Real time on a shared machine, so a second run is
+    allowed; both ratios are reported if both miss. The controller runs with the service's
+    default (non-real-time) setup: on this VM the idle-state limit of ``pss hil --realtime``
+    raised the hypervisor's steal time and the non-real-time plant stalled ~95 ms in 4 of
+    ~20 runs (BENCHMARKS.md), and a test should not change the host's PM QoS."""
     ratios = []
     for attempt in range(2):
-        run = run_hil(
-            NAMED["smib-fault"], workdir=tmp_path / f"w{attempt}", realtime=hil_realtime()
-        )
+        run = run_hil(NAMED["smib-fault"], workdir=tmp_path / f"w{attempt}")
         assert run.controller_exit_codes == {"G1": 0}
         assert run.lockstep is not None
         ratios.append(run.result.metrics["iae_domega"] / run.lockstep.metrics["iae_domega"])
