@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -12,6 +13,29 @@ from sim_hil.hil.orchestrate import hil_realtime, run_hil
 from sim_hil.scenarios import resolve
 from sim_hil.studies.report import make_console
 from sim_hil.studies.run_report import plot_scenario, print_run_table
+
+PLANT_STALL_WARN_MS = 10.0
+"""A plant step later than this (ms) makes the run suspect: ten 200 Hz samples at least."""
+
+
+def plant_warnings(stats: dict[str, Any]) -> list[str]:
+    """What in the plant's stats makes a HIL run differ from its lock-step twin."""
+    out = []
+    late_ms = float(stats.get("max_late_ms", 0.0) or 0.0)
+    if late_ms > PLANT_STALL_WARN_MS:
+        out.append(
+            f"the plant fell behind real time by up to {late_ms:.0f} ms "
+            f"({stats.get('late_wakeups', 0)} late steps): samples and commands were late for "
+            "that long, so this run may differ from the lock-step result; run it again"
+        )
+    ct = stats.get("command_timing", {})
+    n, late = int(ct.get("commands", 0) or 0), int(ct.get("late", 0) or 0)
+    if n and late > 0.05 * n:
+        out.append(
+            f"{late} of {n} commands arrived more than one plant step after their sample "
+            "(see command_timing): the controllers are slower than the phase lead allows"
+        )
+    return out
 
 
 def run_hil_command(args: argparse.Namespace) -> int:
@@ -62,6 +86,8 @@ def run_hil_command(args: argparse.Namespace) -> int:
         f"AVR side: {st.get('avr', {})}; controllers exited "
         f"{run.controller_exit_codes}; files in {run.workdir}"
     )
+    for text in plant_warnings(st):
+        console.print(f"[yellow]warning:[/] {text}")
     ct = st.get("command_timing", {})
     if ct.get("commands"):
         ph = ct["phase_ms"]

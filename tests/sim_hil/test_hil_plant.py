@@ -191,3 +191,16 @@ def test_real_sleep_waits_in_recv_and_stamps_commands_on_arrival(
     assert len(plant._arrivals) == 1
     assert 0 <= plant._arrivals[0][1] - sent[0] < 40_000_000
     assert sum(plant.avr["G1"].counters.values()) == 1  # through the AVR-side checks
+
+
+def test_pss_hil_warns_about_plant_stalls_and_late_commands() -> None:
+    from sim_hil.hil.hil_cli import plant_warnings
+
+    assert (
+        plant_warnings({"max_late_ms": 2.0, "command_timing": {"commands": 240, "late": 3}}) == []
+    )
+    (stall,) = plant_warnings({"max_late_ms": 95.2, "late_wakeups": 4})
+    assert "95 ms" in stall and "4 late steps" in stall
+    (late,) = plant_warnings({"command_timing": {"commands": 100, "late": 20}})
+    assert "20 of 100" in late
+    assert plant_warnings({}) == []
