@@ -1,24 +1,76 @@
-"""One interface over the single-machine and five-machine plants for the HIL process."""
+"""One interface over the single-machine and five-machine plants.
+
+Both users drive a plant only through :class:`PlantAdapter`: the study runners' lock-step
+loop (:func:`sim_hil.studies.runner.run_lockstep`) and the HIL plant process
+(:mod:`sim_hil.hil.plant`). The adapter owns what differs between the systems: building the
+plant for a scenario and a stabiliser choice, applying the scenario's events, and reading
+the signals per unit name (the single machine is unit ``G1``).
+
+The stabiliser choice ``pss`` (``none``, ``cpss``, ``apss``; see
+:mod:`sim_hil.studies.runner`) decides only which units carry the continuous CPSS inside
+the plant; the APSS is outside, its Vs handed to :meth:`PlantAdapter.step`.
+"""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Protocol
 
 from firmware_py.errors import ScenarioError
 from sim_hil.models.multimachine import MultiMachinePlant
+from sim_hil.models.multimachine_params import THESIS_CPSS, THESIS_MULTIMACHINE
+from sim_hil.models.operating_point import OperatingPoint
+from sim_hil.models.pss.pss1a import THESIS_PSS1A
 from sim_hil.models.smib import SmibParams, SmibPlant
 from sim_hil.scenarios import Event, Scenario
-from sim_hil.studies.runner import _apply_smib_event, operating_point
+
+
+class UnitSignals(Protocol):
+    """One unit's signals at one instant (pu, rad)."""
+
+    @property
+    def domega(self) -> float:
+        """Speed deviation Δω, pu."""
+
+    @property
+    def delta(self) -> float:
+        """Rotor angle, rad."""
+
+    @property
+    def Pe(self) -> float:
+        """Terminal active power, pu."""
+
+    @property
+    def Vt(self) -> float:
+        """Terminal voltage magnitude, pu."""
+
+    @property
+    def Efd(self) -> float:
+        """Field voltage, pu."""
+
+    @property
+    def Vs(self) -> float:
+        """Stabilising signal at the AVR summing junction (CPSS plus external), pu."""
 
 
 class PlantAdapter(Protocol):
-    """What the HIL process needs from a plant."""
+    """What the study runners and the HIL process need from a plant."""
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Every machine of the plant, in unit order."""
 
     def apply(self, event: Event) -> None:
         """Apply a plant event now."""
 
+    def step_torque(self, unit: str, delta_tm: float) -> None:
+        """Change unit ``unit``'s mechanical torque reference by ``delta_tm`` pu."""
+
     def step(self, dt: float, vs: dict[str, float]) -> None:
-        """Advance ``dt`` s holding Vs per unit name (pu)."""
+        """Advance ``dt`` s holding Vs per unit name (pu; missing units get 0)."""
+
+    def outputs(self) -> Mapping[str, UnitSignals]:
+        """Signals of every machine, by name, at the present state."""
 
     def measurements(self) -> dict[str, tuple[float, float, float]]:
         """(ΔP_e pu, Δω pu, V_t pu) per stabilised unit."""
@@ -27,18 +79,90 @@ class PlantAdapter(Protocol):
         """Signals for the capture, keyed ``UNIT.signal``."""
 
 
-class SmibAdapter:
-    """The single machine (unit name G1)."""
+def operating_point(scenario: Scenario) -> OperatingPoint:
+    """The scenario's single-machine operating point; bad fields raise ScenarioError."""
+    op = dict(scenario.operating_point)
+    known = {"P", "pf", "leading", "Vt", "V_inf"}
+    for key in op:
+        if key not in known:
+            raise ScenarioError(f"{scenario.name}: operating_point.{key}: unknown field")
+    if "V_inf" in op and "Vt" not in op:
+        op["Vt"] = None
+    try:
+        return OperatingPoint(**op)
+    except TypeError as exc:
+        raise ScenarioError(f"{scenario.name}: operating_point: {exc}") from None
 
-    def __init__(self, scenario: Scenario) -> None:
-        self.plant = SmibPlant(SmibParams(), operating_point(scenario))
+
+def apply_smib_event(plant: SmibPlant, ev: Event) -> None:
+    """Apply a scenario event to the single machine."""
+    if ev.kind == "torque_step":
+        plant.step_torque(ev.params["delta"])
+    elif ev.kind == "vref_step":
+        plant.step_vref(ev.params["delta"])
+    elif ev.kind == "fault":
+        plant.apply_fault(location=ev.params["location"])
+    elif ev.kind == "open_line":
+        plant.open_line1()
+    elif ev.kind == "reclose_line":
+        plant.reclose_line1()
+    else:  # pragma: no cover - scenario validation rejects unknown kinds
+        raise ScenarioError(f"event kind {ev.kind!r} not supported by the single machine")
+
+
+def multimachine_plant(scenario: Scenario, pss: str) -> MultiMachinePlant:
+    """The five machines of ``scenario`` with the CPSS units of stabiliser choice ``pss``.
+
+    ``none``: no CPSS; ``cpss``: CPSS on ``pss_units`` and ``fixed_cpss_units``; ``apss``:
+    CPSS on ``fixed_cpss_units`` only. Operating points other than case 1 raise ScenarioError.
+    """
+    if dict(scenario.operating_point) not in ({}, {"case": 1}):
+        raise ScenarioError(
+            f"{scenario.name}: operating_point: only {{case: 1}} (Appendix C.6) is available"
+        )
+    cpss_units = () if pss == "none" else tuple(scenario.fixed_cpss_units)
+    if pss == "cpss":
+        cpss_units += tuple(scenario.pss_units)
+    params = THESIS_MULTIMACHINE.with_cpss(**{u: THESIS_CPSS[u] for u in cpss_units})
+    return MultiMachinePlant(params)
+
+
+def apply_multimachine_event(plant: MultiMachinePlant, ev: Event) -> None:
+    """Apply a scenario event to the five machines."""
+    if ev.kind == "torque_step":
+        plant.step_torque(ev.params["unit"], ev.params["delta"])
+    elif ev.kind == "vref_step":
+        plant.step_vref(ev.params["unit"], ev.params["delta"])
+    elif ev.kind == "fault":
+        plant.apply_fault(location=ev.params["location"])
+    elif ev.kind == "open_line":
+        plant.open_line()
+    elif ev.kind == "reclose_line":
+        plant.reclose_line()
+    else:  # pragma: no cover - validated by the scenario loader
+        raise ScenarioError(f"event kind {ev.kind!r} not supported by the five-machine system")
+
+
+class SmibAdapter:
+    """The single machine (unit name G1), with the thesis's PSS1A inside if ``pss`` is cpss."""
+
+    names: tuple[str, ...] = ("G1",)
+
+    def __init__(self, op: OperatingPoint, pss: str = "apss") -> None:
+        self.plant = SmibPlant(SmibParams(pss=THESIS_PSS1A if pss == "cpss" else None), op)
         self._pe0 = self.plant.equilibrium.Pe
 
     def apply(self, event: Event) -> None:
-        _apply_smib_event(self.plant, event)
+        apply_smib_event(self.plant, event)
+
+    def step_torque(self, unit: str, delta_tm: float) -> None:
+        self.plant.step_torque(delta_tm)
 
     def step(self, dt: float, vs: dict[str, float]) -> None:
         self.plant.step(dt, vs.get("G1", 0.0))
+
+    def outputs(self) -> Mapping[str, UnitSignals]:
+        return {"G1": self.plant.outputs()}
 
     def measurements(self) -> dict[str, tuple[float, float, float]]:
         out = self.plant.outputs()
@@ -57,21 +181,28 @@ class SmibAdapter:
 
 
 class MultiMachineAdapter:
-    """The five machines; stabilised units get Vs, CPSS units as the scenario says."""
+    """The five machines; ``units`` are the stabilised ones, CPSS units as ``pss`` says."""
 
-    def __init__(self, scenario: Scenario, units: list[str]) -> None:
-        from sim_hil.studies.runner_mm import _apply, _pe0, _plant
-
-        self.plant: MultiMachinePlant = _plant(scenario, "apss")
-        self._apply = _apply
-        self._pe0 = _pe0(self.plant)
+    def __init__(self, scenario: Scenario, units: list[str], pss: str = "apss") -> None:
+        self.plant: MultiMachinePlant = multimachine_plant(scenario, pss)
+        self._pe0 = {u.name: u.P for u in self.plant.equilibrium.units}
         self.units = units
 
+    @property
+    def names(self) -> tuple[str, ...]:
+        return self.plant.names
+
     def apply(self, event: Event) -> None:
-        self._apply(self.plant, event)
+        apply_multimachine_event(self.plant, event)
+
+    def step_torque(self, unit: str, delta_tm: float) -> None:
+        self.plant.step_torque(unit, delta_tm)
 
     def step(self, dt: float, vs: dict[str, float]) -> None:
         self.plant.step(dt, vs)
+
+    def outputs(self) -> Mapping[str, UnitSignals]:
+        return self.plant.outputs().machines
 
     def measurements(self) -> dict[str, tuple[float, float, float]]:
         out = self.plant.outputs()
@@ -95,12 +226,16 @@ class MultiMachineAdapter:
         return values
 
 
-def make_adapter(scenario: Scenario, units: list[str]) -> PlantAdapter:
-    """The adapter for the scenario's system."""
+def make_adapter(scenario: Scenario, units: list[str], pss: str = "apss") -> PlantAdapter:
+    """The adapter for the scenario's system; ``units`` are the stabilised units.
+
+    ``pss`` is the stabiliser choice that decides the CPSS units inside the plant (the
+    module docstring); the HIL process runs the APSS, the default.
+    """
     if scenario.system == "smib":
         if units != ["G1"]:
             raise ScenarioError(f"{scenario.name}: the single machine has one unit, G1")
-        return SmibAdapter(scenario)
+        return SmibAdapter(operating_point(scenario), pss)
     if scenario.system == "five-machine":
-        return MultiMachineAdapter(scenario, units)
+        return MultiMachineAdapter(scenario, units, pss)
     raise ScenarioError(f"{scenario.name}: system {scenario.system!r} has no HIL plant")

@@ -21,6 +21,7 @@ from rich.console import Console
 from rich.table import Table
 
 from firmware_py.errors import ScenarioError
+from sim_hil.hil.plant_adapter import multimachine_plant
 from sim_hil.models.pss.pss1a import THESIS_PSS1A
 from sim_hil.models.small_signal import modes
 from sim_hil.models.smib import SmibParams, SmibPlant
@@ -58,9 +59,7 @@ def _smib_report(scenario: Scenario, pss: str) -> dict[str, Any]:
 
 
 def _mm_report(scenario: Scenario, pss: str) -> dict[str, Any]:
-    from sim_hil.studies.runner_mm import _plant
-
-    plant = _plant(scenario, pss)
+    plant = multimachine_plant(scenario, pss)
     machines = [
         {
             "name": u.name,

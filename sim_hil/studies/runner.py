@@ -3,7 +3,11 @@
 The plant integrates with its own fixed step (2.5 ms for the single machine); every
 sampling period h = 1/rate (50 ms at 20 Hz) the runner samples the measurement, calls the
 same :class:`~firmware_py.controller.Controller` the real-time service runs, and holds its
-output Vs for the next period (sample and hold).
+output Vs for the next period (sample and hold). One loop, :func:`run_lockstep` (and
+:func:`commission_lockstep` for the commissioning), serves both systems through the plant
+interface of :mod:`sim_hil.hil.plant_adapter`; :func:`run_smib` here and
+:func:`sim_hil.studies.runner_mm.run_multimachine` build the plant and the controllers
+and turn the record into results.
 
 Stabilisers compared (``pss``):
 
@@ -44,7 +48,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -52,11 +56,11 @@ import numpy as np
 import numpy.typing as npt
 
 from firmware_py.config import ControllerConfig, InputSignal
-from firmware_py.controller import Controller
+from firmware_py.controller import Controller, StepResult
 from firmware_py.errors import ConfigError, ScenarioError, SimulationError
+from sim_hil.hil.plant_adapter import PlantAdapter, SmibAdapter
+from sim_hil.hil.plant_adapter import operating_point as operating_point  # the studies' name
 from sim_hil.models.operating_point import OperatingPoint
-from sim_hil.models.pss.pss1a import THESIS_PSS1A
-from sim_hil.models.smib import SmibParams, SmibPlant
 from sim_hil.scenarios import Event, Scenario
 
 FloatArray = npt.NDArray[np.float64]
@@ -92,58 +96,118 @@ class RunResult:
         return {"scenario": self.scenario, "pss": self.pss, "metrics": dict(self.metrics)}
 
 
-def operating_point(scenario: Scenario) -> OperatingPoint:
-    """The scenario's single-machine operating point; bad fields raise ConfigError."""
-    op = dict(scenario.operating_point)
-    known = {"P", "pf", "leading", "Vt", "V_inf"}
-    for key in op:
-        if key not in known:
-            raise ScenarioError(f"{scenario.name}: operating_point.{key}: unknown field")
-    if "V_inf" in op and "Vt" not in op:
-        op["Vt"] = None
-    try:
-        return OperatingPoint(**op)
-    except TypeError as exc:
-        raise ScenarioError(f"{scenario.name}: operating_point: {exc}") from None
+SIGNALS = ("domega", "delta", "pe", "vt", "efd", "vs")
+"""The signals :func:`run_lockstep` records per machine (pu; ``delta`` in rad)."""
 
 
-def _apply_smib_event(plant: SmibPlant, ev: Event) -> None:
-    if ev.kind == "torque_step":
-        plant.step_torque(ev.params["delta"])
-    elif ev.kind == "vref_step":
-        plant.step_vref(ev.params["delta"])
-    elif ev.kind == "fault":
-        plant.apply_fault(location=ev.params["location"])
-    elif ev.kind == "open_line":
-        plant.open_line1()
-    elif ev.kind == "reclose_line":
-        plant.reclose_line1()
-    else:  # pragma: no cover - scenario validation rejects unknown kinds
-        raise ScenarioError(f"event kind {ev.kind!r} not supported by the single machine")
+@dataclass
+class LockstepRecord:
+    """What :func:`run_lockstep` recorded: one row per controller period (``t``, s, from 0
+    to n·h), one column per machine (``names``) in each of :data:`SIGNALS`."""
+
+    t: FloatArray
+    names: tuple[str, ...]
+    signals: dict[str, FloatArray]
+    states: list[str]
+    """Per period: the controllers' states, comma separated in controller order."""
+    wall_s: float
 
 
-def _measure(plant: SmibPlant, signal: str, pe0: float) -> float:
-    out = plant.outputs()
-    return OMEGA0 * out.domega if signal == "speed" else out.Pe - pe0
+def _step_controllers(
+    plant: PlantAdapter, controllers: Mapping[str, Controller], speed: bool
+) -> dict[str, StepResult]:
+    """Sample every controller's unit (ω0·Δω rad/s if ``speed``, else ΔP_e pu) and step it."""
+    meas = plant.measurements()
+    return {u: c.step(OMEGA0 * meas[u][1] if speed else meas[u][0]) for u, c in controllers.items()}
+
+
+def run_lockstep(
+    plant: PlantAdapter,
+    controllers: Mapping[str, Controller],
+    signal: str,
+    h: float,
+    n: int,
+    events: Sequence[Event],
+    label: str,
+) -> LockstepRecord:
+    """Run ``plant`` for ``n`` controller periods of ``h`` s with ``controllers`` in lock-step.
+
+    Each period: the events due by its start (1e-9 s tolerance) are applied, every
+    controller samples its unit's ``signal`` (``speed`` or ``dp``) and its output Vs is
+    held over the period (sample and hold; none: Vs = 0), the plant integrates ``h`` s, and
+    every machine's signals are recorded. A SimulationError is re-raised prefixed
+    ``label``. ``wall_s`` times the loop and the recording.
+    """
+    pending = list(events)
+    names = plant.names
+    t_log: FloatArray = np.arange(n + 1, dtype=np.float64) * h
+    logs = {k: np.zeros((n + 1, len(names))) for k in SIGNALS}
+    dw, delta, pe, vt, efd, vs_log = (logs[k] for k in SIGNALS)
+    states: list[str] = []
+
+    def record(i: int) -> None:
+        out = plant.outputs()
+        for j, name in enumerate(names):
+            m = out[name]
+            dw[i, j], delta[i, j], pe[i, j] = m.domega, m.delta, m.Pe
+            vt[i, j], efd[i, j], vs_log[i, j] = m.Vt, m.Efd, m.Vs
+
+    speed = signal == "speed"
+    t0 = time.perf_counter()
+    record(0)
+    vs: dict[str, float] = {}
+    for i in range(n):
+        t = i * h
+        while pending and pending[0].t <= t + 1e-9:
+            plant.apply(pending.pop(0))
+        if controllers:
+            res = _step_controllers(plant, controllers, speed)
+            vs = {u: r.u for u, r in res.items()}
+            states.append(",".join(r.state.value for r in res.values()))
+        try:
+            plant.step(h, vs)
+        except SimulationError as exc:
+            raise SimulationError(f"{label}: {exc}") from exc
+        record(i + 1)
+    wall = time.perf_counter() - t0
+    return LockstepRecord(t_log, names, logs, states, wall)
+
+
+def commission_lockstep(
+    plant: PlantAdapter,
+    controllers: Mapping[str, Controller],
+    signal: str,
+    h: float,
+    n: int,
+    seed: int,
+) -> dict[str, dict[str, Any]]:
+    """Identifier snapshots of ``controllers`` after ``n`` periods of ``h`` s under noise.
+
+    Each period, each controller's unit (in controller order) gets a new seeded random
+    torque deviation (σ = :data:`COMMISSION_NOISE_PU`), then the controllers sample and the
+    plant integrates as in :func:`run_lockstep` (no events, nothing recorded).
+    """
+    rng = np.random.default_rng(seed)
+    applied = dict.fromkeys(controllers, 0.0)
+    speed = signal == "speed"
+    for _ in range(n):
+        for u in controllers:
+            d = COMMISSION_NOISE_PU * float(rng.standard_normal())
+            plant.step_torque(u, d - applied[u])
+            applied[u] = d
+        vs = {u: r.u for u, r in _step_controllers(plant, controllers, speed).items()}
+        plant.step(h, vs)
+    return {u: c.snapshot() for u, c in controllers.items()}
 
 
 def commission(
     op: OperatingPoint, config: ControllerConfig, signal: str, seconds: float, seed: int
 ) -> dict[str, Any]:
     """Identifier snapshot after ``seconds`` of APSS operation under random torque noise."""
-    plant = SmibPlant(SmibParams(), op)
-    pe0 = plant.equilibrium.Pe
     ctl = Controller(config)
-    rng = np.random.default_rng(seed)
     h = config.period_s
-    applied = 0.0
-    for _ in range(round(seconds / h)):
-        d = COMMISSION_NOISE_PU * float(rng.standard_normal())
-        plant.step_torque(d - applied)
-        applied = d
-        r = ctl.step(_measure(plant, signal, pe0))
-        plant.step(h, r.u)
-    return ctl.snapshot()
+    n = round(seconds / h)
+    return commission_lockstep(SmibAdapter(op, "apss"), {"G1": ctl}, signal, h, n, seed)["G1"]
 
 
 def check_run_args(pss: str, input_signal: str) -> None:
@@ -172,58 +236,35 @@ def run_smib(
     check_run_args(pss, input_signal)
     cfg = config or apss_config(input_signal)
     op = operating_point(scenario)
-    plant = SmibPlant(SmibParams(pss=THESIS_PSS1A if pss == "cpss" else None), op)
-    pe0 = plant.equilibrium.Pe
-    ctl: Controller | None = None
+    plant = SmibAdapter(op, pss)
+    controllers: dict[str, Controller] = {}
     if pss == "apss":
         ctl = Controller(cfg)
         if commission_s > 0.0:
             ctl.restore(commission(op, cfg, input_signal, commission_s, scenario.seed))
+        controllers["G1"] = ctl
     h = cfg.period_s
     n = round(scenario.duration_s / h)
-    events = list(scenario.plant_events)
-    t_log: FloatArray = np.arange(n + 1, dtype=np.float64) * h
-    logs = {k: np.zeros(n + 1) for k in ("domega", "delta", "pe", "vt", "efd", "vs")}
-    states: list[str] = []
-
-    def record(i: int) -> None:
-        out = plant.outputs()
-        logs["domega"][i], logs["delta"][i], logs["pe"][i] = out.domega, out.delta, out.Pe
-        logs["vt"][i], logs["efd"][i], logs["vs"][i] = out.Vt, out.Efd, out.Vs
-
-    t0 = time.perf_counter()
-    record(0)
-    vs = 0.0
-    for i in range(n):
-        t = i * h
-        while events and events[0].t <= t + 1e-9:
-            _apply_smib_event(plant, events.pop(0))
-        if ctl is not None:
-            r = ctl.step(_measure(plant, input_signal, pe0))
-            vs = r.u
-            states.append(r.state.value)
-        try:
-            plant.step(h, vs)
-        except SimulationError as exc:
-            raise SimulationError(f"{scenario.name} with {pss}: {exc}") from exc
-        record(i + 1)
-    wall = time.perf_counter() - t0
+    rec = run_lockstep(
+        plant, controllers, input_signal, h, n, scenario.plant_events, f"{scenario.name} with {pss}"
+    )
     from sim_hil.studies.smib_modal import SmibRunResult, add_modes  # imports this module
 
+    logs = {k: v[:, 0] for k, v in rec.signals.items()}
     res = SmibRunResult(
         scenario.name,
         pss,
-        t_log,
+        rec.t,
         logs["domega"],
         logs["delta"],
         logs["pe"],
         logs["vt"],
         logs["efd"],
         logs["vs"],
-        states,
-        wall,
+        rec.states,
+        rec.wall_s,
     )
-    res.metrics = compute_metrics(t_log, logs["domega"], logs["vs"], scenario)
+    res.metrics = compute_metrics(rec.t, logs["domega"], logs["vs"], scenario)
     return add_modes(res, scenario)
 
 

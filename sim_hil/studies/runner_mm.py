@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import functools
 import math
-import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -40,18 +39,18 @@ import numpy as np
 
 from firmware_py.config import ControllerConfig, InputSignal
 from firmware_py.controller import Controller
-from firmware_py.errors import ScenarioError, SimulationError
+from sim_hil.hil.plant_adapter import MultiMachineAdapter, multimachine_plant
 from sim_hil.models.multimachine import MultiMachinePlant
-from sim_hil.models.multimachine_params import THESIS_CPSS, THESIS_MULTIMACHINE
-from sim_hil.scenarios import Event, Scenario
+from sim_hil.models.multimachine_params import THESIS_MULTIMACHINE
+from sim_hil.scenarios import Scenario
 from sim_hil.studies.modal_fit import FittedMode, ReferenceMode, fit_modes, match_modes
 from sim_hil.studies.runner import (
-    COMMISSION_NOISE_PU,
-    OMEGA0,
     FloatArray,
     RunResult,
     check_run_args,
+    commission_lockstep,
     compute_metrics,
+    run_lockstep,
 )
 
 
@@ -133,7 +132,7 @@ def _reference_modes_case1() -> tuple[LinearMode, ...]:
 
 def reference_modes(scenario: Scenario) -> tuple[LinearMode, ...]:
     """Electromechanical modes of the scenario's plant with no stabiliser, slowest first."""
-    _plant(scenario, "none")  # validates the operating point (only case 1 exists)
+    multimachine_plant(scenario, "none")  # validates the operating point (only case 1 exists)
     return _reference_modes_case1()
 
 
@@ -168,7 +167,9 @@ def modal_analysis(
     return out
 
 
-def _mode_json(mode: FittedMode, window: int, ref: LinearMode | None, mac: float) -> dict[str, Any]:
+def mode_json(mode: FittedMode, window: int, ref: LinearMode | None, mac: float) -> dict[str, Any]:
+    """One entry of the study JSON's ``modes``: ``mode`` found in fitting window ``window``,
+    matched to reference ``ref`` with MAC ``mac`` (``None``/NaN: a mode matching none)."""
     return {
         "window": window,
         "mode": ref.ref.name if ref else None,
@@ -202,8 +203,8 @@ class MultiMachineRunResult(RunResult):
             for r in self.references:
                 fm = w.matched.get(r.ref.name)
                 if fm is not None:
-                    modes.append(_mode_json(fm, k, r, w.mac[r.ref.name]))
-            modes += [_mode_json(o, k, None, math.nan) for o in w.others]
+                    modes.append(mode_json(fm, k, r, w.mac[r.ref.name]))
+            modes += [mode_json(o, k, None, math.nan) for o in w.others]
         out["modes"] = modes
         return out
 
@@ -214,61 +215,14 @@ def mm_apss_config(input_signal: str) -> ControllerConfig:
     return ControllerConfig(input_signal=sig, washout_s=3.0)
 
 
-def _plant(scenario: Scenario, pss: str) -> MultiMachinePlant:
-    if dict(scenario.operating_point) not in ({}, {"case": 1}):
-        raise ScenarioError(
-            f"{scenario.name}: operating_point: only {{case: 1}} (Appendix C.6) is available"
-        )
-    cpss_units = () if pss == "none" else tuple(scenario.fixed_cpss_units)
-    if pss == "cpss":
-        cpss_units += tuple(scenario.pss_units)
-    params = THESIS_MULTIMACHINE.with_cpss(**{u: THESIS_CPSS[u] for u in cpss_units})
-    return MultiMachinePlant(params)
-
-
-def _apply(plant: MultiMachinePlant, ev: Event) -> None:
-    if ev.kind == "torque_step":
-        plant.step_torque(ev.params["unit"], ev.params["delta"])
-    elif ev.kind == "vref_step":
-        plant.step_vref(ev.params["unit"], ev.params["delta"])
-    elif ev.kind == "fault":
-        plant.apply_fault(location=ev.params["location"])
-    elif ev.kind == "open_line":
-        plant.open_line()
-    elif ev.kind == "reclose_line":
-        plant.reclose_line()
-    else:  # pragma: no cover - validated by the scenario loader
-        raise ScenarioError(f"event kind {ev.kind!r} not supported by the five-machine system")
-
-
-def _measure(plant: MultiMachinePlant, unit: str, signal: str, pe0: dict[str, float]) -> float:
-    out = plant.outputs()[unit]
-    return OMEGA0 * out.domega if signal == "speed" else out.Pe - pe0[unit]
-
-
-def _pe0(plant: MultiMachinePlant) -> dict[str, float]:
-    return {u.name: u.P for u in plant.equilibrium.units}
-
-
 def commission_mm(
     scenario: Scenario, config: ControllerConfig, signal: str, seconds: float
 ) -> dict[str, dict[str, Any]]:
     """Identifier snapshots of the APSS units after ``seconds`` under random torque noise."""
-    plant = _plant(scenario, "apss")
-    pe0 = _pe0(plant)
-    units = list(scenario.pss_units)
-    ctls = {u: Controller(config) for u in units}
-    rng = np.random.default_rng(scenario.seed)
-    applied = dict.fromkeys(units, 0.0)
+    plant = MultiMachineAdapter(scenario, list(scenario.pss_units), "apss")
+    ctls = {u: Controller(config) for u in scenario.pss_units}
     h = config.period_s
-    for _ in range(round(seconds / h)):
-        for u in units:
-            d = COMMISSION_NOISE_PU * float(rng.standard_normal())
-            plant.step_torque(u, d - applied[u])
-            applied[u] = d
-        vs = {u: ctls[u].step(_measure(plant, u, signal, pe0)).u for u in units}
-        plant.step(h, vs)
-    return {u: c.snapshot() for u, c in ctls.items()}
+    return commission_lockstep(plant, ctls, signal, h, round(seconds / h), scenario.seed)
 
 
 def run_multimachine(
@@ -281,10 +235,8 @@ def run_multimachine(
     """Run one five-machine scenario with stabiliser ``pss`` (none, cpss, apss)."""
     check_run_args(pss, input_signal)
     cfg = config or mm_apss_config(input_signal)
-    plant = _plant(scenario, pss)
-    pe0 = _pe0(plant)
-    names = plant.names
-    H = np.array([u.machine.H for u in plant.params.units])
+    plant = MultiMachineAdapter(scenario, list(scenario.pss_units), pss)
+    H = np.array([u.machine.H for u in plant.plant.params.units])
     ctls: dict[str, Controller] = {}
     if pss == "apss":
         snaps = commission_mm(scenario, cfg, input_signal, commission_s) if commission_s else {}
@@ -294,37 +246,11 @@ def run_multimachine(
                 ctls[u].restore(snaps[u])
     h = cfg.period_s
     n = round(scenario.duration_s / h)
-    events = list(scenario.plant_events)
-    t_log: FloatArray = np.arange(n + 1, dtype=np.float64) * h
-    dw = np.zeros((n + 1, len(names)))
-    logs = {k: np.zeros((n + 1, len(names))) for k in ("delta", "pe", "vt", "efd", "vs")}
-    states: list[str] = []
-
-    def record(i: int) -> None:
-        out = plant.outputs()
-        for j, name in enumerate(names):
-            m = out[name]
-            dw[i, j] = m.domega
-            logs["delta"][i, j], logs["pe"][i, j], logs["vt"][i, j] = m.delta, m.Pe, m.Vt
-            logs["efd"][i, j], logs["vs"][i, j] = m.Efd, m.Vs
-
-    t0 = time.perf_counter()
-    record(0)
-    vs: dict[str, float] = {}
-    for i in range(n):
-        t = i * h
-        while events and events[0].t <= t + 1e-9:
-            _apply(plant, events.pop(0))
-        if ctls:
-            res = {u: c.step(_measure(plant, u, input_signal, pe0)) for u, c in ctls.items()}
-            vs = {u: r.u for u, r in res.items()}
-            states.append(",".join(r.state.value for r in res.values()))
-        try:
-            plant.step(h, vs)
-        except SimulationError as exc:
-            raise SimulationError(f"{scenario.name} with {pss}: {exc}") from exc
-        record(i + 1)
-    wall = time.perf_counter() - t0
+    rec = run_lockstep(
+        plant, ctls, input_signal, h, n, scenario.plant_events, f"{scenario.name} with {pss}"
+    )
+    t_log, names, logs, states, wall = rec.t, rec.names, rec.signals, rec.states, rec.wall_s
+    dw = logs["domega"]
     metrics, rel, worst = relative_speed_metrics(
         t_log, dw, H, np.max(np.abs(logs["vs"]), axis=1), scenario
     )
@@ -357,6 +283,7 @@ __all__ = [
     "fit_windows",
     "mm_apss_config",
     "modal_analysis",
+    "mode_json",
     "reference_modes",
     "relative_speed_metrics",
     "run_multimachine",

@@ -37,7 +37,7 @@ from sim_hil.scenarios import Scenario
 from sim_hil.studies.modal_fit import ReferenceMode, fit_modes, match_modes
 from sim_hil.studies.modes import modes_report
 from sim_hil.studies.runner import FloatArray, RunResult
-from sim_hil.studies.runner_mm import LinearMode, WindowModes, _mode_json, fit_windows
+from sim_hil.studies.runner_mm import LinearMode, WindowModes, fit_windows, mode_json
 
 CHANNEL = "G1"
 """The single machine's name in mode shapes and reports."""
@@ -90,8 +90,8 @@ class SmibRunResult(RunResult):
             for r in self.references:
                 fm = w.matched.get(r.ref.name)
                 if fm is not None:
-                    modes.append(_mode_json(fm, k, r, w.mac[r.ref.name]))
-            modes += [_mode_json(o, k, None, float("nan")) for o in w.others]
+                    modes.append(mode_json(fm, k, r, w.mac[r.ref.name]))
+            modes += [mode_json(o, k, None, float("nan")) for o in w.others]
         out["modes"] = modes
         return out
 
