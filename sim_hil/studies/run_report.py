@@ -4,6 +4,7 @@ mode tables of the five-machine and single-machine runs (:func:`mode_summary`,
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -82,12 +83,22 @@ def plot_scenario(results: Sequence[RunResult], out_dir: str | Path) -> Path:
         ("vs", "stabilising signal Vs (pu)"),
         ("vt", "terminal voltage V_t (pu)"),
     )
+    # rows that are not one of the three stabilisers (e.g. "apss (HIL)" and "apss
+    # (lock-step)" from pss hil) get distinct colours and styles, so both stay visible
+    others = itertools.cycle(("tab:red", "k", "tab:green", "tab:purple", "tab:orange"))
+    styles = itertools.cycle(("-", "--", "-.", ":"))
+    look = {
+        r.pss: (COLOURS[r.pss], "-") if r.pss in COLOURS else (next(others), next(styles))
+        for r in results
+    }
     for ax, (attr, label) in zip(axes, panels, strict=True):
         for r in results:
+            colour, style = look[r.pss]
             ax.plot(
                 r.t,
                 getattr(r, attr),
-                color=COLOURS.get(r.pss, "k"),
+                color=colour,
+                ls=style,
                 lw=1.1,
                 label=f"{LABELS.get(r.pss, r.pss)}",
             )
