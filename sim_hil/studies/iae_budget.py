@@ -71,7 +71,7 @@ import numpy as np
 from sim_hil.scenarios import NAMED, Scenario, resolve
 from sim_hil.studies.modal_fit import FREQ_TOL, fit_modes, matrix_pencil
 from sim_hil.studies.runner import FloatArray, RunResult, run_smib
-from sim_hil.studies.runner_mm import DISTURBANCE_GAP_S, fit_windows
+from sim_hil.studies.runner_mm import disturbance_groups, fit_windows
 from sim_hil.studies.smib_modal import CHANNEL, SmibRunResult
 
 SMIB_SCENARIOS = tuple(n for n, s in NAMED.items() if s.system == "smib")
@@ -141,13 +141,7 @@ class WindowMode:
 
 def _disturbances(scenario: Scenario) -> list[tuple[float, float]]:
     """(first event, last event) of each disturbance (events < 0.2 s apart are one)."""
-    groups: list[list[float]] = []
-    for ev in scenario.plant_events:
-        if groups and ev.t - groups[-1][-1] < DISTURBANCE_GAP_S:
-            groups[-1].append(ev.t)
-        else:
-            groups.append([ev.t])
-    return [(g[0], g[-1]) for g in groups]
+    return [(g[0], g[-1]) for g in disturbance_groups(scenario)]
 
 
 def no_pss_modes(run: SmibRunResult, scenario: Scenario) -> list[WindowMode]:

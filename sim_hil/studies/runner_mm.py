@@ -136,14 +136,20 @@ def reference_modes(scenario: Scenario) -> tuple[LinearMode, ...]:
     return _reference_modes_case1()
 
 
-def fit_windows(scenario: Scenario, t_end: float) -> list[tuple[float, float]]:
-    """The fitting windows (start, end) in s of a run ending at ``t_end`` (module docstring)."""
+def disturbance_groups(scenario: Scenario) -> list[list[float]]:
+    """The plant events' times, grouped into disturbances (events < 0.2 s apart are one)."""
     groups: list[list[float]] = []
     for ev in scenario.plant_events:
         if groups and ev.t - groups[-1][-1] < DISTURBANCE_GAP_S:
             groups[-1].append(ev.t)
         else:
             groups.append([ev.t])
+    return groups
+
+
+def fit_windows(scenario: Scenario, t_end: float) -> list[tuple[float, float]]:
+    """The fitting windows (start, end) in s of a run ending at ``t_end`` (module docstring)."""
+    groups = disturbance_groups(scenario)
     out = []
     for k, g in enumerate(groups):
         start = g[-1] + WINDOW_SKIP_S
@@ -185,8 +191,8 @@ def mode_json(mode: FittedMode, window: int, ref: LinearMode | None, mac: float)
 
 
 @dataclass
-class MultiMachineRunResult(RunResult):
-    """A five-machine run: :class:`RunResult` plus the modes found after each disturbance."""
+class ModalRunResult(RunResult):
+    """:class:`RunResult` plus the modes found after each disturbance (either system)."""
 
     modal: list[WindowModes] = field(default_factory=list)
     references: tuple[LinearMode, ...] = ()
@@ -207,6 +213,11 @@ class MultiMachineRunResult(RunResult):
             modes += [mode_json(o, k, None, math.nan) for o in w.others]
         out["modes"] = modes
         return out
+
+
+@dataclass
+class MultiMachineRunResult(ModalRunResult):
+    """A five-machine run: :class:`RunResult` plus the modes found after each disturbance."""
 
 
 def mm_apss_config(input_signal: str) -> ControllerConfig:
@@ -277,9 +288,11 @@ def run_multimachine(
 
 __all__ = [
     "LinearMode",
+    "ModalRunResult",
     "MultiMachineRunResult",
     "WindowModes",
     "commission_mm",
+    "disturbance_groups",
     "fit_windows",
     "mm_apss_config",
     "modal_analysis",

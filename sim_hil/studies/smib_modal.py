@@ -30,14 +30,18 @@ how well one damped sinusoid describes the merged poles).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass
 
 from sim_hil.scenarios import Scenario
 from sim_hil.studies.modal_fit import ReferenceMode, fit_modes, match_modes
 from sim_hil.studies.modes import modes_report
-from sim_hil.studies.runner import FloatArray, RunResult
-from sim_hil.studies.runner_mm import LinearMode, WindowModes, fit_windows, mode_json
+from sim_hil.studies.runner import FloatArray
+from sim_hil.studies.runner_mm import (
+    LinearMode,
+    ModalRunResult,
+    WindowModes,
+    fit_windows,
+)
 
 CHANNEL = "G1"
 """The single machine's name in mode shapes and reports."""
@@ -70,30 +74,10 @@ def modal_analysis(
 
 
 @dataclass
-class SmibRunResult(RunResult):
+class SmibRunResult(ModalRunResult):
     """A single-machine run: :class:`RunResult` plus the modes found after each disturbance
     (the same fields and JSON as
     :class:`~sim_hil.studies.runner_mm.MultiMachineRunResult`)."""
-
-    modal: list[WindowModes] = field(default_factory=list)
-    references: tuple[LinearMode, ...] = ()
-
-    def as_json(self) -> dict[str, Any]:
-        """``{"scenario", "pss", "metrics", "modal_fit", "modes"}`` (README, study JSON)."""
-        out = super().as_json()
-        out["modal_fit"] = [
-            {"window": k, "window_s": list(w.window_s), "order": w.order, "residual": w.residual}
-            for k, w in enumerate(self.modal)
-        ]
-        modes: list[dict[str, Any]] = []
-        for k, w in enumerate(self.modal):
-            for r in self.references:
-                fm = w.matched.get(r.ref.name)
-                if fm is not None:
-                    modes.append(mode_json(fm, k, r, w.mac[r.ref.name]))
-            modes += [mode_json(o, k, None, float("nan")) for o in w.others]
-        out["modes"] = modes
-        return out
 
 
 def add_modes(res: SmibRunResult, scenario: Scenario) -> SmibRunResult:
