@@ -6,7 +6,6 @@ import math
 
 import can
 import pytest
-from cantools.autosar.end_to_end import compute_profile2_crc
 
 from firmware_py.errors import ProtocolError, PssError
 from protocol.codec import PssCodec
@@ -26,16 +25,7 @@ from protocol.frames import (
     PssState,
     PssStatus,
 )
-
-
-def _with_crc(codec: PssCodec, frame_id: int, payload: bytes) -> bytes:
-    """Give a hand-made payload the right Profile 2 CRC, so only its content is wrong."""
-    spec = codec.database.lookup(frame_id)
-    data = bytearray(payload)
-    crc = compute_profile2_crc(bytes(data), spec.data_ids[data[1] & 0x0F])
-    assert crc is not None
-    data[0] = crc
-    return bytes(data)
+from tests.e2e_support import with_crc
 
 
 def test_errors_share_the_project_base() -> None:
@@ -172,7 +162,7 @@ def test_frame_replayed_under_another_unit_id_fails_the_crc(codec: PssCodec) -> 
 
 def test_raw_0x7fff_is_out_of_range_although_cantools_decodes_it(codec: PssCodec) -> None:
     # Vs raw 0x7FFF = 0.65534 pu > max 0.5 pu: cantools returns it, the codec refuses it.
-    data = _with_crc(codec, 0x111, bytes.fromhex("00 20 ff 7f 00 00 00 00"))
+    data = with_crc(codec, 0x111, bytes.fromhex("00 20 ff 7f 00 00 00 00"))
     spec = codec.database.lookup(0x111)
     assert spec.message.decode(data)["Vs"] == pytest.approx(0.65534)
     with pytest.raises(SignalRangeError) as info:
@@ -183,27 +173,25 @@ def test_raw_0x7fff_is_out_of_range_although_cantools_decodes_it(codec: PssCodec
 
 def test_boundary_raw_values(codec: PssCodec) -> None:
     # Vt raw 20000 (2.0 pu) is the maximum, 20001 is out of range, 65535 is INVALID.
-    ok = codec.decode_frame(
-        0x101, _with_crc(codec, 0x101, bytes.fromhex("00 00 00 00 00 00 20 4e"))
-    )
+    ok = codec.decode_frame(0x101, with_crc(codec, 0x101, bytes.fromhex("00 00 00 00 00 00 20 4e")))
     assert ok.value.v_t == pytest.approx(2.0, abs=1e-4)  # type: ignore[union-attr]
     with pytest.raises(SignalRangeError):
-        codec.decode_frame(0x101, _with_crc(codec, 0x101, bytes.fromhex("00 00 00 00 00 00 21 4e")))
+        codec.decode_frame(0x101, with_crc(codec, 0x101, bytes.fromhex("00 00 00 00 00 00 21 4e")))
     nan = codec.decode_frame(
-        0x101, _with_crc(codec, 0x101, bytes.fromhex("00 00 00 00 00 00 ff ff"))
+        0x101, with_crc(codec, 0x101, bytes.fromhex("00 00 00 00 00 00 ff ff"))
     )
     assert math.isnan(nan.value.v_t)  # type: ignore[union-attr]
 
 
 @pytest.mark.parametrize("mode_raw", [4, 15])
 def test_mode_outside_value_table(codec: PssCodec, mode_raw: int) -> None:
-    data = _with_crc(codec, 0x111, bytes([0, mode_raw << 4, 0, 0, 0, 0, 0, 0]))
+    data = with_crc(codec, 0x111, bytes([0, mode_raw << 4, 0, 0, 0, 0, 0, 0]))
     with pytest.raises(SignalRangeError, match="Mode"):
         codec.decode_frame(0x111, data)
 
 
 def test_state_outside_value_table(codec: PssCodec) -> None:
-    data = _with_crc(codec, 0x301, bytes([0, 6 << 4, 0, 0, 0, 0, 0, 0]))
+    data = with_crc(codec, 0x301, bytes([0, 6 << 4, 0, 0, 0, 0, 0, 0]))
     with pytest.raises(SignalRangeError, match="State"):
         codec.decode_frame(0x301, data)
 

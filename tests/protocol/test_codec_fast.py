@@ -28,6 +28,7 @@ from protocol.frames import (
     PssState,
     PssStatus,
 )
+from tests.e2e_support import with_crc
 
 FAST = PssCodec()
 REF = PssCodec(FAST.database, fast=False)
@@ -70,12 +71,9 @@ def _outcome(codec: PssCodec, arbitration_id: int, data: bytes, unit: int | None
 
 def _with_crc(codec: PssCodec, arbitration_id: int, data: bytes) -> bytes:
     """``data`` with a correct CRC, so that the range checks behind the CRC are reached too."""
-    spec = codec.database.lookup(arbitration_id)
-    if len(data) != spec.length:
+    if len(data) != codec.database.lookup(arbitration_id).length:
         return data
-    b = bytearray(data)
-    b[0] = compute_profile2_crc(bytes(b), spec.data_ids[b[1] & 0x0F]) or 0
-    return bytes(b)
+    return with_crc(codec, arbitration_id, data)
 
 
 def _same(a: Any, b: Any) -> bool:

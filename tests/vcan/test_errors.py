@@ -6,7 +6,6 @@ from pathlib import Path
 
 import can
 import pytest
-from cantools.autosar.end_to_end import compute_profile2_crc
 
 from firmware_py.errors import ProtocolError
 from protocol.bus import unit_filters
@@ -19,6 +18,7 @@ from protocol.errors import (
     UnknownFrameError,
 )
 from protocol.frames import FrameKind, PssInput
+from tests.e2e_support import with_crc
 from tests.vcan.conftest import VcanFactory
 from tests.vcan.support import QUIET_S, recv_expected, same_frame
 
@@ -26,16 +26,6 @@ pytestmark = pytest.mark.vcan
 
 CAN_ERR_BUSOFF = 0x40
 CAN_ERR_CRTL = 0x04
-
-
-def _with_crc(codec: PssCodec, frame_id: int, payload: bytes) -> bytes:
-    """A hand-made payload with a valid Profile 2 CRC, so only its content is wrong."""
-    spec = codec.database.lookup(frame_id)
-    data = bytearray(payload)
-    crc = compute_profile2_crc(bytes(data), spec.data_ids[data[1] & 0x0F])
-    assert crc is not None
-    data[0] = crc
-    return bytes(data)
 
 
 def _over_the_bus(vcan: VcanFactory, msg: can.Message) -> can.Message:
@@ -85,7 +75,7 @@ def test_other_unit_crc_and_range_errors(vcan: VcanFactory, codec: PssCodec) -> 
         codec.decode(_over_the_bus(vcan, corrupted), unit=1)
     assert crc_info.value.counter == 5
     # V_t raw 30000 (3.0 pu) is outside 0..2 pu although the CRC is right
-    payload = _with_crc(codec, 0x101, bytes([0, 0x07, 0, 0, 0, 0, 0x30, 0x75]))
+    payload = with_crc(codec, 0x101, bytes([0, 0x07, 0, 0, 0, 0, 0x30, 0x75]))
     out_of_range = can.Message(arbitration_id=0x101, data=payload, is_extended_id=False)
     with pytest.raises(SignalRangeError) as range_info:
         codec.decode(_over_the_bus(vcan, out_of_range), unit=1)

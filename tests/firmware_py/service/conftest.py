@@ -9,13 +9,12 @@ from typing import Any
 
 import can
 import pytest
-from cantools.autosar.end_to_end import compute_profile2_crc
 
 from firmware_py.service.clock import FakeClock
 from firmware_py.service.config import ServiceConfig, service_config_from_mapping
 from firmware_py.service.loop import ControllerService
 from firmware_py.service.sdnotify import SdNotifier
-from protocol.codec import PssCodec, default_codec
+from protocol.codec import default_codec
 from protocol.e2e import SequenceCounter
 from protocol.frames import AvrPssCmd, DecodedFrame, FrameKind, PssInput, PssStatus
 
@@ -23,16 +22,6 @@ _channels = itertools.count()
 
 PERIOD_NS = 50_000_000
 T0_NS = 1_000_000_000
-
-
-def with_crc(codec: PssCodec, frame_id: int, payload: bytes) -> bytes:
-    """Give a hand-made payload the right Profile 2 CRC, so only its content is wrong."""
-    spec = codec.database.lookup(frame_id)
-    data = bytearray(payload)
-    crc = compute_profile2_crc(bytes(data), spec.data_ids[data[1] & 0x0F])
-    assert crc is not None
-    data[0] = crc
-    return bytes(data)
 
 
 class Rig:

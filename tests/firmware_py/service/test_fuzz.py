@@ -17,8 +17,7 @@ from firmware_py.service.receive import InputReceiver
 from firmware_py.service.sdnotify import SdNotifier
 from protocol.codec import default_codec
 from protocol.frames import FrameKind
-
-from .conftest import with_crc
+from tests.e2e_support import with_crc
 
 _channels = itertools.count()
 CODEC = default_codec()

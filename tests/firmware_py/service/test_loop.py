@@ -15,8 +15,9 @@ from firmware_py.controller import Controller, ControllerState, Status, StepResu
 from firmware_py.service.loop import ControllerService
 from protocol.e2e import E2EReceiver, E2EState
 from protocol.frames import AvrPssCmd, FrameKind, PssInput, PssMode, PssState
+from tests.e2e_support import with_crc
 
-from .conftest import PERIOD_NS, T0_NS, Rig, commands, last_cmd, statuses, with_crc
+from .conftest import PERIOD_NS, T0_NS, Rig, commands, last_cmd, statuses
 
 VS_LSB = 2e-5
 
