@@ -16,7 +16,7 @@ from rich.table import Table
 from sim_hil.studies.modal_fit import FittedMode
 from sim_hil.studies.report import make_console
 from sim_hil.studies.runner import RunResult
-from sim_hil.studies.runner_mm import MultiMachineRunResult
+from sim_hil.studies.runner_mm import ModalRunResult
 from sim_hil.studies.smib_modal import SmibRunResult
 
 COLOURS = {"none": "0.55", "cpss": "tab:blue", "apss": "tab:red"}
@@ -160,9 +160,9 @@ def mode_summary(results: Sequence[RunResult]) -> list[dict[str, Any]]:
     spread > :data:`SPREAD_POOR`); ``not excited`` when the mode appears in no window of
     either run, ``not seen`` when it appears only without the stabiliser.
     """
-    by_sc: dict[str, dict[str, MultiMachineRunResult | SmibRunResult]] = {}
+    by_sc: dict[str, dict[str, ModalRunResult]] = {}
     for r in results:
-        if isinstance(r, MultiMachineRunResult | SmibRunResult):
+        if isinstance(r, ModalRunResult):
             by_sc.setdefault(r.scenario, {})[r.pss] = r
     out: list[dict[str, Any]] = []
     for sc, runs in by_sc.items():
