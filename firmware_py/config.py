@@ -111,11 +111,35 @@ class IdentifierConfig:
     theta_limit: float = _f(
         1e6, "‖θ‖ beyond this counts as divergence (the update is rejected)", 0, None, True
     )
-    a0: tuple[float, float, float] = _f((0.0, 0.0, 0.0), "initial a1, a2, a3")
-    b0: tuple[float, float, float] = _f((0.0, 0.0, 0.0), "initial b1, b2, b3")
+    a0: tuple[float, ...] = _f((), "initial a1 … a_n (n = order; empty: zeros)")
+    b0: tuple[float, ...] = _f((), "initial b1 … b_n (n = order; empty: zeros)")
+    order: int = _f(
+        3,
+        "ARMA order n of the model (thesis: 3); the FLN has 4n − 2 enhanced inputs. Order 3 runs "
+        "the plain-float hot path, 4-6 a numpy path (see identifier_n.py)",
+        3,
+        6,
+    )
 
     def __post_init__(self) -> None:
         _check_ranges(self, "identifier.")
+        for name in ("a0", "b0"):
+            if len(getattr(self, name)) not in (0, self.order):
+                raise ConfigError(
+                    f"identifier.{name}",
+                    f"must have order = {self.order} values (or none), got "
+                    f"{len(getattr(self, name))}",
+                )
+
+    @property
+    def a_init(self) -> tuple[float, ...]:
+        """Initial a1 … a_n (``a0``, or zeros)."""
+        return self.a0 if self.a0 else (0.0,) * self.order
+
+    @property
+    def b_init(self) -> tuple[float, ...]:
+        """Initial b1 … b_n (``b0``, or zeros)."""
+        return self.b0 if self.b0 else (0.0,) * self.order
         if self.lambda_min > self.lambda_max:
             raise ConfigError("identifier.lambda_min", "must be ≤ identifier.lambda_max")
         if self.p0 > self.p_max:
@@ -133,9 +157,18 @@ class IdentifierConfig:
         return 1e3 * 10 * self.p_max
 
 
+CRITERIA = ("thesis", "predictive")
+SHIFTS = ("all", "modal")
+
+
 @dataclass(frozen=True)
 class PoleShiftConfig:
-    """Self-optimising pole-shift control (eqs. 4.11-4.27)."""
+    """Self-optimising pole-shift control (eqs. 4.11-4.27) and its predictive variant.
+
+    The thesis law is ``PoleShiftConfig.thesis()``: one-step criterion (eq. 4.20), every pole
+    shifted (A(αz⁻¹), eq. 4.10), the symmetric interval of eq. 4.21, no controller-pole guard
+    and no α slew limit. The defaults are the product's law (README, "APSS control law").
+    """
 
     sigma: float = _f(0.1, "security coefficient σ of eq. 3.27", 0, 1, False, True)
     alpha_cap: float = _f(
@@ -147,9 +180,9 @@ class PoleShiftConfig:
         True,
     )
     alpha_min_ratio: float = _f(
-        0.5,
+        0.85,
         "lower end of the α interval as a fraction of α_s: −1 is the thesis's (−α_s, α_s); "
-        "0.5 keeps the closed-loop poles at ≥ half the open-loop radius (see README)",
+        "0.85 shifts the poles by at most 15 % per period (README, APSS control law)",
         -1,
         1,
         False,
@@ -178,6 +211,36 @@ class PoleShiftConfig:
         0,
         None,
     )
+    criterion: str = _f(
+        "predictive",
+        "'thesis': J = (ŷ(t+1) − y_r)² (eq. 4.20); 'predictive': J = Σ_{j=N1..N2} "
+        "(ŷ(t+j) − y_r)² with u(t) held over the horizon (poleshift.py, Notes)",
+    )
+    horizon: int = _f(3, "N2: last step of the predictive criterion, periods", 1, 50)
+    horizon_start: int = _f(1, "N1: first step of the predictive criterion, periods", 1, 50)
+    shift: str = _f(
+        "modal",
+        "'all': every pole of A moves to α·p (eq. 4.10, the thesis); 'modal': only the "
+        "oscillatory poles within modal_band_hz and any pole with |p| ≥ 1 (README)",
+    )
+    modal_band_hz: tuple[float, float] = _f(
+        (0.1, 4.0), "frequency band (Hz) of the poles that shift: 'modal' moves these", 0, None
+    )
+    f_root_max: float = _f(
+        1.0,
+        "largest allowed |root| of the controller polynomial F: an α whose F has a root at or "
+        "beyond it is never used (inf: no guard, the thesis)",
+        0,
+        None,
+        True,
+    )
+    alpha_slew: float = _f(
+        0.01,
+        "largest change of α from one period to the next (inf: none, the thesis)",
+        0,
+        None,
+        True,
+    )
 
     def __post_init__(self) -> None:
         _check_ranges(self, "pole_shift.")
@@ -185,6 +248,40 @@ class PoleShiftConfig:
             raise ConfigError(
                 "pole_shift.optimizer", f"must be 'exact' or 'newton', got {self.optimizer!r}"
             )
+        if self.criterion not in CRITERIA:
+            raise ConfigError(
+                "pole_shift.criterion", f"must be one of {list(CRITERIA)}, got {self.criterion!r}"
+            )
+        if self.shift not in SHIFTS:
+            raise ConfigError(
+                "pole_shift.shift", f"must be one of {list(SHIFTS)}, got {self.shift!r}"
+            )
+        if self.horizon_start > self.horizon:
+            raise ConfigError("pole_shift.horizon_start", "must be ≤ pole_shift.horizon")
+        lo, hi = self.modal_band_hz
+        if not lo < hi:
+            raise ConfigError("pole_shift.modal_band_hz", f"must be (low, high), got {(lo, hi)}")
+        if self.optimizer == "newton" and (
+            self.criterion != "thesis" or self.shift != "all" or math.isfinite(self.f_root_max)
+        ):
+            raise ConfigError(
+                "pole_shift.optimizer",
+                "'newton' is the thesis's iteration (eq. 4.27): it needs criterion 'thesis', "
+                "shift 'all' and f_root_max inf",
+            )
+
+    @classmethod
+    def thesis(cls, **changes: Any) -> PoleShiftConfig:
+        """The thesis's law (eqs. 4.10-4.27) with ``changes`` applied (see the class doc)."""
+        base: dict[str, Any] = {
+            "criterion": "thesis",
+            "shift": "all",
+            "alpha_min_ratio": -1.0,
+            "f_root_max": math.inf,
+            "alpha_slew": math.inf,
+        }
+        base.update(changes)
+        return cls(**base)
 
 
 @dataclass(frozen=True)
@@ -216,6 +313,22 @@ class CpssConfig:
 
 
 @dataclass(frozen=True)
+class CommissioningConfig:
+    """Excitation for the identifier while commissioning (off in service).
+
+    While :meth:`~firmware_py.controller.Controller.set_commissioning` is on, a pseudo-random
+    binary sequence (PRBS, ±``dither_amplitude``) is added to the output of the selected mode
+    (OFF or CPSS while commissioning) before the limits, so the identifier sees an input it
+    can separate from the plant's own noise: with feedback alone u is a function of past y
+    and the model is not identifiable (README, "Commissioning").
+    """
+
+    dither_amplitude: float = _f(0.05, "PRBS amplitude while commissioning, pu", 0, 0.5)
+    dither_bit_periods: int = _f(1, "sampling periods per PRBS bit", 1, 1000)
+    dither_seed: int = _f(1, "initial state of the 15-bit PRBS register (non-zero)", 1, 32767)
+
+
+@dataclass(frozen=True)
 class ControllerConfig:
     """The whole controller: rates, limits, state machine and the three algorithms."""
 
@@ -239,6 +352,7 @@ class ControllerConfig:
     identifier: IdentifierConfig = field(default_factory=IdentifierConfig)
     pole_shift: PoleShiftConfig = field(default_factory=PoleShiftConfig)
     cpss: CpssConfig = field(default_factory=CpssConfig)
+    commissioning: CommissioningConfig = field(default_factory=CommissioningConfig)
 
     def __post_init__(self) -> None:
         _check_ranges(self, "")
@@ -246,6 +360,10 @@ class ControllerConfig:
             raise ConfigError("u_min", "limits must bracket 0 (fail-safe output is 0)")
         if self.u_min >= self.u_max:
             raise ConfigError("u_min", "must be < u_max")
+        if self.commissioning.dither_amplitude > min(-self.u_min, self.u_max):
+            raise ConfigError(
+                "commissioning.dither_amplitude", "must lie within both output limits"
+            )
 
     @property
     def period_s(self) -> float:
@@ -289,6 +407,10 @@ def _convert(tp: Any, value: Any, name: str) -> Any:
         return value
     if origin is tuple:
         args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:  # tuple[float, ...]: any length
+            if not isinstance(value, list | tuple):
+                raise ConfigError(name, f"must be a list of values, got {value!r}")
+            args = (args[0],) * len(value)
         if not isinstance(value, list | tuple) or len(value) != len(args):
             raise ConfigError(name, f"must be a list of {len(args)} values, got {value!r}")
         return tuple(

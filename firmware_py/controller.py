@@ -82,6 +82,12 @@ class Status(enum.IntFlag):
     """A non-finite reference was replaced by 0."""
     IDENT_LOW_EXCITATION = 1 << 17
     """No identifier update: too little excitation in the regressor (frozen)."""
+    DITHER = 1 << 18
+    """Commissioning: the PRBS dither was added to the output."""
+    PS_NO_STABLE_F = 1 << 19
+    """No admissible α gave a stable controller polynomial F (guard); CPSS output."""
+    PS_NO_MODE = 1 << 20
+    """Modal shift: the model has no oscillatory pole in the band to move; u is 0."""
 
 
 # Plain ints for the hot path: IntFlag arithmetic costs about a microsecond per operation.
@@ -108,7 +114,12 @@ _PS_B1 = int(PsFlag.B1_SMALL)
 _PS_LIMITED = int(PsFlag.LIMITED | PsFlag.UNREACHABLE)
 _PS_ILL = int(PsFlag.ILL_CONDITIONED)
 _PS_NONFINITE = int(PsFlag.NONFINITE)
-_PS_UNUSABLE = _PS_ILL | _PS_NONFINITE
+_PS_NO_STABLE_F = int(PsFlag.NO_STABLE_F)
+_PS_NO_MODE = int(PsFlag.NO_MODE)
+_PS_UNUSABLE = _PS_ILL | _PS_NONFINITE | _PS_NO_STABLE_F
+_DITHER = int(Status.DITHER)
+_NO_STABLE_F = int(Status.PS_NO_STABLE_F)
+_NO_MODE = int(Status.PS_NO_MODE)
 
 _STATUS: dict[int, Status] = {}
 """Status(flags) by flags value (at most 2¹⁸ entries: the bits of :class:`Status`)."""
@@ -157,6 +168,25 @@ class StepResult:
     u_cpss: float
 
 
+class Prbs15:
+    """Maximal-length pseudo-random binary sequence x¹⁵ + x¹⁴ + 1 (period 32 767 bits).
+
+    Integer arithmetic only (the hot path, and bit-identical on every platform).
+    """
+
+    __slots__ = ("state",)
+
+    def __init__(self, seed: int) -> None:
+        self.state = (seed & 0x7FFF) or 1
+
+    def next_bit(self) -> int:
+        """The next bit (0 or 1)."""
+        s = self.state
+        bit = ((s >> 14) ^ (s >> 13)) & 1
+        self.state = ((s << 1) | bit) & 0x7FFF
+        return bit
+
+
 def _config_hash(obj: object) -> str:
     text = json.dumps(to_mapping(obj), sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
@@ -182,7 +212,7 @@ class Controller:
         self.config = config
         h = config.period_s
         self.identifier = FlnIdentifier(config.identifier)
-        self.pole_shift = PoleShiftController(config.pole_shift, config.u_min, config.u_max)
+        self.pole_shift = PoleShiftController(config.pole_shift, config.u_min, config.u_max, h)
         self.cpss = DigitalPSS1A(config.cpss, h)
         self._washout = washout(config.washout_s, h)
         self._du_max = config.rate_limit * h
@@ -198,6 +228,10 @@ class Controller:
         self._n_valid = 0
         self._failsafe = 0  # Status bits of the active FAILSAFE reasons
         self._external_degrade = False
+        self._commissioning = False
+        self._prbs = Prbs15(config.commissioning.dither_seed)
+        self._dither_bit = 0.0
+        self._dither_left = 0
         self.counters: dict[str, int] = {
             "invalid_input": 0,
             "held_samples": 0,
@@ -220,6 +254,24 @@ class Controller:
     def set_external_degrade(self, active: bool) -> None:
         """Hold (or release) DEGRADED (CPSS output), e.g. after repeated overruns."""
         self._external_degrade = active
+
+    def set_commissioning(self, active: bool, seed: int | None = None) -> None:
+        """Add (or stop adding) the PRBS dither of ``config.commissioning`` to the output.
+
+        For commissioning the identifier with the unit in OFF or CPSS mode: the dither is the
+        excitation the identifier can separate from the plant's own noise. Off in service;
+        never added in FAILSAFE. ``seed`` restarts the PRBS register (units commissioned
+        together need different sequences, or each sees the others' dither as its own).
+        """
+        self._commissioning = active
+        self._dither_left = 0
+        if seed is not None:
+            self._prbs = Prbs15(seed)
+
+    @property
+    def commissioning(self) -> bool:
+        """Whether the commissioning dither is on."""
+        return self._commissioning
 
     @property
     def output(self) -> float:
@@ -349,6 +401,8 @@ class Controller:
                 )
                 if pf & _PS_B1:
                     flags |= _PS_B1_SMALL
+                if pf & _PS_NO_MODE:
+                    flags |= _NO_MODE
                 if pf & _PS_LIMITED:
                     flags |= _OUTPUT_LIMITED
                 if pf & _PS_UNUSABLE:
@@ -357,10 +411,21 @@ class Controller:
                         flags |= _PS_ILL_CONDITIONED
                     if pf & _PS_NONFINITE:
                         flags |= _PS_NONFINITE
+                    if pf & _PS_NO_STABLE_F:
+                        flags |= _NO_STABLE_F
                     state = ControllerState.DEGRADED
                     target, flags = u_cpss, flags | _FALLBACK_CPSS
                 else:
                     target = ps_u
+
+        if self._commissioning and not self._failsafe:
+            if self._dither_left <= 0:
+                amp = cfg.commissioning.dither_amplitude
+                self._dither_bit = amp if self._prbs.next_bit() else -amp
+                self._dither_left = cfg.commissioning.dither_bit_periods
+            self._dither_left -= 1
+            target += self._dither_bit
+            flags |= _DITHER
 
         # Clamp, rate limit, finite guard.
         u_prev = uh[0]

@@ -216,7 +216,8 @@ class FlnIdentifier:
     def reset(self) -> None:
         """Return to the configured initial weights and covariance."""
         cfg = self.config
-        self._set_theta(weights_from_arma(cfg.a0, cfg.b0))
+        a, b = cfg.a_init, cfg.b_init
+        self._set_theta(weights_from_arma((a[0], a[1], a[2]), (b[0], b[1], b[2])))
         p0 = float(cfg.p0)
         self._S: Sym6 = (
             p0, 0.0, 0.0, 0.0, 0.0, 0.0, p0, 0.0, 0.0, 0.0, 0.0,

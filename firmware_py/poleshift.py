@@ -61,14 +61,10 @@ from typing import cast
 import numpy as np
 import numpy.typing as npt
 
+from firmware_py.alpha_opt import admissible_cubic, alpha_window, best_over, exact_on
 from firmware_py.config import PoleShiftConfig
-from firmware_py.poly import (
-    critical_points,
-    max_root_modulus,
-    polyval3,
-    real_roots_in,
-    root_in_bracket,
-)
+from firmware_py.poly import polyval3, real_roots_in
+from firmware_py.shift import Shift12, shift_polys3
 
 FloatArray = npt.NDArray[np.float64]
 Triple = tuple[float, float, float]
@@ -94,6 +90,12 @@ class PsFlag(enum.IntFlag):
     """No α in the stability interval reaches the limits: u is the limit, not u(α)."""
     NO_FEEDFORWARD = 32
     """|B(1)| too small for the reference feed-forward; it was left out."""
+    NO_MODE = 64
+    """Modal shift: the model has no pole to move (no oscillatory pole in the band, none
+    unstable); u(α) does not depend on α and is the feed-forward alone (0 for a PSS)."""
+    NO_STABLE_F = 128
+    """No admissible α gives a controller polynomial F within the guard radius; the output
+    is 0 and the caller falls back (the controller uses the CPSS)."""
 
 
 # Plain ints for the hot path (IntFlag arithmetic costs about a microsecond per operation).
@@ -103,6 +105,8 @@ _NONFINITE = int(PsFlag.NONFINITE)
 _LIMITED = int(PsFlag.LIMITED)
 _UNREACHABLE = int(PsFlag.UNREACHABLE)
 _NO_FF = int(PsFlag.NO_FEEDFORWARD)
+_NO_MODE = int(PsFlag.NO_MODE)
+_NO_STABLE_F = int(PsFlag.NO_STABLE_F)
 
 
 @dataclass(frozen=True, slots=True)
@@ -267,22 +271,42 @@ def solve_fg(
 
 
 class PoleShiftController:
-    """Computes u(t) each period from the identified a, b and the recent signals.
+    """Computes u(t) each period from the identified a, b and the recent signals (order 3).
 
     Parameters
     ----------
     config:
-        Security coefficient, optimiser choice and numerical guards.
+        Criterion, shift, interval, guards and numerical limits.
     u_min, u_max:
         Control limits of eq. 4.22, units of u.
+    period_s:
+        Sampling period h, s: the modal shift selects poles by frequency.
+
+    Notes
+    -----
+    Per call: M⁻¹ (eq. 4.11) and its condition number; L(α) of the shift
+    (:mod:`firmware_py.shift`); u(α) = Σ_j r_j L_j(α) (eq. 4.15, r = M⁻ᵀ X); the criterion's
+    target u_t; the exact optimum over α ∈ [α_lo, α_s] cut to the slew window
+    (:mod:`firmware_py.alpha_opt`); the controller-pole guard on F(α). See the module
+    docstring for the criteria.
     """
 
-    def __init__(self, config: PoleShiftConfig, u_min: float, u_max: float) -> None:
+    def __init__(
+        self, config: PoleShiftConfig, u_min: float, u_max: float, period_s: float = 0.05
+    ) -> None:
         self.config = config
         self.u_min = u_min
         self.u_max = u_max
-        self._alpha_prev = config.newton_alpha0
-        self._last: tuple[Triple, Triple, float] | None = None  # a, b, α of the last result
+        self.period_s = period_s
+        self._modal = config.shift == "modal"
+        self._predictive = config.criterion == "predictive"
+        self._guard = math.isfinite(config.f_root_max)
+        self._alpha_prev = math.nan
+        self._last: tuple[Triple, Triple, float, Shift12] | None = None  # a, b, α, L
+
+    def reset(self) -> None:
+        """Forget the previous α (the slew window and tie-breaking start afresh)."""
+        self._alpha_prev = math.nan
 
     def compute(
         self,
@@ -297,7 +321,8 @@ class PoleShiftController:
     ) -> PoleShiftResult:
         """Control for time t from y(t)=y0, y(t−1)=y1, y(t−2)=y2, u(t−1)=u1, u(t−2)=u2.
 
-        ``y_ref`` is y_r(t+1). Never raises: numerical trouble gives u = 0 and a flag.
+        ``y_ref`` is y_r(t+1) (held over the horizon). Never raises: numerical trouble gives
+        u = 0 and a flag.
         """
         u, alpha, alpha_s, rho, J, u_mv, flags = self.compute_values(
             a, b, y0, y1, y2, u1, u2, y_ref
@@ -347,112 +372,170 @@ class PoleShiftController:
         if not (math.isfinite(cond) and cond <= cfg.max_condition):
             return self._safe(_ILL)
 
+        # L(α) of the shift (eq. 4.11; module firmware_py.shift) and λ of eq. 4.21
+        L, rho, moved = shift_polys3(a1, a2, a3, self._modal, cfg.modal_band_hz, self.period_s)
+        if not moved:
+            flags |= _NO_MODE
+        l10, l11, l12, l13, l20, l21, l22, l23, l30, l31, l32, l33 = L
         # r_j: j-th term of Xᵀ M⁻¹ (eq. 4.15), X = [−u(t−1), −u(t−2), −y(t), −y(t−1), −y(t−2)]
         r1 = -(m11 * u1 + m21 * u2 + m31 * y0 + m41 * y1 + m51 * y2)
         r2 = -(m12 * u1 + m22 * u2 + m32 * y0 + m42 * y1 + m52 * y2)
         r3 = -(m13 * u1 + m23 * u2 + m33 * y0 + m43 * y1 + m53 * y2)
-        k = [-(r1 * a1 + r2 * a2 + r3 * a3), r1 * a1, r2 * a2, r3 * a3]
+        k = [
+            r1 * l10 + r2 * l20 + r3 * l30,
+            r1 * l11 + r2 * l21 + r3 * l31,
+            r1 * l12 + r2 * l22 + r3 * l32,
+            r1 * l13 + r2 * l23 + r3 * l33,
+        ]
         if cfg.reference_feedforward and y_ref != 0.0:
             b_sum = b1 + b2 + b3
             if abs(b_sum) > cfg.b1_min:
+                # H y_r with H = T(α)|z=1 / B(1), T(1) = 1 + Σ_j (a_j + L_j(α))
                 h = y_ref / b_sum
-                k = [k[0] + h, k[1] + a1 * h, k[2] + a2 * h, k[3] + a3 * h]
+                k[0] += h * (1.0 + a1 + a2 + a3 + l10 + l20 + l30)
+                k[1] += h * (l11 + l21 + l31)
+                k[2] += h * (l12 + l22 + l32)
+                k[3] += h * (l13 + l23 + l33)
             else:
                 flags |= _NO_FF
 
-        rho = max_root_modulus(a1, a2, a3)
         alpha_s = min(
             (1.0 - cfg.sigma) / rho if rho > 0.0 else math.inf, cfg.alpha_cap, ALPHA_CEILING
         )
         # Xᵀβ of eq. 4.17 = b2 u(t−1) + b3 u(t−2) − a1 y(t) − a2 y(t−1) − a3 y(t−2)
         c = b2 * u1 + b3 * u2 - a1 * y0 - a2 * y1 - a3 * y2
+        u_mv = (y_ref - c) / b1 if abs(b1) >= cfg.b1_min else math.nan
+        rho_u, rho_d = cfg.effort_weight, cfg.increment_weight
+        # the criterion's target u_t and curvature D (J = D (u − u_t)² + const)
+        if self._predictive:
+            fs = self._horizon(a1, a2, a3, b1, b2, b3, y0, y1, y2, u1, u2)
+            s2 = sum(s * s for _, s in fs)
+            small = s2 < cfg.b1_min * cfg.b1_min
+            if not small:
+                target = (sum(s * (y_ref - f) for f, s in fs) + rho_d * u1) / (
+                    s2 + rho_u + rho_d
+                )
+        else:
+            fs = []
+            small = abs(b1) < cfg.b1_min
+            if not small:
+                bb = b1 * b1
+                target = (bb * u_mv + rho_d * u1) / (bb + rho_u + rho_d)
 
-        if abs(b1) < cfg.b1_min:
+        lo = cfg.alpha_min_ratio * alpha_s
+        prev = self._alpha_prev
+        if small:
             flags |= _B1_SMALL
-            alpha = max(cfg.alpha_min_ratio * alpha_s, min(alpha_s, cfg.alpha_fallback))
+            alpha = max(lo, min(alpha_s, cfg.alpha_fallback))
             u = polyval3(k, alpha)
-            u_mv = math.nan
             if u > self.u_max or u < self.u_min:
                 u = min(self.u_max, max(self.u_min, u))
                 flags |= _LIMITED
+            if self._guard and not self._f_stable(inv, L, alpha):
+                return self._safe(flags | _NO_STABLE_F)
+        elif cfg.optimizer == "newton":
+            u, alpha, f = self._newton(k, b1, c, y_ref, alpha_s, u1)
+            flags |= f
         else:
-            u_mv = (y_ref - c) / b1
-            rho_u, rho_d = cfg.effort_weight, cfg.increment_weight
-            if cfg.optimizer == "newton":
-                u, alpha, f = self._newton(k, b1, c, y_ref, alpha_s, u1)
-            elif rho_u > 0.0 or rho_d > 0.0:
-                # J = b1²(u − u_mv)² + ρ_u u² + ρ_Δ (u − u(t−1))²: a quadratic in u with
-                # its minimum at the weighted mean below; the constrained optimum is that
-                # target clamped to the reachable interval, as for u_mv.
-                bb = b1 * b1
-                u, alpha, f = self._exact(
-                    k, (bb * u_mv + rho_d * u1) / (bb + rho_u + rho_d), alpha_s
-                )
-            else:
-                u, alpha, f = self._exact(k, u_mv, alpha_s)
+            wlo, whi = alpha_window(lo, alpha_s, prev, cfg.alpha_slew)
+            u, alpha, f, _ = exact_on(k, target, wlo, whi, prev, self.u_min, self.u_max)
+            if self._guard and not f & _UNREACHABLE and not self._f_stable(inv, L, alpha):
+                g = self._guard_polys(inv, L)
+                spans = admissible_cubic(g, wlo, whi)
+                if not spans and (wlo, whi) != (lo, alpha_s):
+                    spans = admissible_cubic(g, lo, alpha_s)  # stability beats smoothness
+                if not spans:
+                    return self._safe(flags | _NO_STABLE_F)
+                u, alpha, f, _ = best_over(spans, k, target, prev, self.u_min, self.u_max)
             flags |= f
 
-        d = c + b1 * u - y_ref
-        J = d * d  # a product, not **: an overflow gives inf instead of raising
+        if self._predictive:
+            J = 0.0
+            for f_j, s_j in fs:
+                d = f_j + s_j * u - y_ref
+                J += d * d
+        else:
+            d = c + b1 * u - y_ref
+            J = d * d  # a product, not **: an overflow gives inf instead of raising
         if not (math.isfinite(u) and math.isfinite(alpha) and math.isfinite(J)):
             return self._safe(flags | _NONFINITE)
         self._alpha_prev = alpha
-        self._last = (a, b, alpha)
+        self._last = (a, b, alpha, L)
         return u, alpha, alpha_s, rho, J, u_mv, flags
+
+    def _horizon(
+        self,
+        a1: float,
+        a2: float,
+        a3: float,
+        b1: float,
+        b2: float,
+        b3: float,
+        y0: float,
+        y1: float,
+        y2: float,
+        u1: float,
+        u2: float,
+    ) -> list[tuple[float, float]]:
+        """(f_j, s_j) for j = N1 … N2: the free response ŷ(t+j) with u(t+i) = 0 for i ≥ 0,
+        and the response s_j to a unit u(t) = u(t+1) = … held (module docstring)."""
+        n1, n2 = self.config.horizon_start, self.config.horizon
+        bsum = b1 + b2 + b3
+        # free response: the model run forward from the measured past with u = 0 from t on
+        f1 = b2 * u1 + b3 * u2 - a1 * y0 - a2 * y1 - a3 * y2
+        f2 = b3 * u1 - a1 * f1 - a2 * y0 - a3 * y1
+        f3 = -a1 * f2 - a2 * f1 - a3 * y0
+        # step response: s1 = b1, s2 = −a1 s1 + b1 + b2, s3 = −a1 s2 − a2 s1 + B(1)
+        s1 = b1
+        s2 = -a1 * s1 + b1 + b2
+        s3 = -a1 * s2 - a2 * s1 + bsum
+        out = [(f1, s1), (f2, s2), (f3, s3)][n1 - 1 : n2]
+        fa, fb, fc = f1, f2, f3  # f_{j−3}, f_{j−2}, f_{j−1}
+        sa, sb, sc = s1, s2, s3
+        for j in range(4, n2 + 1):
+            fn = -a1 * fc - a2 * fb - a3 * fa
+            sn = -a1 * sc - a2 * sb - a3 * sa + bsum
+            fa, fb, fc = fb, fc, fn
+            sa, sb, sc = sb, sc, sn
+            if j >= n1:
+                out.append((fn, sn))
+        return out
+
+    def _guard_polys(self, inv: Inverse25, L: Shift12) -> list[list[float]]:
+        """g1..g3 > 0 ⇔ both roots of F = 1 + f1 z⁻¹ + f2 z⁻² lie within radius ρ_F:
+        ρ² − f2 > 0 and ρ ± f1 + f2/ρ > 0 (Jury's test on F(ρ w)), as cubics in α."""
+        rf = self.config.f_root_max
+        m11, m12, m13 = inv[0], inv[1], inv[2]
+        m21, m22, m23 = inv[5], inv[6], inv[7]
+        f1 = [m11 * L[d] + m12 * L[4 + d] + m13 * L[8 + d] for d in range(4)]
+        f2 = [m21 * L[d] + m22 * L[4 + d] + m23 * L[8 + d] for d in range(4)]
+        g1 = [-f2[0] + rf * rf, -f2[1], -f2[2], -f2[3]]
+        g2 = [rf + f2[0] / rf - f1[0], *(f2[d] / rf - f1[d] for d in range(1, 4))]
+        g3 = [rf + f2[0] / rf + f1[0], *(f2[d] / rf + f1[d] for d in range(1, 4))]
+        return [g1, g2, g3]
+
+    def _f_stable(self, inv: Inverse25, L: Shift12, alpha: float) -> bool:
+        """Whether F(α) has both roots strictly within radius ``f_root_max`` (Jury's test)."""
+        rf = self.config.f_root_max
+        f1 = f2 = 0.0
+        x = 1.0
+        for d in range(4):
+            f1 += (inv[0] * L[d] + inv[1] * L[4 + d] + inv[2] * L[8 + d]) * x
+            f2 += (inv[5] * L[d] + inv[6] * L[4 + d] + inv[7] * L[8 + d]) * x
+            x *= alpha
+        return rf * rf - f2 > 0.0 and rf + f2 / rf - abs(f1) > 0.0
 
     @property
     def last_w(self) -> tuple[float, float, float, float, float]:
         """w = [f1, f2, g0, g1, g2] of the last successful computation (zeros before one)."""
         if self._last is None:
             return (0.0, 0.0, 0.0, 0.0, 0.0)
-        a, b, alpha = self._last
-        w = np.linalg.solve(sylvester_matrix(a, b), shift_vector(a, alpha))
+        a, b, alpha, L = self._last
+        lv = [polyval3(L[4 * j : 4 * j + 4], alpha) for j in range(3)]
+        w = np.linalg.solve(sylvester_matrix(a, b), np.array([*lv, 0.0, 0.0]))
         return (float(w[0]), float(w[1]), float(w[2]), float(w[3]), float(w[4]))
 
     # -- optimisers ------------------------------------------------------------------------
-    def _exact(self, k: list[float], u_mv: float, alpha_s: float) -> tuple[float, float, int]:
-        lo, hi = self.config.alpha_min_ratio * alpha_s, alpha_s
-        pts = [lo, *critical_points(k, lo, hi), hi]
-        k0, k1, k2, k3 = k
-        vals = []
-        for x in pts:  # polyval3(k, x), inlined (Horner)
-            vals.append(((k3 * x + k2) * x + k1) * x + k0)
-        reach_lo, reach_hi = min(vals), max(vals)
-        feas_lo, feas_hi = max(reach_lo, self.u_min), min(reach_hi, self.u_max)
-        flags = 0
-        if feas_lo <= feas_hi:
-            u_star = min(feas_hi, max(feas_lo, u_mv))
-            if u_mv > self.u_max or u_mv < self.u_min:
-                flags = _LIMITED
-            target = u_star
-        else:
-            # No α reaches the limits: the nearer limit is the output (sec. 3.2.6.2).
-            flags = _UNREACHABLE | _LIMITED
-            u_star = self.u_max if reach_lo > self.u_max else self.u_min
-            target = reach_lo if reach_lo > self.u_max else reach_hi
-        # α*: the root of u(α) = target on the monotone piece nearest the previous α
-        # (every α reaching the target gives the same u and J; this keeps α continuous).
-        prev = self._alpha_prev
-        best_i, best_d = -1, math.inf
-        for i in range(len(pts) - 1):
-            va, vb = vals[i], vals[i + 1]
-            if (va <= target <= vb) or (vb <= target <= va):
-                pa, pb = pts[i], pts[i + 1]
-                d = 0.0 if pa <= prev <= pb else min(abs(prev - pa), abs(prev - pb))
-                if d < best_d:
-                    best_i, best_d = i, d
-        if best_i < 0:  # unreachable by construction; nearest sampled point as a guard
-            return u_star, pts[min(range(len(pts)), key=lambda i: abs(vals[i] - target))], flags
-        pa, pb = pts[best_i], pts[best_i + 1]
-        fa, fb = vals[best_i] - target, vals[best_i + 1] - target
-        if fa == 0.0:
-            alpha = pa
-        elif fb == 0.0:
-            alpha = pb
-        else:
-            alpha = root_in_bracket([k[0] - target, k[1], k[2], k[3]], pa, pb, fa)
-        return u_star, alpha, flags
-
     def _newton(
         self, k: list[float], b1: float, c: float, y_ref: float, alpha_s: float, u1: float
     ) -> tuple[float, float, int]:

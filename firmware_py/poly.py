@@ -236,3 +236,66 @@ def max_root_modulus(a1: float, a2: float, a3: float) -> float:
         sd = math.sqrt(d)
         pair = max(abs(0.5 * (-pp + sd)), abs(0.5 * (-pp - sd)))
     return s * max(abs(r), pair)
+
+
+# -- any degree (the order-n path; numpy allowed) -------------------------------------------
+
+
+def polyval(c: Sequence[float], x: float) -> float:
+    """Evaluate c0 + c1 x + … + c_m x^m (ascending coefficients) by Horner's rule."""
+    v = 0.0
+    for ci in reversed(c):
+        v = v * x + ci
+    return v
+
+
+def _dpolyval(c: Sequence[float], x: float) -> float:
+    v = 0.0
+    for i in range(len(c) - 1, 0, -1):
+        v = v * x + i * c[i]
+    return v
+
+
+def critical_points_any(c: Sequence[float], lo: float, hi: float) -> list[float]:
+    """Real roots of the derivative of c (any degree) strictly inside (lo, hi), sorted.
+
+    Degree ≤ 3 uses :func:`critical_points`; higher degrees the eigenvalues of the
+    derivative's companion matrix (``numpy.roots``), keeping roots whose imaginary part is
+    below 1e-9·(1 + |root|) (a tangency that rounding splits into a close complex pair is
+    taken as real).
+    """
+    if len(c) <= 4:
+        cc = [*c, 0.0, 0.0, 0.0, 0.0][:4]
+        return critical_points(cc, lo, hi)
+    import numpy as np
+
+    d = [i * c[i] for i in range(len(c) - 1, 0, -1)]  # descending, for numpy.roots
+    while d and d[0] == 0.0:
+        d = d[1:]
+    if len(d) <= 1:
+        return []
+    out = sorted(
+        float(z.real)
+        for z in np.roots(d)
+        if abs(z.imag) <= 1e-9 * (1.0 + abs(z)) and lo < z.real < hi
+    )
+    return out
+
+
+def root_in_bracket_any(c: Sequence[float], lo: float, hi: float, flo: float) -> float:
+    """:func:`root_in_bracket` for any degree (the same safeguarded Newton iteration)."""
+    x = 0.5 * (lo + hi)
+    for _ in range(_MAX_ITER):
+        fx = polyval(c, x)
+        if fx == 0.0:
+            return x
+        if (fx < 0.0) == (flo < 0.0):
+            lo, flo = x, fx
+        else:
+            hi = x
+        if hi - lo <= ROOT_XTOL:
+            break
+        d = _dpolyval(c, x)
+        xn = x - fx / d if d != 0.0 else lo - 1.0
+        x = xn if lo < xn < hi else 0.5 * (lo + hi)
+    return x

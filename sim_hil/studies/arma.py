@@ -93,7 +93,8 @@ def arma_study_controller_config() -> ControllerConfig:
         identifier=IdentifierConfig(
             b0=(0.1, 0.0, 0.0), sigma0=1.0, lambda_min=0.98, lambda_max=0.999, p0=10.0
         ),
-        pole_shift=PoleShiftConfig(alpha_min_ratio=-1.0),  # the thesis's symmetric interval
+        # the thesis's law (one-step criterion, symmetric interval) with the F guard
+        pole_shift=PoleShiftConfig.thesis(f_root_max=1.0),
     )
 
 

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from firmware_py.config import ControllerConfig, IdentifierConfig, WarmupOutput
+from firmware_py.config import ControllerConfig, IdentifierConfig, PoleShiftConfig, WarmupOutput
 from firmware_py.controller import Controller, ControllerState, Status
 from sim_hil.models.arma import ArmaPlant
 
@@ -75,21 +75,33 @@ class QuietRunResult:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
 
 
-def quiet_controller_config() -> ControllerConfig:
-    """PSS defaults, except: no washout (the ARMA output is already ΔP) and a b1 prior."""
+def quiet_controller_config(law: str = "product") -> ControllerConfig:
+    """PSS defaults, except: no washout (the ARMA output is already ΔP) and a b1 prior.
+
+    ``law``: ``product`` (the default pole-shift law) or ``thesis``
+    (:meth:`~firmware_py.config.PoleShiftConfig.thesis` with α ≥ 0.5 α_s).
+    """
+    if law not in ("product", "thesis"):
+        raise ValueError(f"law must be 'product' or 'thesis', got {law!r}")
     return ControllerConfig(
         washout_s=0.0,
         warmup_output=WarmupOutput.ZERO,
         identifier=IdentifierConfig(b0=(0.05, 0.0, 0.0), sigma0=1e-3),
+        pole_shift=(
+            PoleShiftConfig() if law == "product" else PoleShiftConfig.thesis(alpha_min_ratio=0.5)
+        ),
     )
 
 
-def run_quiet_then_disturb(hours: float, seed: int = 0, progress_every: int = 0) -> QuietRunResult:
+def run_quiet_then_disturb(
+    hours: float, seed: int = 0, progress_every: int = 0, law: str = "product"
+) -> QuietRunResult:
     """Run the scenario in the module docstring; ``hours`` of quiet operation.
 
-    ``progress_every`` > 0 prints a progress line every that many steps.
+    ``progress_every`` > 0 prints a progress line every that many steps; ``law`` as in
+    :func:`quiet_controller_config`.
     """
-    cfg = quiet_controller_config()
+    cfg = quiet_controller_config(law)
     ctl = Controller(cfg)
     plant = ArmaPlant(PSS_A, PSS_B, noise=1e-6, seed=seed)
     n_learn = int(LEARN_S * FS)

@@ -17,12 +17,16 @@ Stabilisers compared (``pss``):
     The thesis's conventional PSS1A (Appendix B.5 data), continuous, inside the plant, on
     the speed input (see :class:`sim_hil.models.smib.PssInput` for why).
 ``apss``
-    The FLN + pole-shift controller with the default PSS configuration. Its input is
-    ``input_signal``: ``speed`` (default, ω0·Δω in rad/s) or ``dp`` (ΔP_e in pu, the thesis's
-    choice). Before the scenario the identifier is commissioned: the controller runs for
-    ``commission_s`` on a copy of the plant at the same operating point, excited by seeded
-    random torque noise (σ = 0.002 pu, new value every period); its identifier snapshot is
-    restored into a fresh controller for the scenario, as a restarted controller would be.
+    The FLN + pole-shift controller with the study configuration (:func:`apss_config`, one
+    for both systems). Its input is ``input_signal``: ``speed`` (default, ω0·Δω in rad/s) or
+    ``dp`` (ΔP_e in pu, the thesis's choice). Before the scenario the identifier is
+    commissioned (:func:`commission_lockstep`): the controller runs for ``commission_s`` on
+    a copy of the plant at the same operating point in OFF mode with the commissioning
+    dither on (a PRBS of ±``commissioning.dither_amplitude``, each unit its own sequence),
+    while the plant is disturbed by seeded random torque noise (σ = 0.002 pu, new value
+    every period, the ambient load noise); its identifier snapshot is restored into a fresh
+    controller for the scenario, as a restarted controller would be. The commissioning seed
+    (the scenario's ``seed``) picks both the torque noise and the PRBS sequences.
 
 Metrics (computed from the Δω samples at the controller rate; Δω in pu):
 
@@ -55,7 +59,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from firmware_py.config import ControllerConfig, InputSignal
+from firmware_py.config import ControllerConfig, InputSignal, OutputMode
 from firmware_py.controller import Controller, StepResult
 from firmware_py.errors import ConfigError, ScenarioError, SimulationError
 from sim_hil.hil.plant_adapter import PlantAdapter, SmibAdapter
@@ -181,15 +185,20 @@ def commission_lockstep(
     n: int,
     seed: int,
 ) -> dict[str, dict[str, Any]]:
-    """Identifier snapshots of ``controllers`` after ``n`` periods of ``h`` s under noise.
+    """Identifier snapshots of ``controllers`` after ``n`` periods of ``h`` s of commissioning.
 
-    Each period, each controller's unit (in controller order) gets a new seeded random
-    torque deviation (σ = :data:`COMMISSION_NOISE_PU`), then the controllers sample and the
-    plant integrates as in :func:`run_lockstep` (no events, nothing recorded).
+    The controllers are put in OFF mode with the commissioning dither on (unit i's PRBS
+    register seeded from ``seed`` and i). Each period, each controller's unit (in controller
+    order) gets a new seeded random torque deviation (σ = :data:`COMMISSION_NOISE_PU`), then
+    the controllers sample and the plant integrates as in :func:`run_lockstep` (no events,
+    nothing recorded).
     """
     rng = np.random.default_rng(seed)
     applied = dict.fromkeys(controllers, 0.0)
     speed = signal == "speed"
+    for i, c in enumerate(controllers.values()):
+        c.set_mode(OutputMode.OFF)
+        c.set_commissioning(True, seed=prbs_seed(seed, i))
     for _ in range(n):
         for u in controllers:
             d = COMMISSION_NOISE_PU * float(rng.standard_normal())
@@ -198,6 +207,12 @@ def commission_lockstep(
         vs = {u: r.u for u, r in _step_controllers(plant, controllers, speed).items()}
         plant.step(h, vs)
     return {u: c.snapshot() for u, c in controllers.items()}
+
+
+def prbs_seed(seed: int, unit_index: int) -> int:
+    """The commissioning PRBS register seed of unit ``unit_index`` for commissioning seed
+    ``seed`` (a non-zero 15-bit value; distinct for the units of one system)."""
+    return 1 + (7919 * seed + 1237 * unit_index) % 32766
 
 
 def commission(
@@ -218,11 +233,18 @@ def check_run_args(pss: str, input_signal: str) -> None:
         raise ConfigError("input", f"must be one of {list(INPUT_SIGNALS)}, got {input_signal!r}")
 
 
+STUDY_WASHOUT_S = {"speed": 3.0, "dp": 0.3}
+"""Washout on the APSS input in the studies, s: speed 3 s (the five machines' common
+frequency offset and the single machine's standing output against the AVR); ΔP 0.3 s
+(README, "ΔP input")."""
+
+
 def apss_config(input_signal: str) -> ControllerConfig:
-    """The APSS configuration of the studies: the defaults, plus a 3 s washout for ΔP."""
-    if input_signal == "dp":
-        return ControllerConfig(input_signal=InputSignal.DP, washout_s=3.0)
-    return ControllerConfig(input_signal=InputSignal.SPEED)
+    """The APSS configuration of the studies, one for all scenarios (README, "Study settings"):
+    the controller defaults with the input's washout (:data:`STUDY_WASHOUT_S`)."""
+    check_run_args("apss", input_signal)
+    sig = InputSignal.DP if input_signal == "dp" else InputSignal.SPEED
+    return ControllerConfig(input_signal=sig, washout_s=STUDY_WASHOUT_S[input_signal])
 
 
 def run_smib(

@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from firmware_py.config import ControllerConfig, InputSignal
+from firmware_py.config import ControllerConfig
 from firmware_py.controller import Controller
 from sim_hil.hil.plant_adapter import MultiMachineAdapter, multimachine_plant
 from sim_hil.models.multimachine import MultiMachinePlant
@@ -47,6 +47,7 @@ from sim_hil.studies.modal_fit import FittedMode, ReferenceMode, fit_modes, matc
 from sim_hil.studies.runner import (
     FloatArray,
     RunResult,
+    apss_config,
     check_run_args,
     commission_lockstep,
     compute_metrics,
@@ -221,9 +222,8 @@ class MultiMachineRunResult(ModalRunResult):
 
 
 def mm_apss_config(input_signal: str) -> ControllerConfig:
-    """APSS configuration for the five machines: 3 s washout on either input."""
-    sig = InputSignal.DP if input_signal == "dp" else InputSignal.SPEED
-    return ControllerConfig(input_signal=sig, washout_s=3.0)
+    """APSS configuration for the five machines: the studies' one (:func:`apss_config`)."""
+    return apss_config(input_signal)
 
 
 def commission_mm(

@@ -29,6 +29,11 @@ signals = st.lists(st.floats(-1.0, 1.0, allow_nan=False), min_size=5, max_size=5
 weight = st.floats(0.0, 2.0, allow_nan=False)
 
 
+def _thesis(**changes: float) -> PoleShiftConfig:
+    """The thesis's one-step law with the previous default interval (α ≥ 0.5 α_s)."""
+    return PoleShiftConfig.thesis(alpha_min_ratio=0.5, **changes)
+
+
 def _coprime(a: Triple, b: Triple) -> bool:
     return bool(np.linalg.cond(sylvester_matrix(a, b)) < 1e4) and abs(b[0]) > 1e-3
 
@@ -43,8 +48,8 @@ def _weighted_j(
 
 def test_zero_weights_are_the_default_bit_for_bit() -> None:
     rng = np.random.default_rng(3)
-    plain = PoleShiftController(PoleShiftConfig(), -0.1, 0.1)
-    zero = PoleShiftController(PoleShiftConfig(effort_weight=0.0, increment_weight=0.0), -0.1, 0.1)
+    plain = PoleShiftController(_thesis(), -0.1, 0.1)
+    zero = PoleShiftController(_thesis(effort_weight=0.0, increment_weight=0.0), -0.1, 0.1)
     for _ in range(500):
         a = tuple(rng.uniform(-1.5, 1.5, 3))
         b = tuple(rng.uniform(-0.5, 0.5, 3))
@@ -69,7 +74,7 @@ def test_weighted_exact_is_the_global_constrained_minimum(
     """A dense grid over α never finds a feasible point with a lower weighted criterion."""
     a, b = (a1, a2, a3), (b1, b2, b3)
     assume(_coprime(a, b))
-    cfg = PoleShiftConfig(effort_weight=rho_u, increment_weight=rho_d)
+    cfg = _thesis(effort_weight=rho_u, increment_weight=rho_d)
     ctl = PoleShiftController(cfg, -umax, umax)
     r = ctl.compute(a, b, *s5)
     assume(not r.flags & PsFlag.UNREACHABLE)
@@ -105,7 +110,7 @@ def test_weighted_exact_never_worse_than_weighted_newton(
 ) -> None:
     a, b = (a1, a2, a3), (b1, b2, b3)
     assume(_coprime(a, b))
-    cfg = PoleShiftConfig(effort_weight=rho_u, increment_weight=rho_d)
+    cfg = _thesis(effort_weight=rho_u, increment_weight=rho_d)
     re = PoleShiftController(cfg, -1.0, 1.0).compute(a, b, *s5)
     newton = dataclasses.replace(cfg, optimizer="newton")
     rn = PoleShiftController(newton, -1.0, 1.0).compute(a, b, *s5)
@@ -119,9 +124,9 @@ def test_weights_move_the_target_as_the_closed_form_says() -> None:
     """Interior optimum: u* = (b1² u_mv + ρ_Δ u(t−1)) / (b1² + ρ_u + ρ_Δ)."""
     a, b = (-1.2, 0.5, -0.1), (0.3, 0.6, 0.05)
     s5 = [0.01, 0.005, -0.002, 0.004, -0.001]
-    base = PoleShiftController(PoleShiftConfig(alpha_min_ratio=-1.0), -1.0, 1.0).compute(a, b, *s5)
+    base = PoleShiftController(PoleShiftConfig.thesis(), -1.0, 1.0).compute(a, b, *s5)
     for rho_u, rho_d in ((0.05, 0.0), (0.0, 0.05), (0.02, 0.1)):
-        cfg = PoleShiftConfig(alpha_min_ratio=-1.0, effort_weight=rho_u, increment_weight=rho_d)
+        cfg = PoleShiftConfig.thesis(effort_weight=rho_u, increment_weight=rho_d)
         r = PoleShiftController(cfg, -1.0, 1.0).compute(a, b, *s5)
         bb = b[0] ** 2
         want = (bb * base.u_mv + rho_d * s5[3]) / (bb + rho_u + rho_d)
@@ -136,7 +141,7 @@ def test_large_increment_weight_holds_the_previous_output() -> None:
     """ρ_Δ ≫ b1²: the target is u(t−1), reached when some α gives it."""
     a, b = (-1.2, 0.5, -0.1), (0.3, 0.6, 0.05)
     s5 = [0.01, 0.005, -0.002, 0.0, -0.001]  # u(t−1) = 0 is always reachable (α = 1)
-    r = PoleShiftController(PoleShiftConfig(increment_weight=1e9), -1.0, 1.0).compute(a, b, *s5)
+    r = PoleShiftController(_thesis(increment_weight=1e9), -1.0, 1.0).compute(a, b, *s5)
     assert abs(r.u) < 1e-6
 
 
@@ -177,26 +182,25 @@ def test_controller_runs_with_weights_and_stays_in_limits() -> None:
     assert r.state.value == "active"
 
 
-def test_increment_weight_removes_the_voltage_step_chatter() -> None:
-    """The single machine's V_ref steps (``benchmarks/apss_chatter.py``): with the thesis's
-    criterion the APSS output alternates sample to sample (mean |Δ²u| 0.017-0.030 pu for
-    commissioning seeds 0-2); with ρ_Δ = 0.05 it stays below 0.006 pu for each seed.
-    Measured: default 0.0165, 0.0288, 0.0299; ρ_Δ = 0.05: 0.0033, 0.0040, 0.0027 pu."""
+def test_product_law_removes_the_voltage_step_chatter() -> None:
+    """The single machine's V_ref steps (``benchmarks/apss_chatter.py``): with the thesis's law
+    (one-step criterion, every pole shifted, α ≥ 0.5 α_s, no washout) the APSS output
+    alternates sample to sample; the product's law (predictive criterion, modal shift,
+    F guard, α slew limit, 3 s washout) does not. Measured (commissioning seeds 0-4),
+    mean |Δ²u| in pu: thesis 0.034, 0.019, 0.013, 0.009, 0.017; product 1.0e-4, 7e-5, 6e-5,
+    6e-5, 1.0e-4; the CPSS 3.6e-5. Bounds: the thesis law exceeds 0.01 for a seed of 0-2,
+    the product law stays below 5e-4 (≈ 14× the CPSS) for each of them."""
     from sim_hil.scenarios import NAMED
     from sim_hil.studies import runner
 
     sc0 = NAMED["smib-voltage-step"]
-    base = runner.apss_config("speed")
-    weighted = dataclasses.replace(
-        base, pole_shift=dataclasses.replace(base.pole_shift, increment_weight=0.05)
-    )
+    product = runner.apss_config("speed")
+    thesis = dataclasses.replace(product, washout_s=0.0, pole_shift=_thesis())
 
     def d2(cfg: ControllerConfig, seed: int) -> float:
         res = runner.run_smib(dataclasses.replace(sc0, seed=seed), "apss", config=cfg)
         vs = np.asarray(res.vs[1:])  # Vs held over each period: the controller's outputs
         return float(np.mean(np.abs(np.diff(vs, 2))))
 
-    plain = [d2(base, s) for s in range(3)]
-    damped = [d2(weighted, s) for s in range(3)]
-    assert max(damped) < 0.006
-    assert max(damped) < 0.5 * min(plain), (plain, damped)
+    assert max(d2(thesis, s) for s in range(3)) > 0.01
+    assert max(d2(product, s) for s in range(3)) < 5e-4

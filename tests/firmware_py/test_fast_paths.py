@@ -49,7 +49,7 @@ class _Rls10:
 
     def __init__(self, cfg: IdentifierConfig) -> None:
         self.cfg = cfg
-        self.theta = weights_from_arma(cfg.a0, cfg.b0)
+        self.theta = weights_from_arma(cfg.a_init, cfg.b_init)  # type: ignore[arg-type]
         self.P = cfg.p0 * PROJECTOR.copy()
         self.lam = cfg.lambda_max
         self.updates = 0

@@ -81,8 +81,10 @@ def test_exact_never_worse_than_newton_and_within_limits(
 ) -> None:
     a, b = (a1, a2, a3), (b1, b2, b3)
     assume(_coprime(a, b))
-    exact = PoleShiftController(PoleShiftConfig(optimizer="exact"), -umax, umax)
-    newton = PoleShiftController(PoleShiftConfig(optimizer="newton"), -umax, umax)
+    exact = PoleShiftController(PoleShiftConfig.thesis(alpha_min_ratio=0.5), -umax, umax)
+    newton = PoleShiftController(
+        PoleShiftConfig.thesis(alpha_min_ratio=0.5, optimizer="newton"), -umax, umax
+    )
     re = exact.compute(a, b, *s5, y_ref=y_ref)
     rn = newton.compute(a, b, *s5, y_ref=y_ref)
     for r in (re, rn):
@@ -108,7 +110,7 @@ def test_exact_is_the_global_constrained_minimum(
     """A dense grid over α never finds a feasible point with a lower criterion."""
     a, b = (a1, a2, a3), (b1, b2, b3)
     assume(_coprime(a, b))
-    ctl = PoleShiftController(PoleShiftConfig(alpha_min_ratio=ratio), -umax, umax)
+    ctl = PoleShiftController(PoleShiftConfig.thesis(alpha_min_ratio=ratio), -umax, umax)
     r = ctl.compute(a, b, *s5)
     assume(not r.flags & PsFlag.UNREACHABLE)
     # rebuild u(α) independently from F, G at each grid α (eqs. 4.11-4.13)
@@ -144,7 +146,7 @@ def test_singular_model_gives_flag_and_zero() -> None:
 
 
 def test_b1_zero_uses_fallback_alpha() -> None:
-    cfg = PoleShiftConfig()
+    cfg = PoleShiftConfig.thesis(alpha_min_ratio=0.5)
     ctl = PoleShiftController(cfg, -0.1, 0.1)
     a, b = (-1.2, 0.5, -0.1), (0.0, 0.2, 0.1)
     r = ctl.compute(a, b, 0.05, 0.01, 0.0, 0.0, 0.0)
@@ -165,11 +167,11 @@ def test_nonfinite_anywhere_gives_zero(bad: float) -> None:
 def test_limit_is_the_output_when_optimum_outside() -> None:
     """Section 3.2.6.2: an optimum beyond the limit yields the limit itself."""
     a, b = (-1.2, 0.5, -0.1), (0.3, 0.1, 0.05)
-    wide = PoleShiftController(PoleShiftConfig(), -10.0, 10.0).compute(
+    wide = PoleShiftController(PoleShiftConfig.thesis(alpha_min_ratio=0.5), -10.0, 10.0).compute(
         a, b, 1.0, 0.5, 0.0, 0.0, 0.0
     )
     assert abs(wide.u) > 0.05
-    narrow = PoleShiftController(PoleShiftConfig(), -0.05, 0.05).compute(
+    narrow = PoleShiftController(PoleShiftConfig.thesis(alpha_min_ratio=0.5), -0.05, 0.05).compute(
         a, b, 1.0, 0.5, 0.0, 0.0, 0.0
     )
     assert narrow.u == pytest.approx(math.copysign(0.05, wide.u))
@@ -180,7 +182,7 @@ def test_cubic_form_matches_direct_solution() -> None:
     """u(α) from the cubic (eq. 4.15) equals Xᵀ M⁻¹ L(α) (eq. 4.13) at the chosen α."""
     a, b = (-2.5, 2.1, -0.55), (0.02, 0.015, 0.005)
     s5 = [0.01, 0.012, 0.009, 0.0, 0.001]
-    ctl = PoleShiftController(PoleShiftConfig(), -1.0, 1.0)
+    ctl = PoleShiftController(PoleShiftConfig.thesis(alpha_min_ratio=0.5), -1.0, 1.0)
     r = ctl.compute(a, b, *s5)
     F, G = solve_fg(a, b, r.alpha)
     y0, y1, y2, u1, u2 = s5

@@ -105,10 +105,13 @@ def _faults(t: int, y: float) -> tuple[float, bool]:
 
 def scenarios() -> dict[str, Iterator[tuple[float, float, float, float, int, str]]]:
     """The three closed loops of the module docstring."""
+    # the thesis's law (PoleShiftConfig.thesis) with the interval the reference was written with
+    thesis = PoleShiftConfig.thesis(alpha_min_ratio=0.5)
     pss = ControllerConfig(
         washout_s=0.0,
         warmup_output=WarmupOutput.ZERO,
         identifier=IdentifierConfig(b0=(0.05, 0.0, 0.0), sigma0=1e-3),
+        pole_shift=thesis,
     )
     linear = ControllerConfig(
         rate_hz=20.0,
@@ -123,9 +126,11 @@ def scenarios() -> dict[str, Iterator[tuple[float, float, float, float, int, str
         identifier=IdentifierConfig(
             b0=(0.1, 0.0, 0.0), sigma0=1.0, lambda_min=0.98, lambda_max=0.999, p0=10.0
         ),
-        pole_shift=PoleShiftConfig(alpha_min_ratio=-1.0),
+        pole_shift=PoleShiftConfig.thesis(),
     )
-    faults = ControllerConfig(identifier=IdentifierConfig(b0=(0.05, 0.0, 0.0), sigma0=1e-3))
+    faults = ControllerConfig(
+        identifier=IdentifierConfig(b0=(0.05, 0.0, 0.0), sigma0=1e-3), pole_shift=thesis
+    )
 
     def square(t: int) -> float:
         return 1.0 if (t // 50) % 2 == 0 else -1.0
