@@ -298,10 +298,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             from firmware_py.service.runner import run_controller
 
             return run_controller(args)
-        if args.command in ("record", "monitor", "plot"):
+        if args.command in ("record", "monitor", "plot", "command"):
             from firmware_py import operator_tools as ot
 
             runs = {"record": ot.run_record, "monitor": ot.run_monitor, "plot": ot.run_plot}
+            runs["command"] = ot.run_command
             return runs[args.command](args)
         if args.command == "plant":
             from sim_hil.hil.plant_main import run_plant

@@ -1,20 +1,25 @@
-"""Operator tools on zenoh: ``pss record`` (to a JSON-lines file) and ``pss monitor`` (live).
+"""Operator tools on zenoh: ``pss record`` (to a JSON-lines file), ``pss monitor`` (live),
+``pss command`` (change a unit's mode) and ``pss plot`` (a record file to PNG).
 
-Both open a zenoh *client* session to the given endpoints (the controller's listening
-endpoint, or a router), subscribe to ``pss/<site>/<unit>/**`` and always close the session
-(``finally``), so the process never hangs at exit.
+Each opens a zenoh *client* session to the given endpoints (the controller's listening
+endpoint, or a router) or with a site's TLS configuration (``--config``, from
+``deploy/zenoh/site-client.json5``). ``record`` and ``monitor`` subscribe to
+``pss/<site>/<unit>/**``; all of them always close the session (``finally``), so the
+process never hangs at exit.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 import threading
 import time
 from collections import deque
 from pathlib import Path
 from typing import Any
 
+from firmware_py.commands import COMMAND_MODES, COMMAND_WAIT_S
 from firmware_py.errors import PssError
 from firmware_py.telemetry import zenoh_config
 
@@ -88,6 +93,31 @@ def add_operator_parsers(sub: Any) -> None:
     mon.add_argument("--site", default="*")
     mon.add_argument("--unit", action="append", default=[], metavar="U")
     mon.add_argument("--duration", type=float, help="stop after this many seconds")
+    cmd = sub.add_parser(
+        "command",
+        help="change one unit's stabiliser mode (apss, cpss, off)",
+        description="Query pss/<site>/<unit>/cmd with {\"mode\": MODE} and print the "
+        "controller's answer (JSON). The controller applies it at its next cycle, logs it "
+        "and publishes it on events with this tool's identity (its TLS certificate's name) "
+        "and the UTC time. Exit 0 when applied, 1 when refused (busy, deadline passed), 2 on "
+        "bad arguments or no answer (no controller there, or this identity may not command).",
+    )
+    cmd.add_argument("--connect", action="append", default=[], metavar="ENDPOINT")
+    cmd.add_argument(
+        "--config",
+        metavar="FILE",
+        help="zenoh client configuration (TLS), e.g. from site-client.json5",
+    )
+    cmd.add_argument("--site", required=True)
+    cmd.add_argument("--unit", required=True)
+    cmd.add_argument("--mode", required=True, choices=COMMAND_MODES)
+    cmd.add_argument(
+        "--timeout",
+        type=float,
+        default=2 * COMMAND_WAIT_S,
+        metavar="S",
+        help=f"wait this long for the answer (default {2 * COMMAND_WAIT_S:g} s)",
+    )
 
 
 def run_record(args: argparse.Namespace) -> int:
@@ -99,7 +129,7 @@ def run_record(args: argparse.Namespace) -> int:
     session = _client(args.connect, args.config)
     subs: list[Any] = []
     try:
-        with out.open("w", encoding="utf-8") as fh:
+        with out.open("w", encoding="utf-8", buffering=1) as fh:  # a line is out once written
 
             def on_sample(s: Any) -> None:
                 line = json.dumps(
@@ -236,6 +266,46 @@ def run_monitor(args: argparse.Namespace) -> int:
             h.undeclare()
         session.close()
     return 0
+
+
+def run_command(args: argparse.Namespace) -> int:
+    """``pss command``: one mode command, answered by the unit's controller.
+
+    The query carries this session's id as ``source_info``, so that the controller can name
+    the caller by the certificate of the link it came from.
+    """
+    import zenoh
+
+    for name in ("site", "unit"):
+        v = getattr(args, name)
+        if not v or any(c in v for c in "/*?#$ "):
+            raise PssError(f"--{name}: one plain name (no wildcards), got {v!r}")
+    if not args.timeout > 0:
+        raise PssError("--timeout must be > 0 seconds")
+    key = f"pss/{args.site}/{args.unit}/cmd"
+    session = _client(args.connect, args.config)
+    try:
+        replies = list(
+            session.get(
+                key,
+                payload=json.dumps({"mode": args.mode}).encode(),
+                source_info=zenoh.SourceInfo(session.id, 0),
+                timeout=args.timeout,
+            )
+        )
+    finally:
+        session.close()
+    if not replies:
+        raise PssError(
+            f"no answer from {key} in {args.timeout:g} s: no controller there, "
+            "or this identity may not command it"
+        )
+    reply = replies[0]
+    if reply.ok is not None:
+        print(reply.ok.payload.to_bytes().decode("utf-8", "replace"))
+        return 0
+    print(reply.err.payload.to_bytes().decode("utf-8", "replace"), file=sys.stderr)
+    return 1
 
 
 def run_plot(args: argparse.Namespace) -> int:

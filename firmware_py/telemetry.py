@@ -11,9 +11,12 @@ Keys, under ``pss/<site>/<unit>/``:
 ``health``
     once a second: deadline statistics, overruns, missed cycles, the service counters.
 ``events``
-    state and mode changes.
+    state and mode changes; every applied operator command with its caller and UTC time.
 ``status`` (queryable)
     the latest full snapshot with the resolved configuration and its hash.
+``cmd`` (queryable)
+    operator commands ``{"mode": "apss"|"cpss"|"off"}`` (:mod:`firmware_py.commands`):
+    answered when the loop applied them, or with an error (invalid, busy, deadline passed).
 ``alive`` (liveliness token)
     present while the controller runs.
 
@@ -32,47 +35,40 @@ import cmath
 import json
 import logging
 import math
+import queue
 import threading
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+from firmware_py.commands import (
+    CMD_MAX_BYTES,
+    COMMAND_MODES,
+    COMMAND_WAIT_S,
+    CommandError,
+    CommandRequest,
+    CommandSlot,
+    parse_command,
+)
+
+__all__ = [
+    "COMMAND_MODES",
+    "COMMAND_WAIT_S",
+    "LOOPBACK_PEER",
+    "CommandRequest",
+    "CommandSlot",
+    "MemorySink",
+    "TelemetryCounters",
+    "TelemetryPublisher",
+    "TelemetrySink",
+    "ZenohSink",
+    "dominant_mode",
+    "parse_command",
+    "zenoh_config",
+]
+
 _LOG = logging.getLogger(__name__)
-
-COMMAND_MODES = ("apss", "cpss", "off")
-COMMAND_WAIT_S = 1.0
-"""How long the ``cmd`` queryable waits for the loop to apply a command (≫ one period)."""
-
-
-class CommandRequest:
-    """One operator command handed from zenoh's thread to the control loop.
-
-    The loop applies it at the start of its next cycle, fills :attr:`result` and sets
-    :attr:`done`; the queryable then replies with the result.
-    """
-
-    def __init__(self, mode: str) -> None:
-        self.mode = mode
-        self.done = threading.Event()
-        self.result: dict[str, Any] = {}
-
-
-def parse_command(payload: bytes | None) -> str:
-    """Validate a ``cmd`` payload ``{"mode": "apss"|"cpss"|"off"}``; ValueError says why."""
-    if not payload:
-        raise ValueError('empty command; expected {"mode": "apss"|"cpss"|"off"}')
-    try:
-        obj = json.loads(payload)
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise ValueError(f"command is not JSON: {exc}") from None
-    if not isinstance(obj, dict) or set(obj) != {"mode"}:
-        raise ValueError('expected exactly {"mode": ...}')
-    mode = obj["mode"]
-    if mode not in COMMAND_MODES:
-        raise ValueError(f"mode must be one of {list(COMMAND_MODES)}, got {mode!r}")
-    return str(mode)
-
 
 def zenoh_config(
     *, connect: Sequence[str] = (), listen: Sequence[str] = ("tcp/127.0.0.1:0",)
@@ -130,6 +126,15 @@ class ZenohSink:
     status:
         Called by the ``status`` queryable (on zenoh's thread): returns the JSON text of the
         latest snapshot. The loop only swaps a prepared string, so no lock is needed.
+    commands:
+        The loop's :class:`~firmware_py.commands.CommandSlot`; with it, ``cmd`` is declared.
+    command_deadline_s:
+        A command's deadline after its query arrived, s.
+
+    The ``cmd`` callback never waits: it checks the size (before reading the payload),
+    parses, names the caller and hands the command to the slot, or answers an error at
+    once. A replier thread (idle but for one wait per command) answers each accepted
+    command when the loop applied it or, at its deadline, drops it and answers an error.
     """
 
     def __init__(
@@ -137,7 +142,8 @@ class ZenohSink:
         prefix: str,
         config: dict[str, Any] | str | None = None,
         status: Callable[[], str] | None = None,
-        commands: deque[CommandRequest] | None = None,
+        commands: CommandSlot | None = None,
+        command_deadline_s: float = COMMAND_WAIT_S,
     ) -> None:
         import zenoh
 
@@ -156,29 +162,95 @@ class ZenohSink:
         if status is not None:
             self._queryable = self.session.declare_queryable(f"{prefix}/status", self._answer)
         self._commands = commands
+        self._deadline_s = command_deadline_s
+        self._replies: queue.SimpleQueue[tuple[CommandRequest, Any] | None] = queue.SimpleQueue()
+        self._replier: threading.Thread | None = None
         self._cmd_queryable: Any = None
         if commands is not None:
+            self._replier = threading.Thread(
+                target=self._reply_loop, name=f"{prefix}/cmd replier", daemon=True
+            )
+            self._replier.start()
             self._cmd_queryable = self.session.declare_queryable(f"{prefix}/cmd", self._command)
 
+    # -- cmd ---------------------------------------------------------------------------------
+    def caller_of(self, query: Any) -> str:
+        """Who sent ``query``: the TLS certificate's name (common name) when it can be told.
+
+        zenoh 1.10 does not tell a queryable which link a query came in on. A query that
+        carries ``source_info`` (``pss command`` sets its session's id there) names its
+        session; the link to that session gives the certificate's name
+        (``Link.auth_identifier``). Without it the name is known only when every connected
+        link carries the same certificate name. Otherwise the result says what is known.
+        ``source_info`` is the querier's claim: among authenticated clients it names, it
+        does not prove (the access-control list, not this name, decides who may command).
+        """
+        links = list(self.session.info.links())
+        si = query.source_info
+        if si is not None:
+            zid = str(si.source_id.zid)
+            for link in links:
+                if str(link.zid) == zid:
+                    return str(link.auth_identifier) if link.auth_identifier else f"zid {zid}"
+            return f"zid {zid} (not a direct link)"
+        names = {str(link.auth_identifier) for link in links if link.auth_identifier}
+        if len(names) == 1 and all(link.auth_identifier for link in links):
+            return names.pop()
+        if names:
+            return f"unknown (one of {', '.join(sorted(names))})"
+        return "unknown (no certificate)"
+
     def _command(self, query: Any) -> None:
-        key = f"{self.prefix}/cmd"
+        slot = self._commands
+        assert slot is not None
+        hand_over = False
         try:
-            raw = query.payload.to_bytes() if query.payload is not None else None
+            slot.count("received")
+            payload = query.payload
+            size = len(payload) if payload is not None else 0
             try:
-                mode = parse_command(raw)
-            except ValueError as exc:
-                query.reply_err(json.dumps({"ok": False, "error": str(exc)}).encode())
+                if size > CMD_MAX_BYTES:  # refused before the payload is copied or parsed
+                    raise CommandError(f"command is {size} bytes; at most {CMD_MAX_BYTES}")
+                mode = parse_command(payload.to_bytes() if payload is not None else None)
+            except CommandError as exc:
+                slot.count("invalid")
+                self._reply_error(query, str(exc))
                 return
-            req = CommandRequest(mode)
-            assert self._commands is not None
-            self._commands.append(req)  # deque.append is atomic: no lock with the loop
-            if req.done.wait(COMMAND_WAIT_S):
-                query.reply(key, json.dumps(req.result).encode())
-            else:
-                msg = {"ok": False, "error": "controller did not apply the command in time"}
-                query.reply_err(json.dumps(msg).encode())
+            req = CommandRequest(mode, caller=self.caller_of(query), deadline_s=self._deadline_s)
+            if not slot.submit(req):
+                self._reply_error(query, "busy: another command is pending; try again")
+                return
+            self._replies.put((req, query))
+            hand_over = True
         except Exception:  # never let an operator query hurt the process
             _LOG.exception("cmd query failed")
+        finally:
+            if not hand_over:
+                query.drop()
+
+    def _reply_error(self, query: Any, message: str) -> None:
+        query.reply_err(json.dumps({"ok": False, "error": message}).encode())
+
+    def _reply_loop(self) -> None:
+        """Answer accepted commands in order: when applied, or at their deadline."""
+        slot = self._commands
+        assert slot is not None
+        key = f"{self.prefix}/cmd"
+        while (item := self._replies.get()) is not None:
+            req, query = item
+            try:
+                if not req.done.wait(max(0.0, req.remaining_s())) and not req.cancel():
+                    req.done.wait(COMMAND_WAIT_S)  # taken at the deadline: set within a cycle
+                if req.outcome == "applied":
+                    slot.count("applied")
+                    query.reply(key, json.dumps(req.result).encode())
+                else:
+                    slot.count("expired")
+                    self._reply_error(query, "not applied before the query's deadline; dropped")
+            except Exception:
+                _LOG.exception("cmd reply failed")
+            finally:
+                query.drop()
 
     def _answer(self, query: Any) -> None:
         try:
@@ -186,7 +258,10 @@ class ZenohSink:
             query.reply(f"{self.prefix}/status", text.encode())
         except Exception:  # never let an operator query hurt the process
             _LOG.exception("status query failed")
+        finally:
+            query.drop()
 
+    # -- telemetry ---------------------------------------------------------------------------
     def put(self, key: str, payload: bytes) -> None:
         pub = self._pubs.get(key)
         if pub is None:
@@ -205,6 +280,11 @@ class ZenohSink:
             self._queryable.undeclare()
         if self._cmd_queryable is not None:
             self._cmd_queryable.undeclare()
+        if self._replier is not None:
+            assert self._commands is not None
+            self._commands.cancel_pending()  # the loop has stopped: answer it now
+            self._replies.put(None)
+            self._replier.join(COMMAND_WAIT_S + 1.0)
         self._token.undeclare()
         self.session.close()
 

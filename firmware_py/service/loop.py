@@ -28,12 +28,12 @@ import json
 import logging
 import math
 import time
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import can
 
+from firmware_py.commands import CommandSlot
 from firmware_py.config import InputSignal, OutputMode, WarmupOutput
 from firmware_py.controller import Controller, ControllerState, Status, StepResult
 from firmware_py.service.clock import Clock, MonotonicClock
@@ -43,7 +43,7 @@ from firmware_py.service.receive import InputReceiver
 from firmware_py.service.sdnotify import SdNotifier
 from firmware_py.service.snapshot import restore_snapshot, write_snapshot
 from firmware_py.service.stats import DeadlineStats
-from firmware_py.telemetry import CommandRequest, TelemetryPublisher, dominant_mode
+from firmware_py.telemetry import TelemetryPublisher, dominant_mode
 from protocol.codec import PssCodec, default_codec
 from protocol.e2e import E2EState, SequenceCounter
 from protocol.frames import AvrPssCmd, CommandFlags, FrameValue, PssMode, PssState, PssStatus
@@ -152,8 +152,9 @@ class ControllerService:
         self.config = config
         self.bus = bus
         self.telemetry = telemetry
-        self.commands: deque[CommandRequest] = deque()
-        """Operator commands from the ``cmd`` queryable, applied at the start of a cycle."""
+        self.commands = CommandSlot()
+        """Operator commands from the ``cmd`` queryable: at most one pending, applied at the
+        start of a cycle unless past its deadline."""
         self.status_text = "{}"
         """Latest full status as JSON (swapped once a second; read by the status queryable)."""
         self._last_state_mode: tuple[str, str] | None = None
@@ -346,29 +347,14 @@ class ControllerService:
                 )
 
     def _apply_commands(self) -> None:
-        """Operator mode changes: applied here, once per cycle; bumpless by the rate limit."""
-        while self.commands:
-            req = self.commands.popleft()
-            new = OutputMode(req.mode)
-            old = self.controller.set_mode(new)
-            req.result = {
-                "ok": True,
-                "mode": new.value,
-                "previous": old.value,
-                "cycle": self.counters.cycles,
-            }
-            _LOG.info("operator command: mode %s -> %s", old.value, new.value)
+        """An operator mode change (at most one per cycle, never one past its deadline),
+        logged and published with its caller; bumpless by the rate limit."""
+        req = self.commands.take()
+        if req is not None:
+            old = self.controller.set_mode(OutputMode(req.mode))
+            event = req.applied(old.value, self.counters.cycles)
             if self.telemetry is not None:
-                self.telemetry.offer(
-                    "events",
-                    {
-                        "cycle": self.counters.cycles,
-                        "event": "command",
-                        "mode": new.value,
-                        "previous": old.value,
-                    },
-                )
-            req.done.set()
+                self.telemetry.offer("events", event)
 
     def _tick(self, wake: int) -> None:
         c = self.counters
@@ -653,6 +639,7 @@ class ControllerService:
             "state": None if r is None else r.state.value,
             "degraded_by_overruns": self.degraded,
             "snapshot_restored": self.restored,
+            "commands": self.commands.counters.as_dict(),
         }
 
 

@@ -19,13 +19,12 @@ from types import FrameType
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:  # imported where used: building the parser stays cheap for ``pss``
-    from collections import deque
-
     import can
 
+    from firmware_py.commands import CommandSlot
     from firmware_py.service.config import ServiceConfig
     from firmware_py.service.loop import ControllerService
-    from firmware_py.telemetry import CommandRequest, TelemetryPublisher
+    from firmware_py.telemetry import TelemetryPublisher
     from protocol.bus import CanFilter
 
 __all__ = [
@@ -110,7 +109,7 @@ def add_controller_parser(sub: argparse._SubParsersAction[argparse.ArgumentParse
 def open_telemetry(
     config: ServiceConfig,
     status: Callable[[], str],
-    commands: deque[CommandRequest] | None = None,
+    commands: CommandSlot | None = None,
 ) -> TelemetryPublisher | None:
     """The zenoh telemetry publisher, or None when disabled or zenoh cannot start (warned)."""
     from firmware_py.telemetry import TelemetryPublisher, ZenohSink

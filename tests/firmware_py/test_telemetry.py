@@ -96,27 +96,65 @@ def test_zenoh_sink_on_loopback_publishes_answers_status_and_is_alive() -> None:
 
 
 def test_parse_command_validates() -> None:
+    from firmware_py.commands import CommandError
     from firmware_py.telemetry import parse_command
 
     assert parse_command(b'{"mode": "cpss"}') == "cpss"
-    for bad in (None, b"", b"not json", b'{"mode": "turbo"}', b'{"mode": "apss", "x": 1}', b"[1]"):
-        with pytest.raises(ValueError):
+    for bad, why in (
+        (None, "empty"),
+        (b"", "empty"),
+        (b"not json", "not JSON"),
+        (b'{"mode": "turbo"}', "mode must be one of"),
+        (b'{"mode": "apss", "x": 1}', "exactly"),
+        (b"[1]", "exactly"),
+        (b'{"mode": "off"' + b" " * 2000 + b"}", "at most 1024"),
+        (b'{"mode": [[["off"]]]}', "nested deeper than 2"),
+        (b"[" * 5000, "at most 1024"),
+        (b'{"mode": "off", "mode": "apss"}', "duplicate key"),
+        (b'{"mode": "\xff"}', "not UTF-8"),
+        (b'{"mode": NaN}', "NaN is not allowed"),
+        (b'{"mode": ["off"]}', "mode must be one of"),
+    ):
+        with pytest.raises(CommandError, match=why):
             parse_command(bad)
+    # brackets inside strings do not count as nesting
+    with pytest.raises(CommandError, match="mode must be one of"):
+        parse_command(b'{"mode": "[[[[\\\\"}')
+
+
+def test_a_command_is_either_applied_or_dropped_never_both() -> None:
+    """The loop's claim and the replier's cancel race for one token; past the deadline the
+    loop drops the command itself."""
+    from firmware_py.commands import CommandRequest, CommandSlot
+
+    slot = CommandSlot()
+    a = CommandRequest("off")
+    assert slot.submit(a) and slot
+    assert not slot.submit(CommandRequest("cpss"))  # one pending at most
+    assert slot.take() is a and not a.cancel()  # the loop won: too late to drop
+    event = a.applied("apss", 7)
+    assert a.done.is_set() and a.result["ok"] and event["cycle"] == 7 and "utc" in event
+    assert not slot and slot.take() is None
+    b = CommandRequest("cpss")
+    assert slot.submit(b) and b.cancel()  # the deadline came first
+    assert slot.take() is None and b.outcome == "expired" and b.done.is_set()
+    c = CommandRequest("cpss", deadline_s=0.0)
+    assert slot.submit(c) and slot.take() is None  # past its deadline: dropped by the loop
+    assert c.outcome == "expired" and not c.cancel()
 
 
 def test_cmd_queryable_over_zenoh() -> None:
-    """A valid command is queued for the loop and answered with its result; an invalid one
-    gets an error reply and queues nothing."""
+    """A valid command is handed to the loop and answered with its result; an invalid one
+    gets an error reply and hands over nothing."""
     import threading
-    from collections import deque
 
     import zenoh
 
-    from firmware_py.telemetry import CommandRequest
+    from firmware_py.commands import CommandSlot
 
     port = _free_port()
     scouting = {"multicast": {"enabled": False}, "gossip": {"enabled": False}}
-    cmds: deque[CommandRequest] = deque()
+    cmds = CommandSlot()
     sink = ZenohSink(
         "pss/t/8",
         {"mode": "peer", "listen": {"endpoints": [f"tcp/127.0.0.1:{port}"]}, "scouting": scouting},
@@ -136,11 +174,11 @@ def test_cmd_queryable_over_zenoh() -> None:
     stop = threading.Event()
 
     def fake_loop() -> None:  # what ControllerService does once per cycle
+        cycle = 0
         while not stop.is_set():
-            while cmds:
-                r = cmds.popleft()
-                r.result = {"ok": True, "mode": r.mode}
-                r.done.set()
+            if (r := cmds.take()) is not None:
+                r.applied("apss", cycle)
+            cycle += 1
             time.sleep(0.05)
 
     th = threading.Thread(target=fake_loop)
@@ -148,11 +186,14 @@ def test_cmd_queryable_over_zenoh() -> None:
     try:
         time.sleep(0.5)
         ok = list(client.get("pss/t/8/cmd", payload=b'{"mode": "cpss"}'))
-        assert json.loads(ok[0].ok.payload.to_bytes()) == {"ok": True, "mode": "cpss"}
+        res = json.loads(ok[0].ok.payload.to_bytes())
+        assert res["ok"] is True and (res["mode"], res["previous"]) == ("cpss", "apss")
+        assert res["caller"] == "unknown (no certificate)" and res["utc"].endswith("Z")
         bad = list(client.get("pss/t/8/cmd", payload=b'{"mode": "warp"}'))
         err = json.loads(bad[0].err.payload.to_bytes())
         assert err["ok"] is False and "mode must be one of" in err["error"]
-        assert not cmds
+        c = cmds.counters
+        assert (c.received, c.invalid, c.applied) == (2, 1, 1)
     finally:
         stop.set()
         th.join()

@@ -48,7 +48,7 @@ def test_a_failing_sink_does_not_touch_control(make_rig: Callable[..., Rig]) -> 
 def test_operator_command_takes_effect_within_one_period_and_is_bumpless(
     make_rig: Callable[..., Rig],
 ) -> None:
-    from firmware_py.telemetry import CommandRequest
+    from firmware_py.commands import CommandRequest
 
     rig = make_rig()
     sink = MemorySink()
@@ -57,8 +57,8 @@ def test_operator_command_takes_effect_within_one_period_and_is_bumpless(
     cfg = rig.service.config.controller
     step_max = cfg.rate_limit * cfg.period_s
     prev = rig.service.last_result.u if rig.service.last_result else 0.0
-    req = CommandRequest("off")
-    rig.service.commands.append(req)
+    req = CommandRequest("off", caller="test")
+    assert rig.service.commands.submit(req)
     rig.cycle()
     assert req.done.is_set() and req.result["ok"] and req.result["mode"] == "off"
     assert rig.service.last_result is not None
@@ -69,4 +69,6 @@ def test_operator_command_takes_effect_within_one_period_and_is_bumpless(
         prev = u
         rig.cycle()
     assert rig.service.last_result.u == 0.0
-    assert any(e.get("event") == "command" for e in sink.on("/events"))
+    (event,) = [e for e in sink.on("/events") if e.get("event") == "command"]
+    assert (event["mode"], event["previous"], event["caller"]) == ("off", "apss", "test")
+    assert event["utc"].endswith("Z") and req.result["utc"] == event["utc"]

@@ -1,0 +1,291 @@
+"""Operator commands: from a zenoh query on ``pss/<site>/<unit>/cmd`` to the control loop.
+
+The path is built so that no operator, however many or however fast, can upset the loop:
+
+- a payload longer than :data:`CMD_MAX_BYTES` is refused before it is read, and one nested
+  deeper than :data:`CMD_MAX_DEPTH` before it is parsed (:func:`parse_command`);
+- at most one command is pending (:class:`CommandSlot`): a query that arrives while one
+  waits is refused at once ("busy"), so a burst costs the loop nothing but one command per
+  cycle;
+- every command has a deadline (its query's: :data:`COMMAND_WAIT_S` after it arrived);
+  one the loop has not taken by then is dropped, never applied later. The loop and the
+  query's replier race for a per-request token (a non-blocking lock): whoever takes it
+  decides, so a command is either applied and answered ``ok`` or dropped and answered with
+  an error, never both;
+- an applied command is logged and returned as an ``events`` payload with the caller's
+  identity (:attr:`CommandRequest.caller`) and the UTC time.
+
+The loop never blocks here: :meth:`CommandSlot.take` reads one reference and tries one
+non-blocking lock. Bad commands are counted where they arrive (:class:`CommandCounters`).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from dataclasses import asdict, dataclass
+from datetime import UTC, datetime
+from typing import Any
+
+from firmware_py.errors import PssError
+
+__all__ = [
+    "CMD_MAX_BYTES",
+    "CMD_MAX_DEPTH",
+    "COMMAND_MODES",
+    "COMMAND_WAIT_S",
+    "CommandCounters",
+    "CommandError",
+    "CommandRequest",
+    "CommandSlot",
+    "parse_command",
+    "utc_now",
+]
+
+_LOG = logging.getLogger("firmware_py.commands")
+
+COMMAND_MODES = ("apss", "cpss", "off")
+CMD_MAX_BYTES = 1024
+"""Longest ``cmd`` payload read, bytes (a valid one is about 20)."""
+CMD_MAX_DEPTH = 2
+"""Deepest nesting of JSON arrays and objects parsed (a valid command has depth 1)."""
+COMMAND_WAIT_S = 1.0
+"""A command's deadline after its query arrived, s (≫ one 50 ms period). The queryable
+answers by then; a command not applied by then is dropped. Queriers should wait longer
+(``pss command`` waits 2 s)."""
+
+
+class CommandError(PssError, ValueError):
+    """An operator command is malformed, too large, too deep or names an unknown mode."""
+
+
+def _check_depth(data: bytes, limit: int) -> None:
+    """Raise :class:`CommandError` when JSON arrays/objects in ``data`` nest beyond ``limit``.
+
+    A linear scan that skips string contents (with their escapes); it reads no more than the
+    (already size-capped) payload and allocates nothing.
+    """
+    depth = 0
+    in_str = esc = False
+    for b in data:
+        if in_str:
+            if esc:
+                esc = False
+            elif b == 0x5C:  # backslash
+                esc = True
+            elif b == 0x22:  # quote
+                in_str = False
+        elif b == 0x22:
+            in_str = True
+        elif b in (0x5B, 0x7B):  # [ {
+            depth += 1
+            if depth > limit:
+                raise CommandError(f"command nested deeper than {limit} levels")
+        elif b in (0x5D, 0x7D):
+            depth -= 1
+
+
+def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in pairs:
+        if k in out:
+            raise CommandError(f"duplicate key {k!r} in command")
+        out[k] = v
+    return out
+
+
+def _no_constants(name: str) -> Any:
+    raise CommandError(f"{name} is not allowed in a command")
+
+
+def parse_command(payload: bytes | None) -> str:
+    """Validate a ``cmd`` payload ``{"mode": "apss"|"cpss"|"off"}`` and return the mode.
+
+    Raises
+    ------
+    CommandError
+        Empty, longer than :data:`CMD_MAX_BYTES`, nested deeper than :data:`CMD_MAX_DEPTH`,
+        not UTF-8, not JSON, duplicate keys, other keys than ``mode``, or an unknown mode;
+        the message says which.
+    """
+    if not payload:
+        raise CommandError('empty command; expected {"mode": "apss"|"cpss"|"off"}')
+    if len(payload) > CMD_MAX_BYTES:
+        raise CommandError(f"command is {len(payload)} bytes; at most {CMD_MAX_BYTES}")
+    _check_depth(payload, CMD_MAX_DEPTH)
+    try:
+        text = payload.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise CommandError(f"command is not UTF-8: {exc}") from None
+    try:
+        obj = json.loads(text, object_pairs_hook=_no_duplicates, parse_constant=_no_constants)
+    except CommandError:
+        raise
+    except ValueError as exc:
+        raise CommandError(f"command is not JSON: {exc}") from None
+    if not isinstance(obj, dict) or set(obj) != {"mode"}:
+        raise CommandError('expected exactly {"mode": ...}')
+    mode = obj["mode"]
+    if not isinstance(mode, str) or mode not in COMMAND_MODES:
+        raise CommandError(f"mode must be one of {list(COMMAND_MODES)}, got {mode!r}")
+    return mode
+
+
+def utc_now() -> str:
+    """The current UTC time, ISO 8601 with milliseconds and a ``Z``."""
+    return datetime.now(UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
+
+
+class CommandRequest:
+    """One operator command handed from zenoh's thread to the control loop.
+
+    Parameters
+    ----------
+    mode:
+        ``apss``, ``cpss`` or ``off`` (already validated).
+    caller:
+        Who sent it: the TLS certificate's name when known (see
+        :meth:`firmware_py.telemetry.ZenohSink.caller_of`), else a description.
+    deadline_s:
+        Time from now (monotonic clock) after which it must not be applied, s.
+
+    The loop takes it with :meth:`claim` and, once the mode is set, calls :meth:`applied`;
+    the replier calls :meth:`cancel` at the deadline. Both try the same non-blocking token,
+    so exactly one of them wins; :attr:`outcome` and :attr:`done` tell the result.
+    """
+
+    def __init__(self, mode: str, *, caller: str = "local", deadline_s: float = COMMAND_WAIT_S):
+        self.mode = mode
+        self.caller = caller
+        self.received_utc = utc_now()
+        self.deadline_ns = time.monotonic_ns() + round(deadline_s * 1e9)
+        self.done = threading.Event()
+        self.result: dict[str, Any] = {}
+        self.outcome: str | None = None
+        """None while pending; ``claimed``, then ``applied``; or ``expired``."""
+        self._token = threading.Lock()
+
+    @property
+    def finished(self) -> bool:
+        """Taken by the loop or dropped: no longer pending."""
+        return self._token.locked()
+
+    def remaining_s(self) -> float:
+        """Time left to the deadline, s (negative when past)."""
+        return (self.deadline_ns - time.monotonic_ns()) / 1e9
+
+    def claim(self) -> bool:
+        """The loop takes the command; False when it is taken, dropped or past its deadline
+        (then it is dropped here). Never blocks."""
+        if not self._token.acquire(blocking=False):
+            return False
+        if time.monotonic_ns() >= self.deadline_ns:
+            self._expire()
+            return False
+        self.outcome = "claimed"
+        return True
+
+    def cancel(self) -> bool:
+        """Drop the command unless the loop took it first; True when dropped here."""
+        if not self._token.acquire(blocking=False):
+            return False
+        self._expire()
+        return True
+
+    def _expire(self) -> None:
+        self.outcome = "expired"
+        self.result = {
+            "ok": False,
+            "error": "not applied before the query's deadline; dropped",
+            "caller": self.caller,
+        }
+        self.done.set()
+
+    def applied(self, previous: str, cycle: int) -> dict[str, Any]:
+        """Record that the loop applied the command at ``cycle``; log it and return the
+        ``events`` payload (``event: command``, mode, previous, caller, UTC)."""
+        utc = utc_now()
+        self.result = {
+            "ok": True,
+            "mode": self.mode,
+            "previous": previous,
+            "cycle": cycle,
+            "caller": self.caller,
+            "utc": utc,
+        }
+        self.outcome = "applied"
+        _LOG.info(
+            "operator command from %s: mode %s -> %s (cycle %d, %s)",
+            self.caller,
+            previous,
+            self.mode,
+            cycle,
+            utc,
+        )
+        self.done.set()
+        return {"event": "command", **{k: v for k, v in self.result.items() if k != "ok"}}
+
+
+@dataclass
+class CommandCounters:
+    """What arrived on the ``cmd`` queryable (counted by the zenoh side)."""
+
+    received: int = 0
+    invalid: int = 0
+    """Refused: too large, too deep, not JSON, unknown mode (:class:`CommandError`)."""
+    busy: int = 0
+    """Refused because another command was pending."""
+    expired: int = 0
+    """Accepted but not applied before the deadline: dropped."""
+    applied: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        return asdict(self)
+
+
+class CommandSlot:
+    """At most one pending operator command between zenoh's threads and the loop.
+
+    :meth:`submit` (zenoh side, any thread) refuses a command while another is pending;
+    :meth:`take` (the loop, once per cycle) returns the pending command if it is still
+    before its deadline. ``bool(slot)`` is a cheap "anything pending?" for the loop.
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()  # zenoh threads only; the loop never takes it
+        self._pending: CommandRequest | None = None
+        self.counters = CommandCounters()
+
+    def __bool__(self) -> bool:
+        req = self._pending
+        return req is not None and not req.finished
+
+    def submit(self, req: CommandRequest) -> bool:
+        """Make ``req`` the pending command; False (counted busy) while another is pending."""
+        with self._lock:
+            cur = self._pending
+            if cur is not None and not cur.finished:
+                self.counters.busy += 1
+                return False
+            self._pending = req
+            return True
+
+    def take(self) -> CommandRequest | None:
+        """The pending command, claimed for the loop, or None. Never blocks."""
+        req = self._pending
+        if req is None or not req.claim():
+            return None
+        return req
+
+    def cancel_pending(self) -> None:
+        """Drop the pending command (the service is stopping)."""
+        req = self._pending
+        if req is not None:
+            req.cancel()
+
+    def count(self, name: str) -> None:
+        """Add one to counter ``name`` (thread-safe among the zenoh threads)."""
+        with self._lock:
+            setattr(self.counters, name, getattr(self.counters, name) + 1)
