@@ -75,9 +75,12 @@ def add_operator_parsers(sub: Any) -> None:
         "plot",
         help="plot a pss record file to PNG",
         description="One figure per unit: y and Vs from telemetry/fast, the identified "
-        "mode's damping and α from telemetry/ident.",
+        "mode's damping and α from telemetry/ident. Also a HIL plant capture (plant.npz, or "
+        "the plant.npz.part journal a killed plant left): Δω, Vs at the AVR, command mode.",
     )
-    plot.add_argument("file", metavar="FILE", help="a JSON-lines file written by pss record")
+    plot.add_argument(
+        "file", metavar="FILE", help="a pss record file (JSON lines) or a plant capture"
+    )
     plot.add_argument("--out", metavar="DIR", default=".", help="output directory (default .)")
     mon = sub.add_parser(
         "monitor",
@@ -309,7 +312,17 @@ def run_command(args: argparse.Namespace) -> int:
 
 
 def run_plot(args: argparse.Namespace) -> int:
-    """``pss plot``: PNG per unit from a ``pss record`` file; bad lines are counted, skipped."""
+    """``pss plot``: PNG per unit from a ``pss record`` file (bad lines are counted and
+    skipped) or from a HIL plant capture (``*.npz``, or the ``*.npz.part`` journal a killed
+    plant left; needs the plant emulator, ``sim_hil``)."""
+    if str(args.file).endswith((".npz", ".npz.part")):
+        try:
+            from sim_hil.hil.capture_plot import plot_capture
+        except ImportError as exc:
+            raise PssError(f"{args.file}: plant captures need the sim_hil package ({exc})") from exc
+        for png in plot_capture(Path(args.file), Path(args.out)):
+            print(f"wrote {png}")
+        return 0
     import matplotlib
 
     matplotlib.use("Agg")

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import logging
 from pathlib import Path
 from typing import Any
 
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from firmware_py.fileio import write_json
+from sim_hil.hil.lograte import configure_process_logging
 from sim_hil.hil.orchestrate import hil_realtime, run_hil
 from sim_hil.scenarios import resolve
 from sim_hil.studies.report import make_console
@@ -40,6 +42,8 @@ def plant_warnings(stats: dict[str, Any]) -> list[str]:
 
 def run_hil_command(args: argparse.Namespace) -> int:
     """Entry of ``pss hil``."""
+    if not logging.getLogger().handlers:
+        configure_process_logging(logging.WARNING)
     (scenario,) = resolve(args.scenario)[:1]
     console = make_console()
     with Progress(
@@ -86,6 +90,10 @@ def run_hil_command(args: argparse.Namespace) -> int:
         f"AVR side: {st.get('avr', {})}; controllers exited "
         f"{run.controller_exit_codes}; files in {run.workdir}"
     )
+    if "plant_log_error" in run.extra:
+        console.print(
+            f"[yellow]warning:[/] the plant's log was not written: {run.extra['plant_log_error']}"
+        )
     for text in plant_warnings(st):
         console.print(f"[yellow]warning:[/] {text}")
     ct = st.get("command_timing", {})

@@ -12,6 +12,17 @@
    and must exit 0.
 5. The plant's capture gives the same metrics as ``pss study run``; the lock-step result of
    the same controller is computed alongside for comparison.
+
+Nothing outlives ``pss hil`` and nothing it learns is lost:
+
+- every child gets ``PR_SET_PDEATHSIG`` = SIGTERM: when ``pss hil`` dies, even by SIGKILL,
+  the plant writes its capture and stops, the controllers send 0 and stop (no orphan keeps
+  retrying a hub that is gone);
+- the plant's stderr comes through a pipe: a thread writes it to ``plant.log`` and keeps its
+  last lines, so the plant's errors reach the user (in :class:`HilError`) even when the
+  log cannot be written (a full disk);
+- the plant writes its capture in chunks (``plant.npz.part``, see
+  :mod:`sim_hil.hil.capture`); after a crash the error names what is left.
 """
 
 from __future__ import annotations
@@ -35,9 +46,11 @@ import numpy as np
 import yaml
 
 from firmware_py.config import ControllerConfig, to_mapping
-from firmware_py.errors import PssError, SimulationError
+from firmware_py.errors import PssError
 from firmware_py.fileio import write_json
 from firmware_py.service.snapshot import SERVICE_SNAPSHOT_FORMAT
+from sim_hil.hil.capture import PlantCapture, journal_path
+from sim_hil.hil.procs import LogTee, die_with_parent
 from sim_hil.scenarios import Scenario
 from sim_hil.studies.runner import (
     RunResult,
@@ -186,6 +199,7 @@ def _start_controller(
         stdout=log,
         stderr=subprocess.STDOUT,
         env={**env, "NOTIFY_SOCKET": str(notify.path)},
+        preexec_fn=die_with_parent(),
     )
 
 
@@ -247,26 +261,36 @@ def run_hil(
     killed: dict[str, int] = {}
     files = contextlib.ExitStack()
     plant: subprocess.Popen[str] | None = None
+    tee: LogTee | None = None
     try:
-        plant = subprocess.Popen(
-            _pss_cmd(
-                "plant",
-                "--scenario",
-                scenario_arg or scenario.name,
-                "--config",
-                str(work / "plant.yaml"),
-                "--control",
-            ),
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            stderr=files.enter_context((work / "plant.log").open("w")),
-            text=True,
-            env=env,
-        )
+        err_r, err_w = os.pipe()  # the plant's stderr, binary, through the tee
+        try:
+            plant = subprocess.Popen(
+                _pss_cmd(
+                    "plant",
+                    "--scenario",
+                    scenario_arg or scenario.name,
+                    "--config",
+                    str(work / "plant.yaml"),
+                    "--control",
+                ),
+                stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE,
+                stderr=err_w,
+                text=True,
+                env=env,
+                preexec_fn=die_with_parent(),
+            )
+        except BaseException:
+            os.close(err_r)
+            raise
+        finally:
+            os.close(err_w)
+        tee = LogTee(os.fdopen(err_r, "rb"), work / "plant.log")
         assert plant.stdout is not None and plant.stdin is not None
         ready = _read_event(plant.stdout, READY_TIMEOUT_S)
         if not ready or ready.get("event") != "ready":
-            raise HilError(f"plant did not report ready ({ready}); see {work / 'plant.log'}")
+            raise HilError(_plant_failed(f"plant did not report ready ({ready})", plant, tee))
         ctl_bus = bus_cfg or {
             "interface": "socketcand",
             "channel": HUB_CHANNEL,
@@ -334,7 +358,7 @@ def run_hil(
             ev = _read_event(plant.stdout, max(0.1, end_by - time.monotonic()))
             if ev is None:
                 if plant.poll() is not None or time.monotonic() > end_by:
-                    raise HilError(f"plant stopped without a result; see {work / 'plant.log'}")
+                    raise HilError(_plant_failed("plant stopped without a result", plant, tee))
                 continue
             if ev.get("event") == "progress":
                 t_now = float(ev["t"])
@@ -358,6 +382,8 @@ def run_hil(
             _stop(p)
         if plant is not None:
             _stop(plant)
+        if tee is not None:
+            tee.close()
         files.close()
         notify.close()
     result = _result_from_capture(scenario, work / "plant.npz", units)
@@ -377,14 +403,26 @@ def run_hil(
             reports[name] = json.loads(path.read_text(encoding="utf-8"))
     run = HilRun(scenario.name, result, ls, dict(done.get("stats", {})), codes, work, reports)
     run.extra["killed_exit_codes"] = killed
+    if tee is not None and tee.write_error is not None:
+        run.extra["plant_log_error"] = tee.tail()  # its last lines and the write error
     return run
 
 
+def _plant_failed(what: str, plant: subprocess.Popen[str], tee: LogTee) -> str:
+    """An error message with the plant's last words and what is left of its capture."""
+    with contextlib.suppress(subprocess.TimeoutExpired):
+        plant.wait(5.0)  # its stderr ends with it
+    tee.close(5.0)
+    code = plant.poll()
+    msg = f"{what} (exit code {code}); its stderr ends:\n{tee.tail()}"
+    capture = tee.path.with_name("plant.npz")
+    if journal_path(capture).exists():
+        msg += f"\nthe capture so far is in {journal_path(capture)} (pss plot reads it)"
+    return msg
+
+
 def _result_from_capture(scenario: Scenario, path: Path, units: dict[str, int]) -> RunResult:
-    if not path.exists():
-        raise SimulationError(f"no capture at {path}")
-    with np.load(path) as z:
-        data = {k: z[k] for k in z.files}
+    data = PlantCapture.load(path)
     t = data["t"]
     # one sample per controller period, as in the lock-step study
     vs_all = np.max(np.abs(np.stack([data[f"{u}.vs_applied"] for u in units], axis=1)), axis=1)

@@ -13,28 +13,27 @@ Every ``1/plant_rate_hz`` of wall time (5 ms by default) the process
 and every ``1/rate_hz`` (50 ms) it sends each unit's PSS_INPUT (ΔP, Δω, V_t) through the
 scenario's bus faults (drop, blackout, corrupt CRC, delay). Pacing is by absolute deadlines
 on the monotonic clock; a late wake-up is reported and caught up (the plant is physics: it
-does not skip time). Everything is recorded in a capture (NPZ).
+does not skip time). Everything is recorded in a capture (:mod:`sim_hil.hil.capture`: NPZ
+at the end, a journal written every second while it runs).
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import can
-import numpy as np
 
 from firmware_py.errors import ProtocolError
 from protocol.codec import PssCodec, default_codec
 from protocol.e2e import E2EReceiver, E2EState, E2EStatus, SequenceCounter
 from protocol.faults import FaultConfig, FaultInjectingBus
 from protocol.frames import AvrPssCmd, FrameKind, PssInput
+from sim_hil.hil.capture import PlantCapture
 from sim_hil.hil.plant_adapter import PlantAdapter, make_adapter
 from sim_hil.scenarios import BUS_FAULTS, Event, Scenario
 
@@ -95,33 +94,6 @@ class AvrSide:
 
     def count(self, key: str) -> None:
         self.counters[key] = self.counters.get(key, 0) + 1
-
-
-@dataclass
-class PlantCapture:
-    """Time series recorded by the plant process (one row per measurement period)."""
-
-    t: list[float] = field(default_factory=list)
-    wall: list[float] = field(default_factory=list)
-    columns: dict[str, list[float]] = field(default_factory=dict)
-
-    def add(self, t: float, wall: float, values: dict[str, float]) -> None:
-        self.t.append(t)
-        self.wall.append(wall)
-        for k, v in values.items():
-            self.columns.setdefault(k, []).append(v)
-
-    def save(self, path: str | Path, meta: dict[str, Any]) -> None:
-        arrays = {k: np.asarray(v, dtype=np.float64) for k, v in self.columns.items()}
-        p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        tmp = p.with_name(p.name + ".tmp.npz")
-        arrays["t"] = np.asarray(self.t, dtype=np.float64)
-        arrays["wall"] = np.asarray(self.wall, dtype=np.float64)
-        arrays["meta"] = np.asarray(json.dumps(meta))
-        with tmp.open("wb") as fh:
-            np.savez(fh, **arrays)  # type: ignore[arg-type]  # numpy's stub types **kwds badly
-        tmp.replace(p)
 
 
 def _mean_phase_ns(times_ns: list[int], period_ns: int) -> int:

@@ -13,13 +13,18 @@ Configuration (YAML)::
     avr_timeout_periods: 3
     phase_lead_ms: 3.0         # with --control: sample this long before the commands arrive
     units: {G1: 1}             # machine -> CAN unit
-    capture: out/plant.npz     # NPZ capture written at the end
+    capture: out/plant.npz     # NPZ capture written at the end; out/plant.npz.part meanwhile
 
 With ``--control`` the process talks JSON lines on stdout (``{"event": "ready", "port": N}``,
 ``{"event": "progress", "t": s}``, ``{"event": "done", "capture": path, "stats": {...}}``)
 and waits for a ``start`` line on stdin before the scenario's time 0, so an orchestrator can
 bring the controllers up first. SIGTERM/SIGINT end the run early; the capture is still
-written.
+written. While it runs the capture goes to a journal ``<capture>.part`` every second
+(:mod:`sim_hil.hil.capture`), so a killed plant loses at most the last second of it.
+
+Logging goes to stderr (``pss hil`` keeps it in ``plant.log``); a message repeated from one
+place is written at most once per :data:`~sim_hil.hil.lograte.RATE_LIMIT_S` with the count
+of those suppressed.
 """
 
 from __future__ import annotations
@@ -40,6 +45,7 @@ from firmware_py.config import load_yaml
 from firmware_py.errors import ConfigError
 from protocol.bus import BusConfig, open_bus
 from protocol.hub import SocketcandHub
+from sim_hil.hil.lograte import configure_process_logging
 from sim_hil.hil.plant import HilPlant, PlantRunConfig
 from sim_hil.scenarios import resolve
 
@@ -147,6 +153,7 @@ def _emit(obj: dict[str, Any]) -> None:
 
 def run_plant(args: argparse.Namespace) -> int:
     """Entry of ``pss plant``."""
+    configure_process_logging()
     (scenario,) = resolve(args.scenario)[:1]
     cfg = plant_config_from_mapping(load_yaml(args.config) if args.config else {})
     capture = Path(args.capture) if args.capture else cfg.capture
@@ -172,6 +179,8 @@ def run_plant(args: argparse.Namespace) -> int:
     plant: HilPlant | None = None
     try:
         plant = HilPlant(scenario, open_bus(bus_cfg), cfg.run)
+        if capture is not None:
+            plant.capture.open_journal(capture)
         if args.control:
             _emit(
                 {
@@ -201,6 +210,7 @@ def run_plant(args: argparse.Namespace) -> int:
             "command_timing": plant.command_timing(),
             "avr": {n: s.counters for n, s in plant.avr.items()},
             "faults": dataclasses.asdict(plant.bus.stats),
+            "capture_journal_errors": plant.capture.journal_errors,
         }
         if capture is not None:
             plant.capture.save(
@@ -213,6 +223,7 @@ def run_plant(args: argparse.Namespace) -> int:
         return 0
     finally:
         if plant is not None:
+            plant.capture.close_journal()  # after save() a no-op; else the journal is the capture
             plant.close()
         if hub is not None:
             hub.stop()
