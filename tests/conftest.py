@@ -1,4 +1,5 @@
-"""Shared test fixtures: fail any test that leaks threads."""
+"""Shared test fixtures: fail any test that leaks threads; no wall-clock deadline per
+hypothesis example (its default, 200 ms, fails tests on a busy machine, not on bad code)."""
 
 from __future__ import annotations
 
@@ -6,6 +7,10 @@ import threading
 from collections.abc import Iterator
 
 import pytest
+from hypothesis import settings
+
+settings.register_profile("pss", deadline=None)
+settings.load_profile("pss")
 
 
 @pytest.fixture(autouse=True)
