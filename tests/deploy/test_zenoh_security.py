@@ -13,12 +13,13 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -47,6 +48,14 @@ def _render(template: str, out: Path, **subs: str) -> Path:
         text = text.replace(f"@{k}@", v)
     out.write_text(text)
     return out
+
+
+def _wait(cond: Callable[[], bool], what: str, timeout: float = 30.0) -> None:
+    """Poll ``cond`` until true (a busy machine may take long; a fixed sleep would flake)."""
+    deadline = time.monotonic() + timeout
+    while not cond():
+        assert time.monotonic() < deadline, f"timed out waiting for: {what}"
+        time.sleep(0.02)
 
 
 @dataclass
@@ -166,9 +175,8 @@ def test_acl_telemetry_for_all_cmd_for_operators(
     got: list[int] = []
     sub = client.declare_subscriber("pss/lab/1/telemetry/**", lambda s: got.append(1))
     try:
-        time.sleep(1.0)
+        _wait(lambda: len(got) > 5, "telemetry flows to every authenticated client")
         replies = list(client.get("pss/lab/1/cmd", payload=b'{"mode": "cpss"}', timeout=2.0))
-        assert len(got) > 5  # telemetry flows to every authenticated client
         if may_command:
             assert replies and json.loads(replies[0].ok.payload.to_bytes())["ok"] is True
         else:
@@ -187,10 +195,7 @@ def test_wildcard_subscriptions_of_the_tools_receive_telemetry(site: Site, selec
     got: list[str] = []
     sub = client.declare_subscriber(selector, lambda s: got.append(str(s.key_expr)))
     try:
-        deadline = time.monotonic() + 10.0
-        while len(got) < 10 and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert len(got) >= 10, got
+        _wait(lambda: len(got) >= 10, f"samples on {selector}")
     finally:
         sub.undeclare()
         client.close()
@@ -219,13 +224,15 @@ def test_no_client_may_fake_telemetry_status_or_alive(
         bad.liveliness().declare_token("pss/lab/2/alive"),
     ]
     try:
-        time.sleep(0.5)
+        _wait(lambda: len(seen) > 2, "the observer receives the controller's telemetry")
+        time.sleep(0.5)  # the attacker's declarations have had their chance to propagate
         fake = json.dumps({"cycle": -1, "source": attacker}).encode()
         for _ in range(20):
             bad.put("pss/lab/1/telemetry/fast", fake)
             bad.put("pss/lab/1/health", fake)
             time.sleep(0.02)
-        time.sleep(0.5)
+        n = len(seen)  # real samples sent after the fakes arrive: the fakes had their time
+        _wait(lambda: len(seen) > n + 10, "telemetry after the fakes")
         status = [r.ok.payload.to_bytes() for r in obs.get("pss/lab/1/status", timeout=2.0)]
         alive = [str(r.ok.key_expr) for r in obs.liveliness().get("pss/lab/*/alive", timeout=2.0)]
     finally:
@@ -243,8 +250,9 @@ def test_commands_name_their_caller_by_certificate(site: Site) -> None:
     import zenoh
 
     op = site.tls.client("operator")
+    links = site.sink.session.info.links
     try:
-        time.sleep(0.3)
+        _wait(lambda: len(list(links())) == 1, "the operator's link")
         r1 = list(
             op.get(
                 "pss/lab/1/cmd",
@@ -256,7 +264,7 @@ def test_commands_name_their_caller_by_certificate(site: Site) -> None:
         r2 = list(op.get("pss/lab/1/cmd", payload=b'{"mode": "off"}', timeout=3.0))
         viewer = site.tls.client("viewer")
         try:
-            time.sleep(0.3)
+            _wait(lambda: len(list(links())) == 2, "the viewer's link")
             r3 = list(op.get("pss/lab/1/cmd", payload=b'{"mode": "apss"}', timeout=3.0))
         finally:
             viewer.close()
@@ -314,7 +322,7 @@ def test_record_monitor_and_command_end_to_end_on_a_tls_site(tls: Tls, tmp_path:
                 probe.close()
         rec = _pss(
             "record", "--config", str(viewer), "--site", "lab", "--unit", "1",
-            "--duration", "5", "--out", str(tmp_path / "rec.jsonl"),
+            "--out", str(tmp_path / "rec.jsonl"),
             stdout=subprocess.PIPE, stderr=subprocess.PIPE,
         )  # fmt: skip
         mon = _pss(
@@ -323,7 +331,8 @@ def test_record_monitor_and_command_end_to_end_on_a_tls_site(tls: Tls, tmp_path:
             env={**os.environ, "COLUMNS": "200"},  # the whole table, not truncated cells
         )  # fmt: skip
         procs += [rec, mon]
-        time.sleep(2.0)
+        out = tmp_path / "rec.jsonl"
+        _wait(lambda: out.exists() and out.stat().st_size > 0, "pss record receives", 60.0)
         cmd = subprocess.run(
             [sys.executable, "-m", "firmware_py.cli", "command", "--config", str(operator),
              "--site", "lab", "--unit", "1", "--mode", "cpss"],
@@ -334,6 +343,8 @@ def test_record_monitor_and_command_end_to_end_on_a_tls_site(tls: Tls, tmp_path:
              "--site", "lab", "--unit", "1", "--mode", "off", "--timeout", "1"],
             capture_output=True, text=True, timeout=60,
         )  # fmt: skip
+        _wait(lambda: '"command"' in out.read_text(), "the command event recorded", 60.0)
+        rec.send_signal(signal.SIGINT)  # pss record stops on Ctrl-C and closes its file
         rec_out, rec_err = rec.communicate(timeout=60)
         mon_out, mon_err = mon.communicate(timeout=60)
         ctl.terminate()

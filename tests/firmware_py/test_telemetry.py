@@ -75,16 +75,23 @@ def test_zenoh_sink_on_loopback_publishes_answers_status_and_is_alive() -> None:
         "pss/t/7/telemetry/**", lambda s: got.append(json.loads(s.payload.to_bytes()))
     )
     try:
-        time.sleep(0.5)
         pub = TelemetryPublisher(sink, "pss/t/7")
+        deadline = time.monotonic() + 30.0
+        while not got:  # until the subscription has reached the peer (not a fixed sleep)
+            assert time.monotonic() < deadline, "the subscriber never got a sample"
+            pub.offer("telemetry/probe", {"cycle": -1})
+            pub.flush()
+            time.sleep(0.05)
         for i in range(50):
             pub.offer("telemetry/fast", {"cycle": i})
             pub.flush()
             time.sleep(0.005)
-        deadline = time.monotonic() + 3.0
-        while len(got) < 50 and time.monotonic() < deadline:
+        deadline = time.monotonic() + 30.0
+        fast = [g["cycle"] for g in got if g["cycle"] >= 0]  # not the probes
+        while len(fast) < 50 and time.monotonic() < deadline:
             time.sleep(0.05)
-        assert [g["cycle"] for g in got] == list(range(50))
+            fast = [g["cycle"] for g in got if g["cycle"] >= 0]
+        assert fast == list(range(50))
         replies = list(client.get("pss/t/7/status"))
         assert json.loads(replies[0].ok.payload.to_bytes()) == {"state": "active"}
         alive = list(client.liveliness().get("pss/t/7/alive"))
@@ -184,8 +191,9 @@ def test_cmd_queryable_over_zenoh() -> None:
     th = threading.Thread(target=fake_loop)
     th.start()
     try:
-        time.sleep(0.5)
-        ok = list(client.get("pss/t/8/cmd", payload=b'{"mode": "cpss"}'))
+        deadline = time.monotonic() + 30.0
+        while not (ok := list(client.get("pss/t/8/cmd", payload=b'{"mode": "cpss"}'))):
+            assert time.monotonic() < deadline, "the cmd queryable never answered"
         res = json.loads(ok[0].ok.payload.to_bytes())
         assert res["ok"] is True and (res["mode"], res["previous"]) == ("cpss", "apss")
         assert res["caller"] == "unknown (no certificate)" and res["utc"].endswith("Z")

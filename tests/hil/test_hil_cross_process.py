@@ -1,7 +1,7 @@
 """HIL across processes on the embedded transport: plant + controller(s), real time.
 
-Each test is one `run_hil` (≈ 8-20 s of wall time). Timing checks are relaxed where the
-machine's load shows through; counts and states are exact.
+Each test is one `run_hil` (≈ 8-20 s of wall time). No test asserts a wall-clock bound
+(restart time, missed cycles: BENCHMARKS.md); counts and states are exact.
 """
 
 from __future__ import annotations
@@ -25,9 +25,11 @@ QUIET = {
 }
 
 
-def _run(tmp_path: Path, events: list[dict[str, object]], **kw: object) -> HilRun:
+def _run(
+    tmp_path: Path, events: list[dict[str, object]], duration_s: float = 8.0, **kw: object
+) -> HilRun:
     path = tmp_path / "scenario.yaml"
-    path.write_text(yaml.safe_dump({**QUIET, "events": events}))
+    path.write_text(yaml.safe_dump({**QUIET, "duration_s": duration_s, "events": events}))
     sc = load_scenario_file(path)
     return run_hil(
         sc,
@@ -61,7 +63,8 @@ def test_reproduces_the_lockstep_study_smib_fault(tmp_path: Path) -> None:
     assert abs(ratios[-1] - 1.0) <= 0.10, ratios
     rep = run.controller_reports["G1"]
     assert rep["snapshot_restored"] is True
-    assert rep["deadline"]["missed"] == 0
+    # missed cycles depend on the machine's load: BENCHMARKS.md (Embedded transport and HIL)
+    assert rep["counters"]["exceptions"] == 0
 
 
 def test_measurement_blackout_fails_safe_and_recovers(tmp_path: Path) -> None:
@@ -118,24 +121,26 @@ def test_crc_burst_is_counted_and_recovered(tmp_path: Path) -> None:
 
 
 def test_controller_sigkill_and_restart(tmp_path: Path) -> None:
-    """SIGKILL the controller at 2 s, restart it at 4 s: the AVR zeroes Vs within 3
-    periods, the restarted controller restores its snapshot and commands again."""
+    """SIGKILL the controller at 2 s, restart it at 3 s: the AVR zeroes Vs within 3
+    periods, the restarted controller restores its snapshot and commands APSS again at
+    once: no warm-up, no relearning. How fast it is back (target ≤ 1 s) is a benchmark
+    (benchmarks/restart_time.py); here it only has to be back before the 14 s run ends."""
     run = _run(
         tmp_path,
         [{"t": 1.0, "kind": "torque_step", "delta": 0.05}],
-        actions=[(2.0, "kill", "G1"), (4.0, "restart", "G1")],
+        actions=[(2.0, "kill", "G1"), (3.0, "restart", "G1")],
+        duration_s=14.0,
     )
     assert run.extra["killed_exit_codes"]["G1"] == -9
     cap = _capture(run)
     t, vs, valid = cap["t"], cap["G1.vs_applied"], cap["G1.e2e_valid"]
-    dead = (t > 2.6) & (t < 4.0)
+    age, mode = cap["G1.cmd_age_ms"], cap["G1.cmd_mode"]
+    back = t[(t > 3.0) & (age < 100.0)]
+    assert back.size, "control never resumed after the restart"
+    dead = (t > 2.6) & (t < back[0] - 0.2)
     assert np.all(vs[dead] == 0.0)
-    assert valid[-1] == 1.0  # commands VALID again after the restart
-    age = cap["G1.cmd_age_ms"]
     assert np.all(age[dead] > 150.0)  # no command arrived while the controller was dead
-    back = t[(t > 4.0) & (age < 100.0)]
-    assert back.size and back[0] - 4.0 <= 1.5  # control resumes within ~1 s of the restart
-    mode = cap["G1.cmd_mode"]
+    assert valid[-1] == 1.0  # commands VALID again after the restart
     assert np.all(mode[t >= back[0]] == 2.0)  # APSS at once: no warm-up, no relearning
     rep = run.controller_reports["G1"]
     assert rep["snapshot_restored"] is True

@@ -35,9 +35,24 @@ def _pss(*args: str, **kw: object) -> subprocess.Popen[bytes]:
     return subprocess.Popen([sys.executable, "-m", "firmware_py.cli", *args], **kw)  # type: ignore[call-overload]
 
 
+def _wait_listening(port: int, proc: subprocess.Popen[bytes]) -> None:
+    deadline = time.monotonic() + 60.0
+    while True:
+        assert proc.poll() is None, "the plant exited"
+        assert time.monotonic() < deadline, "the plant's hub never listened"
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
+            return
+        except OSError:
+            time.sleep(0.1)
+
+
 def test_plant_restart_is_survived(tmp_path: Path) -> None:
     port = _free_port()
     (tmp_path / "sc.yaml").write_text(yaml.safe_dump(SCENARIO))
+    # the first plant runs longer: the controller, started once the hub is up, must be
+    # running before it ends however slowly a busy machine starts a Python process
+    (tmp_path / "sc1.yaml").write_text(yaml.safe_dump({**SCENARIO, "duration_s": 10.0}))
     for i in (1, 2):
         (tmp_path / f"plant{i}.yaml").write_text(
             yaml.safe_dump(
@@ -66,13 +81,13 @@ def test_plant_restart_is_survived(tmp_path: Path) -> None:
         p1 = _pss(
             "plant",
             "--scenario",
-            str(tmp_path / "sc.yaml"),
+            str(tmp_path / "sc1.yaml"),
             "--config",
             str(tmp_path / "plant1.yaml"),
             stdout=subprocess.DEVNULL,
         )
         procs.append(p1)
-        time.sleep(1.5)  # the hub is up
+        _wait_listening(port, p1)  # the hub is up
         ctl = _pss(
             "controller",
             "--config",
@@ -83,7 +98,7 @@ def test_plant_restart_is_survived(tmp_path: Path) -> None:
             stderr=subprocess.STDOUT,
         )
         procs.append(ctl)
-        assert p1.wait(30) == 0  # plant 1 runs its 5 s and exits: the hub goes with it
+        assert p1.wait(60) == 0  # plant 1 runs its 10 s and exits: the hub goes with it
         time.sleep(1.0)  # the controller is without a bus
         p2 = _pss(
             "plant",

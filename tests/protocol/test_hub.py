@@ -88,7 +88,9 @@ def test_malformed_input_is_counted_and_other_clients_unaffected(hub: Socketcand
             + b"x" * 300
             + b"< send 123 9 1 2 3 4 5 6 7 8 9 >"
         )
-        time.sleep(0.2)
+        deadline = time.monotonic() + 10.0  # the hub's thread has read it all
+        while hub.stats.malformed < 4 and time.monotonic() < deadline:
+            time.sleep(0.01)
         assert hub.stats.malformed >= 4
         _wait_clients(hub, 3)
         a.send(can.Message(arbitration_id=0x321, data=b"\xaa", is_extended_id=False))

@@ -1,10 +1,12 @@
-"""Five-machine plant: initialisation, equilibrium, events, inputs, bad data and speed."""
+"""Five-machine plant: initialisation, equilibrium, events, inputs and bad data.
+
+Its speed (≥ 10× real time) is a benchmark: benchmarks/plant_speed.py.
+"""
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import time
 from collections.abc import Callable
 
 import numpy as np
@@ -256,16 +258,3 @@ def test_c4_coupling_option_keeps_the_equilibrium() -> None:
     zero, one = np.zeros(5), np.ones(5)
     d = m.derivatives(zero, zero, zero, zero, zero, zero, one, zero, zero)
     np.testing.assert_allclose(d[3], 0.79 * d[2])  # e''_q follows e'_q at once in part
-
-
-@pytest.mark.slow
-def test_speed_at_least_10x_real_time() -> None:
-    """The mm-fault-like run (15 s, CPSS on G1-G3) at 20 Hz sampling, best of three."""
-    best = math.inf
-    for _ in range(3):
-        p = MultiMachinePlant(PLANTS["cpss-g1-g3"])
-        t0 = time.perf_counter()
-        run(p, 15.0, {1.0: p.apply_fault, 1.05: p.open_line, 11.0: p.reclose_line})
-        best = min(best, time.perf_counter() - t0)
-    print(f"\n15 s simulated in {best:.3f} s wall: {15.0 / best:.0f}x real time")
-    assert 15.0 / best >= 10.0

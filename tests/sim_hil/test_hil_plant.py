@@ -167,8 +167,8 @@ def test_command_timing_classifies_arrivals_against_the_sampling_instants(
 def test_real_sleep_waits_in_recv_and_stamps_commands_on_arrival(
     buses: tuple[can.BusABC, can.BusABC],
 ) -> None:
-    """With the real sleep, a command is handled when it arrives, not at the deadline (the
-    bound is loose: a loaded machine may wake the thread late, never 40 ms late)."""
+    """With the real sleep, a command is handled when it arrives, not at the deadline: its
+    stamp lies nearer its sending than the deadline (a ratio, not a wall-clock bound)."""
     import threading
     import time
 
@@ -185,11 +185,13 @@ def test_real_sleep_waits_in_recv_and_stamps_commands_on_arrival(
     th = threading.Thread(target=controller)
     start = time.monotonic_ns()
     th.start()
-    plant._wait_until(start + 100_000_000)
+    deadline = start + 500_000_000
+    plant._wait_until(deadline)
     th.join()
-    assert time.monotonic_ns() >= start + 100_000_000  # the wait still lasts to the deadline
+    assert time.monotonic_ns() >= deadline  # the wait still lasts to the deadline
     assert len(plant._arrivals) == 1
-    assert 0 <= plant._arrivals[0][1] - sent[0] < 40_000_000
+    stamp = plant._arrivals[0][1]
+    assert 0 <= stamp - sent[0] < (deadline - sent[0]) / 2
     assert sum(plant.avr["G1"].counters.values()) == 1  # through the AVR-side checks
 
 

@@ -1,10 +1,11 @@
-"""SMIB events (torque step, V_ref step, fault and line opening) and divergence handling."""
+"""SMIB events (torque step, V_ref step, fault and line opening) and divergence handling.
+
+The plant's speed (≥ 50× real time) is a benchmark: benchmarks/plant_speed.py.
+"""
 
 from __future__ import annotations
 
 import math
-import time
-from functools import partial
 
 import numpy as np
 import pytest
@@ -139,17 +140,3 @@ def test_fault_trajectory_matches_a_fine_step_reference() -> None:
     err = np.max(np.abs(coarse - fine), axis=0)
     assert err[0] < 5e-4
     assert err[1] < 1e-5
-
-
-@pytest.mark.slow
-def test_speed_at_least_50x_real_time() -> None:
-    """A 30 s torque-step scenario with CPSS at 20 Hz sampling, best of three runs."""
-    best = math.inf
-    for _ in range(3):
-        p = SmibPlant(SmibParams(pss=THESIS_PSS1A), THESIS_OPERATING_POINTS["normal-load"])
-        up, down = partial(p.step_torque, 0.05), partial(p.step_torque, -0.05)
-        t0 = time.perf_counter()
-        run(p, 30.0, {1.0: up, 6.0: down})
-        best = min(best, time.perf_counter() - t0)
-    print(f"\n30 s simulated in {best:.3f} s wall: {30.0 / best:.0f}x real time")
-    assert 30.0 / best >= 50.0

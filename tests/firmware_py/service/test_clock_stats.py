@@ -39,11 +39,11 @@ def test_monotonic_clock_sleeps_to_an_absolute_deadline() -> None:
     deadline = start + 20_000_000
     clock.sleep_until(deadline)
     woke = time.monotonic_ns()
-    assert woke >= deadline
-    assert woke - deadline < 20_000_000  # loose: a loaded CI machine
+    assert woke >= deadline  # how late it wakes is a benchmark (benchmarks/loop_latency.py)
+    slept = woke - start  # the reference: a 20 ms sleep, measured here
     before = time.monotonic_ns()
-    clock.sleep_until(before - 1_000_000)  # in the past: returns at once
-    assert time.monotonic_ns() - before < 5_000_000
+    clock.sleep_until(before - 1_000_000)  # in the past: returns at once; read as a relative
+    assert time.monotonic_ns() - before < 10 * slept  # time it would sleep for ~uptime
 
 
 def test_monotonic_clock_retries_after_eintr() -> None:

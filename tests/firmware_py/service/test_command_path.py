@@ -160,7 +160,10 @@ def test_one_pending_command_and_none_applied_after_its_deadline(
     _, client = zenoh_pair(rig.service)
     replies = Replies()
     _get(client, b'{"mode": "off"}', replies, 0)
-    time.sleep(0.2)  # the first is pending
+    deadline = time.monotonic() + 30.0
+    while not rig.service.commands:  # the first is pending
+        assert time.monotonic() < deadline, "the first command never arrived"
+        time.sleep(0.01)
     _get(client, b'{"mode": "cpss"}', replies, 1)
     assert replies.wait_for(2, 10.0) == 2  # both answered while no cycle ran
     ((ok0, body0),) = replies.by_query[0]

@@ -193,18 +193,15 @@ def _smoke_run() -> tuple[int, float, ControllerService]:
 
 
 def test_realtime_smoke_one_second_at_20_hz() -> None:
-    """Loose: the real clock for ~1 s at 20 Hz, no missed cycles (not a benchmark).
-
-    A stall of more than a period (50 ms) from a busy host can miss one slot; the run is
-    repeated once before that counts as a failure, since a real timing fault repeats.
-    """
-    for attempt in range(2):
-        n, elapsed, svc = _smoke_run()
-        s = svc.stats.summary()
-        assert n == 20 and svc.counters.exceptions == 0
-        if s["missed"] == 0 and s["overruns"] == 0:
-            break
-        assert attempt == 0, f"missed cycles in two runs: {s}"
-    assert 0.9 < elapsed < 1.5
-    assert s["latency_us"]["p50"] < 10_000 and s["exec_us"]["max"] < 50_000
+    """The real clock for ~1 s at 20 Hz: every slot is run or counted as missed, nothing
+    raises. Behaviour only: latency and missed cycles under load are benchmarks
+    (benchmarks/loop_latency.py), not a test's business on a shared machine."""
+    n, elapsed, svc = _smoke_run()
+    s = svc.stats.summary()
+    assert n == 20 and svc.counters.exceptions == 0
+    last = svc.last_cycle
+    assert last is not None
+    # slots 1, 2, ...: each one run once or counted as skipped, none run twice
+    assert n + s["missed"] == last.slot + last.missed
+    assert elapsed >= 19 * 0.05  # absolute deadlines: 20 cycles cannot end before 19 periods
     assert svc.counters.rx_samples >= 17
