@@ -135,6 +135,7 @@ def test_a_killed_pss_hil_takes_its_plant_and_controllers_with_it(tmp_path: Path
             time.sleep(0.1)
         alive = [p for p in kids if not _gone(p)]
     finally:
+        kids = kids or _children(hil.pid)  # an assertion failed early: still clean up
         if hil.poll() is None:
             hil.kill()
             hil.wait(10)
