@@ -62,6 +62,7 @@ FIELD_SIGNALS: Mapping[FrameKind, tuple[_Field, ...]] = {
         ("delta_p", "DeltaP", SignalKind.ANALOG, None),
         ("delta_omega", "DeltaOmega", SignalKind.ANALOG, None),
         ("v_t", "Vt", SignalKind.ANALOG, None),
+        ("cmd_echo", "CmdEcho", SignalKind.COUNT, None),
     ),
     FrameKind.AVR_PSS_CMD: (
         ("vs", "Vs", SignalKind.ANALOG, None),

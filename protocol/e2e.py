@@ -28,6 +28,15 @@ Counter check (the AUTOSAR ``E2E_P02Check`` decision on ``DeltaCounter``), with
   This project's choice: the P02 INITIAL and SYNC statuses are not used, since the state
   machine's INIT window already covers start-up and resynchronisation.
 
+Two senders (this project's addition; AUTOSAR has no such check): one sender's counters
+follow one another, so a frame whose counter does not follow the previous frame but follows
+(or repeats) one of the frames before it means a second sequence is interleaved with the
+first; so does a REPEATED counter with a different payload. Each such frame is a *sequence
+conflict*. ``conflict_limit`` conflicts within the last ``conflict_window`` frames put the
+receiver into conflict: the state is forced to INVALID and no frame is usable until a whole
+window passes without one. A single sender cannot produce a conflict short of losing 13
+frames in a row and then aliasing, and never two within one window from one gap.
+
 State machine (``E2E_SMCheck``, with one window size for all states as in AUTOSAR R4.2; later
 releases allow one per state): OK and OKSOMELOST count as *ok*, WRONGCRC as *error*;
 REPEATED, WRONGSEQUENCE and NONEWDATA count as neither, as in AUTOSAR. With ``ok`` and
@@ -74,6 +83,9 @@ __all__ = [
 
 COUNTER_MODULUS = 16
 """Profile 2 alive counters run 0..15."""
+
+CONFLICT_LOOKBACK = 3
+"""Frames remembered by the sequence-conflict check (the last one and two before it)."""
 
 
 class E2EStatus(enum.Enum):
@@ -122,12 +134,22 @@ class E2ECheckConfig:
     max_delta_counter:
         Largest counter step still accepted (OKSOMELOST for steps above 1), 1..15. The
         default 3 accepts up to two lost frames in a row.
+    conflict_window:
+        Frames over which sequence conflicts (two interleaved senders) are counted, 2..1024;
+        the conflict also lasts until this many frames in a row are free of them.
+    conflict_limit:
+        Sequence conflicts within the window that mean two senders, 1..``conflict_window``;
+        0 switches the check off.
     """
 
     max_delta_counter: int = 3
+    conflict_window: int = 32
+    conflict_limit: int = 2
 
     def __post_init__(self) -> None:
         _require_int("max_delta_counter", self.max_delta_counter, 1, COUNTER_MODULUS - 1)
+        _require_int("conflict_window", self.conflict_window, 2, 1024)
+        _require_int("conflict_limit", self.conflict_limit, 0, self.conflict_window)
 
 
 @dataclass(frozen=True, slots=True)
@@ -228,12 +250,19 @@ class E2ECheck:
     def __init__(self, config: E2ECheckConfig | None = None) -> None:
         self.config = config if config is not None else E2ECheckConfig()
         self.last_counter = COUNTER_MODULUS - 1
+        self._history: deque[tuple[int, bytes | None]] = deque(maxlen=CONFLICT_LOOKBACK)
+        self.conflict = False
+        """Whether the last :meth:`check` found a sequence conflict (see the module notes)."""
 
     def reset(self) -> None:
         """Forget the reference counter (as after start-up)."""
         self.last_counter = COUNTER_MODULUS - 1
+        self._history.clear()
+        self.conflict = False
 
-    def check(self, counter: int | None, *, crc_valid: bool = True) -> E2EStatus:
+    def check(
+        self, counter: int | None, *, crc_valid: bool = True, payload: bytes | None = None
+    ) -> E2EStatus:
         """Judge one reception.
 
         Parameters
@@ -243,12 +272,16 @@ class E2ECheck:
         crc_valid:
             ``False`` when a frame arrived but failed the CRC or another integrity check
             (length, range); ``counter`` is then ignored and may be ``None``.
+        payload:
+            The frame's bytes, to tell a duplicate (same bytes) from a second sender's frame
+            with the same counter; ``None``: a REPEATED counter is never a conflict.
 
         Returns
         -------
         E2EStatus
-            The verdict.
+            The verdict; :attr:`conflict` says whether the frame was a sequence conflict.
         """
+        self.conflict = False
         if not crc_valid:
             return E2EStatus.WRONGCRC
         if counter is None:
@@ -257,13 +290,26 @@ class E2ECheck:
             raise ValueError(f"alive counter must be 0..15, got {counter!r}")
         delta = (counter - self.last_counter) % COUNTER_MODULUS
         self.last_counter = counter
+        history = self._history
+        max_delta = self.config.max_delta_counter
         if delta == 0:
-            return E2EStatus.REPEATED
-        if delta == 1:
-            return E2EStatus.OK
-        if delta <= self.config.max_delta_counter:
-            return E2EStatus.OKSOMELOST
-        return E2EStatus.WRONGSEQUENCE
+            status = E2EStatus.REPEATED
+            if payload is not None and history and history[-1][1] not in (None, payload):
+                self.conflict = True
+        elif delta == 1:
+            status = E2EStatus.OK
+        elif delta <= max_delta:
+            status = E2EStatus.OKSOMELOST
+        else:
+            status = E2EStatus.WRONGSEQUENCE
+            # Back to an older sequence: it follows (or repeats) a frame before the last one.
+            for older, _ in list(history)[:-1]:
+                if 1 <= (counter - older) % COUNTER_MODULUS <= max_delta:
+                    self.conflict = True
+                    break
+        if not (status is E2EStatus.REPEATED and history and history[-1][1] == payload):
+            history.append((counter, payload))  # a byte-identical duplicate is not a new frame
+        return status
 
 
 class E2EStateMachine:
@@ -294,6 +340,11 @@ class E2EStateMachine:
     def error_count(self) -> int:
         """Error verdicts (WRONGCRC) in the window."""
         return sum(1 for s in self._window if s.is_error)
+
+    def force_invalid(self) -> None:
+        """INVALID now, with an empty window: VALID again only after ``min_ok_invalid`` ok."""
+        self._window.clear()
+        self.state = E2EState.INVALID
 
     def update(self, status: E2EStatus) -> E2EState:
         """Enter one verdict and return the new state."""
@@ -331,11 +382,13 @@ class E2EResult:
 
     status: E2EStatus
     state: E2EState
+    conflict: bool = False
+    """The receiver is in sequence conflict (two interleaved senders): nothing is usable."""
 
     @property
     def usable(self) -> bool:
-        """The frame's data may be used: verdict ok and state VALID."""
-        return self.status.is_ok and self.state is E2EState.VALID
+        """The frame's data may be used: verdict ok, state VALID and no sequence conflict."""
+        return self.status.is_ok and self.state is E2EState.VALID and not self.conflict
 
 
 @dataclass(eq=False)
@@ -356,18 +409,43 @@ class E2EReceiver:
     def __post_init__(self) -> None:
         self._check = E2ECheck(self.check_config)
         self._machine = E2EStateMachine(self.window_config)
+        self._conflicts: deque[bool] = deque(maxlen=self.check_config.conflict_window)
+        self.in_conflict = False
+        """Two interleaved senders were detected and the window is not yet free of them."""
+        self.conflict_frames = 0
+        """Frames found to be sequence conflicts since start."""
+        self.conflict_entries = 0
+        """Times the receiver went into sequence conflict."""
 
     @property
     def state(self) -> E2EState:
-        """Current communication state."""
+        """Current communication state (INVALID while :attr:`in_conflict`)."""
         return self._machine.state
 
-    def update(self, counter: int | None, *, crc_valid: bool = True) -> E2EResult:
+    def update(
+        self, counter: int | None, *, crc_valid: bool = True, payload: bytes | None = None
+    ) -> E2EResult:
         """Judge one reception and advance the state machine; see :meth:`E2ECheck.check`."""
-        status = self._check.check(counter, crc_valid=crc_valid)
+        status = self._check.check(counter, crc_valid=crc_valid, payload=payload)
+        limit = self.check_config.conflict_limit
+        if limit and counter is not None and crc_valid:
+            hit = self._check.conflict
+            self._conflicts.append(hit)
+            self.conflict_frames += hit
+            n = sum(self._conflicts)
+            if not self.in_conflict and n >= limit:
+                self.in_conflict = True
+                self.conflict_entries += 1
+            elif self.in_conflict and n == 0 and len(self._conflicts) == self._conflicts.maxlen:
+                self.in_conflict = False
+        if self.in_conflict:
+            self._machine.force_invalid()
+            return E2EResult(status, E2EState.INVALID, True)
         return E2EResult(status, self._machine.update(status))
 
     def reset(self) -> None:
-        """Back to start-up: reference counter 15, state NODATA."""
+        """Back to start-up: reference counter 15, state NODATA, no conflict."""
         self._check.reset()
         self._machine.reset()
+        self._conflicts.clear()
+        self.in_conflict = False

@@ -70,11 +70,16 @@ class PssInput:
         Rotor speed deviation Δω, pu, range ±0.032767, LSB 1e-6.
     v_t:
         Terminal voltage magnitude V_t, pu, range 0..2, LSB 1e-4.
+    cmd_echo:
+        E2E alive counter (0..15) of the last AVR_PSS_CMD the AVR applied, echoed by the
+        plant side so that the PSS can measure the loop's round trip in its own clock
+        (0 until a command has been applied).
     """
 
     delta_p: float
     delta_omega: float
     v_t: float
+    cmd_echo: int = 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -106,8 +111,9 @@ class AvrPssCmd:
     Parameters
     ----------
     vs:
-        Stabilizing signal V_s at the AVR summing junction, pu, range ±0.5, LSB 2e-5.
-        NaN (sent as ``INVALID``) tells the AVR to use 0.
+        Stabilizing signal V_s at the AVR summing junction, pu, LSB 2e-5, within the
+        contracted range of ``pss.dbc`` (±0.1 pu; the encoder saturates to it and the AVR
+        rejects a frame beyond it). NaN (sent as ``INVALID``) tells the AVR to use 0.
     mode:
         Operating mode.
     flags:

@@ -48,7 +48,7 @@ def test_encode_saturates_to_the_signal_range(codec: PssCodec) -> None:
     assert value.delta_omega == pytest.approx(-0.032767, abs=1e-6)
     assert value.v_t == pytest.approx(2.0, abs=1e-4)
     cmd = codec.decode_as(codec.encode(AvrPssCmd(3.0, PssMode.APSS), unit=2, counter=0), AvrPssCmd)
-    assert cmd.value.vs == pytest.approx(0.5, abs=2e-5)
+    assert cmd.value.vs == pytest.approx(0.1, abs=2e-5)  # the contracted limit, pss.dbc 1.1
     status = codec.decode_as(
         codec.encode(
             PssStatus(PssState.RUNNING, PssMode.APSS, -7.0, 0.5, 1000, -3), unit=2, counter=0
@@ -161,13 +161,13 @@ def test_frame_replayed_under_another_unit_id_fails_the_crc(codec: PssCodec) -> 
 
 
 def test_raw_0x7fff_is_out_of_range_although_cantools_decodes_it(codec: PssCodec) -> None:
-    # Vs raw 0x7FFF = 0.65534 pu > max 0.5 pu: cantools returns it, the codec refuses it.
+    # Vs raw 0x7FFF = 0.65534 pu > max 0.1 pu: cantools returns it, the codec refuses it.
     data = with_crc(codec, 0x111, bytes.fromhex("00 20 ff 7f 00 00 00 00"))
     spec = codec.database.lookup(0x111)
     assert spec.message.decode(data)["Vs"] == pytest.approx(0.65534)
     with pytest.raises(SignalRangeError) as info:
         codec.decode_frame(0x111, data)
-    assert (info.value.signal, info.value.raw, info.value.raw_max) == ("Vs", 0x7FFF, 25000)
+    assert (info.value.signal, info.value.raw, info.value.raw_max) == ("Vs", 0x7FFF, 5000)
     assert info.value.counter == 0
 
 

@@ -50,10 +50,13 @@ def _check_round_trip(value: FrameValue, unit: int, counter: int) -> FrameValue:
     return frame.value
 
 
-@given(_in(-3.2767, 3.2767), _in(-0.032767, 0.032767), _in(0.0, 2.0), units, counters)
-def test_pss_input_round_trip(dp: float, dw: float, vt: float, unit: int, counter: int) -> None:
-    got = _check_round_trip(PssInput(dp, dw, vt), unit, counter)
+@given(_in(-3.2767, 3.2767), _in(-0.032767, 0.032767), _in(0.0, 2.0), counters, units, counters)
+def test_pss_input_round_trip(
+    dp: float, dw: float, vt: float, echo: int, unit: int, counter: int
+) -> None:
+    got = _check_round_trip(PssInput(dp, dw, vt, echo), unit, counter)
     assert isinstance(got, PssInput)
+    assert got.cmd_echo == echo
     k = FrameKind.PSS_INPUT
     assert _within_one_lsb(got.delta_p, dp, _lsb(k, "delta_p"))
     assert _within_one_lsb(got.delta_omega, dw, _lsb(k, "delta_omega"))
@@ -61,7 +64,7 @@ def test_pss_input_round_trip(dp: float, dw: float, vt: float, unit: int, counte
 
 
 @given(
-    _in(-0.5, 0.5),
+    _in(-0.1, 0.1),  # the contracted range (pss.dbc 1.1)
     st.sampled_from(PssMode),
     st.builds(CommandFlags, *[st.booleans()] * len(CommandFlags.__slots__)),
     units,

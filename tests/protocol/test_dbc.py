@@ -167,9 +167,10 @@ BROKEN = [
         'BA_ "PssUnit" BO_ 258 2;', 'BA_ "PssUnit" BO_ 258 1;', "second", id="duplicate-unit"
     ),
     pytest.param(
-        ' SG_ E2E_Counter : 8|4@1+ (1,0) [0|15] "" PSS\n SG_ DeltaP',
-        ' SG_ E2E_Counter : 8|4@1+ (1,0) [0|15] "" PSS\n SG_ Extra : 12|4@1+ (1,0) '
-        '[0|15] "" PSS\n SG_ DeltaP',
+        # PSS_INPUT has no spare bit since CmdEcho (pss.dbc 1.1): add one to AVR_PSS_CMD
+        ' SG_ FlagRamping : 39|1@1+ (1,0) [0|1] "" AVR\n',
+        ' SG_ FlagRamping : 39|1@1+ (1,0) [0|1] "" AVR\n SG_ Extra : 40|8@1+ (1,0) '
+        '[0|255] "" AVR\n',
         "differ",
         id="extra-signal",
     ),

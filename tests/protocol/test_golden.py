@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import can
 import pytest
 from cantools.autosar.end_to_end import compute_profile2_crc
 
@@ -60,9 +61,38 @@ def test_hand_checked_pss_input_vector(codec: PssCodec) -> None:
     assert bytes(msg.data) == bytes([0xF6]) + body
 
 
+def test_hand_checked_cmd_echo_vector(codec: PssCodec) -> None:
+    """CmdEcho (pss.dbc 1.1) sits in bits 12..15, the high nibble of byte 1, beside the
+    counter: echo 5 and counter 10 give byte 1 = 0x5A. Data ID for counter 10 = 0x11 + 170 =
+    0xBB; CRC-8H2F over 5a 64 00 38 ff d8 27 bb = 0x82."""
+    msg = codec.encode(PssInput(0.01, -2e-4, 1.02, cmd_echo=5), unit=1, counter=10)
+    body = bytes.fromhex("5a 64 00 38 ff d8 27")
+    assert crc8_h2f(body + bytes([0xBB])) == 0x82
+    assert bytes(msg.data) == bytes([0x82]) + body
+    assert codec.decode_as(msg, PssInput).value.cmd_echo == 5
+
+
+def test_vs_beyond_the_contracted_range_is_refused(codec: PssCodec) -> None:
+    """pss.dbc 1.1: Vs is ±0.1 pu (raw ±5000). Raw 5001 (0.10002 pu) with a valid CRC is a
+    range error, so an AVR that decodes with this codec never applies it."""
+    from protocol.errors import SignalRangeError
+    from tests.e2e_support import with_crc
+
+    ok = with_crc(codec, 0x111, bytes.fromhex("00 02 88 13 00 00 00 00"))  # raw 5000
+    assert codec.decode_as(can_message(0x111, ok), AvrPssCmd).value.vs == pytest.approx(
+        0.1, abs=1e-9
+    )
+    bad = with_crc(codec, 0x111, bytes.fromhex("00 02 89 13 00 00 00 00"))  # raw 5001
+    with pytest.raises(SignalRangeError) as info:
+        codec.decode_frame(0x111, bad)
+    assert (info.value.signal, info.value.raw, info.value.raw_max) == ("Vs", 5001, 5000)
+
+
 GOLDEN: list[tuple[FrameValue, int, int, int, str]] = [
     (PssInput(0.01, -2e-4, 1.02), 1, 0, 0x101, "f6 00 64 00 38 ff d8 27"),
     (PssInput(-1.5, 0.0125, 0.0), 7, 9, 0x107, "3f 09 68 c5 d4 30 00 00"),
+    # CmdEcho 5 in the high nibble of byte 1 (counter 10 in the low one), pss.dbc 1.1
+    (PssInput(0.01, -2e-4, 1.02, 5), 1, 10, 0x101, "82 5a 64 00 38 ff d8 27"),
     (AvrPssCmd(0.05, PssMode.APSS), 1, 1, 0x111, "8d 21 c4 09 00 00 00 00"),
     (
         AvrPssCmd(-0.1, PssMode.FAILSAFE, CommandFlags(input_lost=True, ramping=True)),
@@ -113,3 +143,7 @@ def test_golden_decode(
             assert (math.isnan(got) and math.isnan(want)) or abs(got - want) <= lsb
         else:
             assert got == want
+
+
+def can_message(frame_id: int, data: bytes) -> can.Message:
+    return can.Message(arbitration_id=frame_id, data=data, is_extended_id=False)
