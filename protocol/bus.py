@@ -245,7 +245,10 @@ def open_bus(config: BusConfig, *, filters: Iterable[CanFilter] = ()) -> can.Bus
     config:
         Interface, channel and options.
     filters:
-        Receive filters added to ``config.filters``, typically :func:`unit_filters`.
+        Receive filters added to ``config.filters``, typically :func:`unit_filters`. SocketCAN
+        applies them in the kernel and the embedded hub before a frame leaves it
+        (``socketcand`` opens a :class:`protocol.hub_client.HubClientBus`); other interfaces
+        filter in python-can's ``recv``.
 
     Returns
     -------
@@ -267,6 +270,16 @@ def open_bus(config: BusConfig, *, filters: Iterable[CanFilter] = ()) -> can.Bus
     if config.bitrate is not None:
         kwargs["bitrate"] = config.bitrate
     try:
+        if config.interface == "socketcand":
+            # python-can's client with filters that the hub applies (protocol.hub_client)
+            from protocol.hub_client import HubClientBus
+
+            return HubClientBus(
+                channel=str(config.channel),
+                receive_own_messages=config.receive_own_messages,
+                can_filters=all_filters or None,
+                **kwargs,
+            )
         return can.Bus(
             channel=config.channel,
             interface=config.interface,

@@ -14,6 +14,15 @@ are SocketCAN's with local loopback: a frame sent by one client reaches every *o
 in raw mode on the same channel, in order. Malformed lines are counted and dropped; a client
 that misbehaves or disconnects is closed without affecting the others.
 
+Receive filters (this hub's extension of raw mode; socketcand itself has none there): a
+client may send ``< rawfilter N ID MASK KIND … >`` with N filters, each an identifier and a
+mask in hex and KIND ``s`` (standard IDs only), ``e`` (extended only) or ``a`` (both); the hub
+then relays to it only the frames that match one of them (``id & mask == ID & mask``,
+SocketCAN's ``CAN_RAW_FILTER`` rule), so a flood of other IDs never reaches the client's
+process. ``< rawfilter 0 >`` receives everything again. :class:`protocol.hub_client.HubClientBus`
+(what :func:`protocol.bus.open_bus` opens for ``socketcand``) sends it for python-can's
+``can_filters``; the hub sends no reply.
+
 The hub binds to 127.0.0.1 only. It runs one I/O thread (``select``), which is idle between
 frames; it belongs in the plant process, never in the controller.
 """
@@ -46,6 +55,8 @@ class HubStats:
     clients_closed: int = 0
     frames_in: int = 0
     frames_out: int = 0
+    frames_filtered: int = 0
+    """Frames not relayed to a client because they matched none of its filters."""
     malformed: int = 0
 
 
@@ -58,6 +69,41 @@ class _Client:
     raw: bool = False
     raw_since: float = 0.0
     out: bytearray = field(default_factory=bytearray)
+    filters: tuple[tuple[int, int, bool | None], ...] | None = None
+    """(id, mask, extended or None for both) per filter; None relays everything."""
+
+
+def _parse_rawfilter(body: str) -> tuple[tuple[int, int, bool | None], ...] | None:
+    """``rawfilter N ID MASK KIND …`` → the filters (empty for N = 0); None if malformed."""
+    parts = body.split()
+    if len(parts) < 2 or parts[0] != "rawfilter":
+        return None
+    try:
+        n = int(parts[1])
+    except ValueError:
+        return None
+    if not 0 <= n <= 512 or len(parts) != 2 + 3 * n:
+        return None
+    out = []
+    for i in range(n):
+        ident_s, mask_s, kind = parts[2 + 3 * i : 5 + 3 * i]
+        try:
+            ident, mask = int(ident_s, 16), int(mask_s, 16)
+        except ValueError:
+            return None
+        if not (0 <= ident <= 0x1FFFFFFF and 0 <= mask <= 0x1FFFFFFF) or kind not in "sea":
+            return None
+        out.append((ident, mask, {"s": False, "e": True, "a": None}[kind]))
+    return tuple(out)
+
+
+def _matches(filters: tuple[tuple[int, int, bool | None], ...], ident: int, ext: bool) -> bool:
+    for can_id, mask, extended in filters:
+        if extended is not None and extended is not ext:
+            continue
+        if (can_id ^ ident) & mask == 0:
+            return True
+    return False
 
 
 def _parse_send(body: str) -> tuple[str, bytes] | None:
@@ -244,14 +290,21 @@ class SocketcandHub:
             else:
                 self.stats.malformed += 1
             return
+        if line.startswith("rawfilter"):
+            filters = _parse_rawfilter(line)
+            if filters is None:
+                self.stats.malformed += 1
+            else:
+                client.filters = filters or None
+            return
         parsed = _parse_send(line)
         if parsed is None:
             self.stats.malformed += 1
             return
         self.stats.frames_in += 1
         can_id, payload = parsed
-        ts = time.time()
-        msg = f"< frame {can_id} {ts:.6f} {payload.hex().upper()} >".encode("ascii")
+        ident, ext = int(can_id, 16), len(can_id) == 8
+        msg: bytes | None = None
         now = time.monotonic()
         for other in list(self._clients.values()):
             if (
@@ -260,6 +313,12 @@ class SocketcandHub:
                 and other.channel == client.channel
                 and now - other.raw_since >= _RAW_DELAY_S
             ):
+                if other.filters is not None and not _matches(other.filters, ident, ext):
+                    self.stats.frames_filtered += 1
+                    continue
+                if msg is None:
+                    ts = time.time()
+                    msg = f"< frame {can_id} {ts:.6f} {payload.hex().upper()} >".encode("ascii")
                 self._queue(other, msg)
                 self.stats.frames_out += 1
 
