@@ -191,18 +191,20 @@ class PoleShiftConfig:
 class CpssConfig:
     """Digital PSS1A (Appendix B.4/B.5 data by default), input ΔP in pu, output Vs in pu."""
 
-    KS: float = _f(0.02, "stabilizer gain K_S", -1e3, 1e3)
-    T1: float = _f(0.1, "lead-lag 1 numerator time constant, s", 0)
-    T2: float = _f(0.01, "lead-lag 1 denominator time constant, s", 0)
-    T3: float = _f(0.1, "lead-lag 2 numerator time constant, s", 0)
-    T4: float = _f(0.01, "lead-lag 2 denominator time constant, s", 0)
-    T5: float = _f(2.85, "washout time constant, s", 0, None, True)
-    T6: float = _f(0.005, "input transducer lag, s", 0)
-    A1: float = _f(0.0, "filter 1/(1 + A1 s + A2 s²): A1, s", 0)
-    A2: float = _f(0.0, "filter 1/(1 + A1 s + A2 s²): A2, s²", 0)
-    VSTMAX: float = _f(0.1, "output upper limit, pu", -10, 10)
-    VSTMIN: float = _f(-0.1, "output lower limit, pu", -10, 10)
-    prewarp_hz: float = _f(1.0, "Tustin pre-warping frequency, Hz (0: none)", 0)
+    KS: float = _f(0.02, "stabilizer gain K_S, pu/pu", -100, 100)
+    T1: float = _f(0.1, "lead-lag 1 numerator time constant, s", 0, 10)
+    T2: float = _f(0.01, "lead-lag 1 denominator time constant, s", 0, 10)
+    T3: float = _f(0.1, "lead-lag 2 numerator time constant, s", 0, 10)
+    T4: float = _f(0.01, "lead-lag 2 denominator time constant, s", 0, 10)
+    T5: float = _f(2.85, "washout time constant, s", 0, 100, True)
+    T6: float = _f(0.005, "input transducer lag, s", 0, 1)
+    A1: float = _f(0.0, "filter 1/(1 + A1 s + A2 s²): A1, s", 0, 10)
+    A2: float = _f(0.0, "filter 1/(1 + A1 s + A2 s²): A2, s²", 0, 10)
+    VSTMAX: float = _f(0.1, "output upper limit, pu (u_max clamps the output as well)", -10, 10)
+    VSTMIN: float = _f(-0.1, "output lower limit, pu (u_min clamps the output as well)", -10, 10)
+    prewarp_hz: float = _f(
+        1.0, "Tustin pre-warping frequency, Hz (0: none); below Nyquist of rate_hz", 0, 10
+    )
 
     def __post_init__(self) -> None:
         _check_ranges(self, "cpss.")
@@ -219,23 +221,35 @@ class CpssConfig:
 class ControllerConfig:
     """The whole controller: rates, limits, state machine and the three algorithms."""
 
-    rate_hz: float = _f(20.0, "sampling (control) rate, Hz", 0, 10_000, True)
+    rate_hz: float = _f(20.0, "sampling (control) rate, Hz (a PSS needs ≥ 5 Hz)", 5, 1000)
     input_signal: InputSignal = _f(
         InputSignal.SPEED, "measured signal: speed (ω0·Δω, rad/s) or dp (ΔP_e, pu)"
     )
     washout_s: float = _f(
-        0.0, "washout time constant on the measurement, s (0: none; use ~3 s with dp)", 0
+        0.0, "washout time constant on the measurement, s (0: none; use ~3 s with dp)", 0, 100
     )
-    u_max: float = _f(0.1, "output upper limit, pu", -100, 100)
-    u_min: float = _f(-0.1, "output lower limit, pu", -100, 100)
-    rate_limit: float = _f(2.0, "output rate limit, pu/s (inf: none)", 0, None, True)
-    failsafe_rate: float = _f(4.0, "ramp rate towards 0 in FAILSAFE, pu/s", 0, None, True)
+    u_max: float = _f(
+        0.1,
+        "output upper limit, pu (the service also keeps it within the Vs range of pss.dbc)",
+        0,
+        100,
+    )
+    u_min: float = _f(
+        -0.1,
+        "output lower limit, pu (the service also keeps it within the Vs range of pss.dbc)",
+        -100,
+        0,
+    )
+    rate_limit: float = _f(2.0, "output rate limit, pu/s, ≤ 1e4 (inf: none)", 0, None, True)
+    failsafe_rate: float = _f(
+        4.0, "ramp rate towards 0 in FAILSAFE, pu/s (0 within 10 s from a limit)", 0, 1e4, True
+    )
     input_limit: float = _f(10.0, "|measurement| beyond this is invalid, pu", 0, None, True)
-    warmup_samples: int = _f(40, "identifier updates before APSS output is used", 0, 10**9)
+    warmup_samples: int = _f(40, "identifier updates before APSS output is used", 0, 10**6)
     warmup_output: WarmupOutput = _f(WarmupOutput.CPSS, "output during warm-up: cpss or zero")
     mode: OutputMode = _f(OutputMode.APSS, "initial output mode: apss, cpss or off")
-    max_invalid: int = _f(3, "consecutive invalid samples tolerated before FAILSAFE", 0, 10**6)
-    recovery_samples: int = _f(10, "consecutive valid samples to leave FAILSAFE", 1, 10**6)
+    max_invalid: int = _f(3, "consecutive invalid samples tolerated before FAILSAFE", 0, 1000)
+    recovery_samples: int = _f(10, "consecutive valid samples to leave FAILSAFE", 1, 10_000)
     identifier: IdentifierConfig = field(default_factory=IdentifierConfig)
     pole_shift: PoleShiftConfig = field(default_factory=PoleShiftConfig)
     cpss: CpssConfig = field(default_factory=CpssConfig)
@@ -246,6 +260,24 @@ class ControllerConfig:
             raise ConfigError("u_min", "limits must bracket 0 (fail-safe output is 0)")
         if self.u_min >= self.u_max:
             raise ConfigError("u_min", "must be < u_max")
+        if math.isfinite(self.rate_limit) and self.rate_limit > 1e4:
+            raise ConfigError("rate_limit", f"must be ≤ 1e4 pu/s or inf, got {self.rate_limit!r}")
+        ramp_s = max(-self.u_min, self.u_max) / self.failsafe_rate
+        if ramp_s > 10.0:
+            raise ConfigError(
+                "failsafe_rate",
+                f"{self.failsafe_rate!r} pu/s takes {ramp_s:.3g} s from the output limit to 0; "
+                "fail-safe must reach 0 within 10 s",
+            )
+        # Cross-field checks that the objects would otherwise only fail at construction
+        # (the class of a config that passes --check and then crashes at start).
+        cpss = self.cpss
+        if isinstance(cpss, CpssConfig) and cpss.prewarp_hz >= self.rate_hz / 2:
+            raise ConfigError(
+                "cpss.prewarp_hz",
+                f"{cpss.prewarp_hz!r} Hz is at or above Nyquist of rate_hz {self.rate_hz!r}"
+                f" ({self.rate_hz / 2:g} Hz)",
+            )
 
     @property
     def period_s(self) -> float:
@@ -316,7 +348,11 @@ def from_mapping(cls: type[C], data: Mapping[str, Any], prefix: str = "") -> C:
         return cls(**kwargs)
     except ConfigError as exc:
         if prefix and not exc.field.startswith(prefix):
-            raise ConfigError(f"{prefix}{exc.field.split('.')[-1]}", exc.message) from None
+            # "identifier.x" under prefix "controller.identifier." → "controller.identifier.x";
+            # "cpss.x" raised by ControllerConfig under "controller." → "controller.cpss.x"
+            head, _, rest = exc.field.partition(".")
+            name = rest if rest and prefix.endswith(f"{head}.") else exc.field
+            raise ConfigError(f"{prefix}{name}", exc.message) from None
         raise
 
 
@@ -338,19 +374,100 @@ def to_mapping(obj: object) -> dict[str, Any]:
     return out
 
 
+MAX_CONFIG_BYTES = 1 << 20
+"""Largest configuration or scenario file read, bytes (a board config is a few kB)."""
+MAX_CONFIG_DEPTH = 32
+"""Deepest nesting of mappings and lists accepted in one file."""
+MAX_CONFIG_NODES = 100_000
+"""Most scalars, mappings and lists accepted in one file."""
+
+
+class _StrictLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that refuses a key given twice in one mapping."""
+
+
+def _strict_mapping(loader: _StrictLoader, node: yaml.MappingNode) -> dict[Any, Any]:
+    seen: set[Any] = set()
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=False)
+        try:
+            dup = key in seen
+        except TypeError:  # an unhashable key; the constructor below names the problem
+            break
+        if dup:
+            raise yaml.constructor.ConstructorError(
+                "while constructing a mapping",
+                node.start_mark,
+                f"found duplicate key {key!r}",
+                key_node.start_mark,
+            )
+        seen.add(key)
+    return loader.construct_mapping(node, deep=True)
+
+
+_StrictLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _strict_mapping)
+
+
 def load_yaml(path: str | Path) -> dict[str, Any]:
-    """Read a YAML mapping from ``path``; a missing file or non-mapping raises ConfigError."""
+    """Read a YAML mapping from ``path``; every problem is a :class:`ConfigError` naming it.
+
+    Refused: a file that cannot be read, more than :data:`MAX_CONFIG_BYTES` (at most that
+    many bytes plus one are read, so ``/dev/zero`` costs 1 MiB), a NUL byte (a binary file),
+    bytes that are not UTF-8, YAML errors, nesting deeper than :data:`MAX_CONFIG_DEPTH`,
+    more than :data:`MAX_CONFIG_NODES` nodes, anchors and aliases, a key given twice in one
+    mapping, and a top level that is not a mapping. An empty file is an empty mapping.
+    """
     p = Path(path)
+    name = str(p)
     try:
-        text = p.read_text(encoding="utf-8")
+        with p.open("rb") as fh:
+            raw = fh.read(MAX_CONFIG_BYTES + 1)
     except OSError as exc:
-        raise ConfigError(str(p), f"cannot read: {exc.strerror or exc}") from exc
+        raise ConfigError(name, f"cannot read: {exc.strerror or exc}") from exc
+    if len(raw) > MAX_CONFIG_BYTES:
+        raise ConfigError(name, f"larger than {MAX_CONFIG_BYTES} bytes; not a configuration")
+    nul = raw.find(b"\0")
+    if nul >= 0:
+        raise ConfigError(name, f"binary file (NUL byte at offset {nul}); not YAML text")
     try:
-        data = yaml.safe_load(text)
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(name, f"not UTF-8 text (byte offset {exc.start})") from None
+    try:
+        _check_structure(text, name)
+        data = yaml.load(text, Loader=_StrictLoader)  # a SafeLoader subclass: safe
     except yaml.YAMLError as exc:
-        raise ConfigError(str(p), f"not valid YAML: {exc}") from exc
+        raise ConfigError(name, f"not valid YAML: {exc}") from None
+    except RecursionError:  # unreachable after the depth check; kept as a guard
+        raise ConfigError(name, "nested too deeply") from None
     if data is None:
         return {}
     if not isinstance(data, dict):
-        raise ConfigError(str(p), "top level must be a mapping")
+        raise ConfigError(name, "top level must be a mapping")
     return data
+
+
+def _check_structure(text: str, name: str) -> None:
+    """Bound depth and size, refuse aliases: one pass over the parser's events (iterative,
+    so a deeply nested file cannot exhaust the stack before it is refused)."""
+    depth = nodes = 0
+    for event in yaml.parse(text, Loader=yaml.SafeLoader):
+        if isinstance(event, yaml.AliasEvent) or getattr(event, "anchor", None):
+            raise ConfigError(name, f"anchors and aliases are not supported (line {_line(event)})")
+        if isinstance(event, yaml.MappingStartEvent | yaml.SequenceStartEvent):
+            depth += 1
+            if depth > MAX_CONFIG_DEPTH:
+                raise ConfigError(
+                    name, f"nested deeper than {MAX_CONFIG_DEPTH} levels (line {_line(event)})"
+                )
+        elif isinstance(event, yaml.MappingEndEvent | yaml.SequenceEndEvent):
+            depth -= 1
+        if isinstance(event, yaml.NodeEvent):
+            nodes += 1
+            if nodes > MAX_CONFIG_NODES:
+                raise ConfigError(name, f"more than {MAX_CONFIG_NODES} values; not a configuration")
+
+
+def _line(event: yaml.Event) -> int:
+    mark = event.start_mark
+    return 0 if mark is None else int(mark.line) + 1

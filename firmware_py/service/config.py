@@ -13,7 +13,11 @@ field by its dotted path (:class:`~firmware_py.errors.ConfigError`). Example::
     overrun_release_cycles: 40   # on-time cycles in a row to leave it again
     status_period_s: 1.0         # PSS_STATUS rate
     nominal_frequency_hz: 60     # ω0 = 2π·f0 for the speed input
-    e2e: {max_delta_counter: 3, window_size: 4}
+    e2e: {max_delta_counter: 3, window_size: 4, conflict_window: 32, conflict_limit: 2}
+    loop_delay: {max_round_trip_periods: 1, action: zero, trip_periods: 3, release_periods: 10}
+    stall_periods: 3             # a cycle later than this many periods: the loop stalled
+    resume_samples: 5            # after a stall: clean samples (DEGRADED) before APSS output
+    foreign_sender_hold_s: 2.0   # FAILSAFE lasts this long after the last foreign command
     snapshot: {path: /var/lib/pss/unit1.json, period_s: 60}
     realtime: {sched_fifo_priority: 80, cpu_affinity: [1], mlockall: true, gc_freeze: true,
                idle_latency_us: 0}
@@ -21,7 +25,13 @@ field by its dotted path (:class:`~firmware_py.errors.ConfigError`). Example::
 
 ``rate_hz``, ``max_missing`` and ``recovery_frames`` are the service's; they set the
 controller's ``rate_hz``, ``max_invalid`` and ``recovery_samples``. The ``controller``
-section may repeat them only with the same value.
+section may repeat them only with the same value, and its ``u_max``/``u_min`` must lie within
+the Vs range of the CAN contract (``pss.dbc``: ±0.1 pu), the limit the AVR enforces.
+
+Every number is bounded to a physical range, and what only fails when the objects are built
+(the CPSS's pre-warping below Nyquist, the unit's frames in the DBC, the snapshot file) is
+checked by :func:`check_startable`, which ``pss controller --check`` runs too: a file that
+passes ``--check`` starts.
 """
 
 from __future__ import annotations
@@ -34,10 +44,12 @@ from typing import Any
 
 from firmware_py.config import ControllerConfig, from_mapping, load_yaml, to_mapping
 from firmware_py.errors import ConfigError
+from firmware_py.service.loopdelay import DelayAction
 from protocol.bus import BusConfig
 from protocol.e2e import E2ECheckConfig, E2EWindowConfig, config_from_mapping
 
 __all__ = [
+    "LoopDelayConfig",
     "RealtimeConfig",
     "ServiceConfig",
     "SnapshotConfig",
@@ -108,8 +120,9 @@ class SnapshotConfig:
     def __post_init__(self) -> None:
         if self.path is not None and (not isinstance(self.path, str) or not self.path):
             raise ConfigError("snapshot.path", f"must be a file path, got {self.path!r}")
-        if self.period_s != 0:
-            _float("snapshot.period_s", self.period_s, 0.0, 1e6)
+        if isinstance(self.period_s, bool) or self.period_s != 0:
+            # each write is an fsync in the loop: not more often than ten times a second
+            _float("snapshot.period_s", self.period_s, 0.1, 1e6, lo_open=False)
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any]) -> SnapshotConfig:
@@ -241,8 +254,68 @@ class TelemetryConfig:
         return cls(**kwargs)
 
 
+@dataclass(frozen=True)
+class LoopDelayConfig:
+    """The guard on the loop's round trip (``loop_delay:`` section; see
+    :mod:`firmware_py.service.loopdelay`).
+
+    Parameters
+    ----------
+    enabled:
+        Check the round trip (the AVR must echo the command counter, ``pss.dbc`` 1.1).
+    max_round_trip_periods:
+        Largest acceptable loop delay, periods, 1..15: 1 means the echo of each command is
+        back by the next tick (the controller reads once per period).
+    action:
+        While beyond the bound: ``zero`` (FAILSAFE: Vs ramps to 0, the identifier is frozen)
+        or ``cpss`` (DEGRADED: the CPSS output).
+    trip_periods:
+        Consecutive periods beyond the bound that trip the guard, 1..100.
+    release_periods:
+        Consecutive periods within it that release the guard, 1..10000.
+    """
+
+    enabled: bool = True
+    max_round_trip_periods: int = 1
+    action: DelayAction = DelayAction.ZERO
+    trip_periods: int = 3
+    release_periods: int = 10
+
+    def __post_init__(self) -> None:
+        _bool("loop_delay.enabled", self.enabled)
+        _int("loop_delay.max_round_trip_periods", self.max_round_trip_periods, 1, 15)
+        if not isinstance(self.action, DelayAction):
+            raise ConfigError("loop_delay.action", f"must be a DelayAction, got {self.action!r}")
+        _int("loop_delay.trip_periods", self.trip_periods, 1, 100)
+        _int("loop_delay.release_periods", self.release_periods, 1, 10_000)
+
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Any]) -> LoopDelayConfig:
+        """Build from the ``loop_delay:`` section."""
+        _known(data, cls, "loop_delay.")
+        kwargs = dict(data)
+        if "action" in kwargs:
+            allowed = [a.value for a in DelayAction]
+            if kwargs["action"] not in allowed:
+                raise ConfigError(
+                    "loop_delay.action", f"must be one of {allowed}, got {kwargs['action']!r}"
+                )
+            kwargs["action"] = DelayAction(kwargs["action"])
+        return cls(**kwargs)
+
+
 def _default_controller() -> ControllerConfig:
     return ControllerConfig()
+
+
+def _vs_range() -> tuple[float, float]:
+    """The physical range of AVR_PSS_CMD's Vs in the packaged ``pss.dbc``, pu."""
+    from protocol.codec import default_codec
+    from protocol.frames import FrameKind
+
+    spec = default_codec().database.spec(FrameKind.AVR_PSS_CMD, 1)
+    vs = next(sig for sig in spec.signals if sig.field == "vs")
+    return vs.to_physical(vs.raw_min), vs.to_physical(vs.raw_max)
 
 
 @dataclass(frozen=True)
@@ -256,7 +329,7 @@ class ServiceConfig:
     unit:
         Generator unit 1..15 (selects the frame IDs).
     rate_hz:
-        Sampling and control rate, Hz; must equal ``controller.rate_hz``.
+        Sampling and control rate, Hz, 5..1000; must equal ``controller.rate_hz``.
     max_missing:
         Consecutive periods without a usable sample that are held before FAILSAFE; the
         controller's ``max_invalid``.
@@ -279,8 +352,19 @@ class ServiceConfig:
         Fraction of the period the receive drain may take before the rest waits a tick.
     watchdog:
         Send systemd ``sd_notify`` messages when ``$NOTIFY_SOCKET`` is set.
+    stall_periods:
+        A cycle that starts more than this many periods after it was due means the process
+        was stopped or starved: the backlog is discarded and the input re-validated.
+    resume_samples:
+        After a stall, consecutive usable samples (DEGRADED: CPSS output meanwhile) before
+        APSS output is used again.
+    foreign_sender_hold_s:
+        An AVR_PSS_CMD of this unit that this service did not send (a second controller)
+        holds FAILSAFE until this long after the last one, s.
     e2e_check, e2e_window:
         E2E Profile 2 receiver settings (``e2e:`` section).
+    loop_delay:
+        See :class:`LoopDelayConfig`.
     snapshot, realtime:
         See :class:`SnapshotConfig`, :class:`RealtimeConfig`.
     controller:
@@ -300,8 +384,12 @@ class ServiceConfig:
     send_timeout_s: float = 0.0
     rx_budget: float = 0.25
     watchdog: bool = True
+    stall_periods: int = 3
+    resume_samples: int = 5
+    foreign_sender_hold_s: float = 2.0
     e2e_check: E2ECheckConfig = field(default_factory=E2ECheckConfig)
     e2e_window: E2EWindowConfig = field(default_factory=E2EWindowConfig)
+    loop_delay: LoopDelayConfig = field(default_factory=LoopDelayConfig)
     snapshot: SnapshotConfig = field(default_factory=SnapshotConfig)
     realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
     telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
@@ -311,21 +399,37 @@ class ServiceConfig:
         if not isinstance(self.bus, BusConfig):
             raise ConfigError("bus", "must be a BusConfig")
         _int("unit", self.unit, 1, MAX_UNIT)
-        _float("rate_hz", self.rate_hz, 0.0, 10_000.0)
-        _int("max_missing", self.max_missing, 0, 10**6)
+        # below 5 Hz a stabiliser cannot see the local modes (1-2.5 Hz) at all
+        _float("rate_hz", self.rate_hz, 5.0, 1000.0, lo_open=False)
+        period_s = 1.0 / self.rate_hz
+        _int("max_missing", self.max_missing, 0, 1000)
         if self.max_sample_age_s is not None:
-            _float("max_sample_age_s", self.max_sample_age_s, 0.0, 3600.0)
-        _int("recovery_frames", self.recovery_frames, 1, 10**6)
-        _int("overrun_degrade_count", self.overrun_degrade_count, 1, 10**6)
-        _int("overrun_release_cycles", self.overrun_release_cycles, 1, 10**6)
-        _float("status_period_s", self.status_period_s, 0.0, 3600.0)
-        _float("nominal_frequency_hz", self.nominal_frequency_hz, 0.0, 1000.0)
-        _float("send_timeout_s", self.send_timeout_s, 0.0, 1.0, lo_open=False)
-        _float("rx_budget", self.rx_budget, 0.0, 1.0)
+            _float("max_sample_age_s", self.max_sample_age_s, 0.0, 10.0)
+        _int("recovery_frames", self.recovery_frames, 1, 10_000)
+        _int("overrun_degrade_count", self.overrun_degrade_count, 1, 1000)
+        _int("overrun_release_cycles", self.overrun_release_cycles, 1, 100_000)
+        _float("status_period_s", self.status_period_s, 0.01, 3600.0, lo_open=False)
+        _float("nominal_frequency_hz", self.nominal_frequency_hz, 10.0, 500.0, lo_open=False)
+        # a send that may block for a whole period guarantees an overrun
+        _float("send_timeout_s", self.send_timeout_s, 0.0, period_s / 2, lo_open=False)
+        _float("rx_budget", self.rx_budget, 0.0, 0.9)
         _bool("watchdog", self.watchdog)
+        _int("stall_periods", self.stall_periods, 1, 1000)
+        _int("resume_samples", self.resume_samples, 1, 1000)
+        _float("foreign_sender_hold_s", self.foreign_sender_hold_s, 0.0, 3600.0)
+        if not isinstance(self.loop_delay, LoopDelayConfig):
+            raise ConfigError("loop_delay", "must be a LoopDelayConfig")
         ctl = self.controller
         if not isinstance(ctl, ControllerConfig):
             raise ConfigError("controller", "must be a ControllerConfig")
+        lo, hi = _vs_range()
+        for name, value in (("u_max", ctl.u_max), ("u_min", ctl.u_min)):
+            if not lo <= value <= hi:
+                raise ConfigError(
+                    f"controller.{name}",
+                    f"is {value!r} pu, beyond the Vs range of the CAN contract "
+                    f"[{lo:g}, {hi:g}] pu (pss.dbc): the AVR rejects such commands",
+                )
         for own, theirs in (
             ("rate_hz", "rate_hz"),
             ("max_missing", "max_invalid"),
@@ -373,9 +477,9 @@ class ServiceConfig:
                 )
             elif name == "controller":
                 out[name] = to_mapping(value)
-            elif name in ("snapshot", "realtime", "telemetry"):
+            elif name in ("snapshot", "realtime", "telemetry", "loop_delay"):
                 out[name] = {
-                    k: list(v) if isinstance(v, tuple) else v
+                    k: list(v) if isinstance(v, tuple) else getattr(v, "value", v)
                     for k, v in ((k, getattr(value, k)) for k in value.__dataclass_fields__)
                 }
             else:
@@ -396,8 +500,11 @@ _SCALARS = (
     "send_timeout_s",
     "rx_budget",
     "watchdog",
+    "stall_periods",
+    "resume_samples",
+    "foreign_sender_hold_s",
 )
-_SECTIONS = ("bus", "e2e", "snapshot", "realtime", "telemetry", "controller")
+_SECTIONS = ("bus", "e2e", "loop_delay", "snapshot", "realtime", "telemetry", "controller")
 _FLOATS = frozenset(
     {
         "rate_hz",
@@ -406,6 +513,7 @@ _FLOATS = frozenset(
         "nominal_frequency_hz",
         "send_timeout_s",
         "rx_budget",
+        "foreign_sender_hold_s",
     }
 )
 
@@ -437,6 +545,10 @@ def service_config_from_mapping(data: Mapping[str, Any]) -> ServiceConfig:
     if "e2e" in data:
         check, window = config_from_mapping(_mapping("e2e", data["e2e"]), prefix="e2e")
         kwargs["e2e_check"], kwargs["e2e_window"] = check, window
+    if "loop_delay" in data:
+        kwargs["loop_delay"] = LoopDelayConfig.from_mapping(
+            _mapping("loop_delay", data["loop_delay"])
+        )
     if "snapshot" in data:
         kwargs["snapshot"] = SnapshotConfig.from_mapping(_mapping("snapshot", data["snapshot"]))
     if "realtime" in data:
@@ -452,11 +564,14 @@ def service_config_from_mapping(data: Mapping[str, Any]) -> ServiceConfig:
     return ServiceConfig(**kwargs)
 
 
+_SERVICE_OWNED = frozenset({"rate_hz", "max_invalid", "recovery_samples"})
+
+
 def _controller_section(
     data: Mapping[str, Any], *, rate_hz: object, max_missing: object, recovery_frames: object
 ) -> ControllerConfig:
-    ctl = from_mapping(ControllerConfig, data, prefix="controller.")
-    # Fill in the service-owned fields the section left out (validated by ServiceConfig).
+    # Fill in the service-owned fields the section left out, then build once, so that a
+    # cross-field error (the CPSS's pre-warping against the rate) names its own field.
     overrides: dict[str, Any] = {}
     for theirs, value in (
         ("rate_hz", rate_hz),
@@ -465,12 +580,16 @@ def _controller_section(
     ):
         if theirs not in data:
             overrides[theirs] = value
-    if not overrides:
-        return ctl
+    try:
+        return from_mapping(ControllerConfig, {**overrides, **data}, prefix="controller.")
+    except ConfigError as exc:
+        if not overrides or exc.field.removeprefix("controller.") not in _SERVICE_OWNED:
+            raise
+    # The top-level value itself is bad: ServiceConfig names it there.
+    ctl = from_mapping(ControllerConfig, data, prefix="controller.")
     try:
         return replace(ctl, **overrides)
     except (ConfigError, TypeError):
-        # The value is bad at the top level; ServiceConfig names it there.
         return ctl
 
 

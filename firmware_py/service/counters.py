@@ -27,8 +27,17 @@ class ServiceCounters:
     other_unit_frames: int = 0
     """Frames of the contract that belong to another generator unit."""
     unexpected_frames: int = 0
-    """Frames of this unit that the controller does not receive (AVR_PSS_CMD, PSS_STATUS):
-    another controller with the same unit number, or the bus echoing this one."""
+    """PSS_STATUS frames of this unit (another controller with the same unit number)."""
+    foreign_commands: int = 0
+    """AVR_PSS_CMD frames of this unit that this service did not send (FAILSAFE)."""
+    own_echoes: int = 0
+    """This service's own commands received back (``receive_own_messages``)."""
+    sender_conflicts: int = 0
+    """Times foreign commands put the service into FAILSAFE."""
+    input_conflicts: int = 0
+    """Times two interleaved PSS_INPUT streams were detected (E2E sequence conflict)."""
+    input_conflict_frames: int = 0
+    """PSS_INPUT frames judged while in sequence conflict (never used)."""
     error_frames: int = 0
     bus_off: int = 0
     """Error frames with the bus-off class bit."""
@@ -47,6 +56,12 @@ class ServiceCounters:
     """Samples rejected because they were older than the age limit at use."""
     held_samples: int = 0
     """Steps without a usable new sample (the controller held the last one)."""
+    loop_delay_trips: int = 0
+    """Times the loop's round trip (command → echo) stayed beyond its bound and degraded."""
+    stalls: int = 0
+    """Times the loop did not run for more than ``stall_periods`` (stopped or starved)."""
+    stale_discarded: int = 0
+    """Samples of the backlog after a stall that were discarded unused."""
     tx_frames: int = 0
     tx_errors: int = 0
     bus_reopen_attempts: int = 0

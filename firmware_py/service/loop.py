@@ -15,6 +15,22 @@ One cycle per period slot ``t0 + k·period`` of the monotonic clock:
    the first slot still ahead (never a burst of late cycles). K consecutive overruns hold the
    controller in DEGRADED (CPSS output) until ``overrun_release_cycles`` on-time cycles.
 
+Guards that hold the controller in FAILSAFE or DEGRADED from outside (each with a counter,
+an event and automatic release):
+
+* **loop delay**: the round trip from a command to its echo in PSS_INPUT
+  (:mod:`firmware_py.service.loopdelay`) beyond ``loop_delay.max_round_trip_periods`` for
+  ``trip_periods`` periods: FAILSAFE (``action: zero``) or DEGRADED (``cpss``) until
+  ``release_periods`` periods within the bound;
+* **foreign sender**: an AVR_PSS_CMD of this unit that this service did not send (a second
+  controller on the unit): FAILSAFE until ``foreign_sender_hold_s`` after the last one;
+* **two input streams**: E2E sequence conflict on PSS_INPUT: state INVALID, so FAILSAFE as
+  for any INVALID input;
+* **stall**: a cycle that starts more than ``stall_periods`` after the one before it (the
+  process was stopped or starved): the frames that waited meanwhile are discarded unused,
+  then DEGRADED until ``resume_samples`` consecutive usable samples; an event gives the
+  stall's length.
+
 Nothing raises out of a cycle: an unexpected exception is counted, logged once per kind, the
 output is ramped to 0 (at the controller's ``failsafe_rate``, from the last value sent) and
 the controller is held in FAILSAFE for a recovery period.
@@ -23,14 +39,17 @@ the controller is held in FAILSAFE for a recovery period.
 from __future__ import annotations
 
 import contextlib
+import datetime
 import hashlib
 import json
 import logging
 import math
+import os
 import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import can
 
@@ -39,9 +58,15 @@ from firmware_py.controller import Controller, ControllerState, Status, StepResu
 from firmware_py.service.clock import Clock, MonotonicClock
 from firmware_py.service.config import ServiceConfig
 from firmware_py.service.counters import ServiceCounters
+from firmware_py.service.loopdelay import DelayAction, LoopDelayMonitor
 from firmware_py.service.receive import InputReceiver
 from firmware_py.service.sdnotify import SdNotifier
-from firmware_py.service.snapshot import restore_snapshot, write_snapshot
+from firmware_py.service.snapshot import (
+    check_snapshot_path,
+    clean_stale_temps,
+    restore_snapshot,
+    write_snapshot,
+)
 from firmware_py.service.stats import DeadlineStats
 from firmware_py.telemetry import CommandRequest, TelemetryPublisher, dominant_mode
 from protocol.codec import PssCodec, default_codec
@@ -204,6 +229,7 @@ class ControllerService:
         self._overrun_pending = False
         self._e2e_failsafe = False
         self._external_failsafe = False
+        self._external_degrade = False
         self._fault_hold = 0
         self._envelope = 0.0
         self._last_vs = 0.0
@@ -211,9 +237,27 @@ class ControllerService:
         self._next_status_ns = 0
         self._next_snapshot_ns = 0
         self._snapshot_updates = -1
+        self._snapshot_stat: os.stat_result | None = None
         self._tx_ok = True
         self._logged: set[str] = set()
         self._last_limited_log: int | None = None
+        ld = config.loop_delay
+        self.loop_delay = LoopDelayMonitor(
+            self.period_ns, ld.max_round_trip_periods, ld.trip_periods, ld.release_periods
+        )
+        """Round trip of command → echo, and its guard."""
+        self._delay_zero = ld.action is DelayAction.ZERO
+        self._delay_guard = False
+        self._sender_conflict = False
+        self._foreign_last_slot = 0
+        self._foreign_hold_slots = max(1, math.ceil(config.foreign_sender_hold_s * config.rate_hz))
+        self._stall_gap_ns = (config.stall_periods + 1) * self.period_ns
+        self._discarding = False
+        self._resume_left = 0
+        self._prev_wake: int | None = None
+        self._cur_slot = 0
+        self.events: deque[dict[str, Any]] = deque(maxlen=64)
+        """The latest events (also published on ``events`` when telemetry is on)."""
         self.last_result: StepResult | None = None
         """The controller's result of the last cycle (None before the first)."""
         self.last_cycle: CycleInfo | None = None
@@ -227,15 +271,20 @@ class ControllerService:
         if self._started:
             return
         snap = self.config.snapshot
-        if snap.path:
+        if snap.path:  # ConfigError if the file there is not this unit's snapshot
+            check_snapshot_path(snap.path, self.config.unit)
+            clean_stale_temps(snap.path, _LOG)
             self.restored = restore_snapshot(snap.path, self.controller, self.config.unit, _LOG)
             self._snapshot_updates = self.controller.identifier.updates
+            with contextlib.suppress(OSError):
+                self._snapshot_stat = os.lstat(snap.path)
         now = self.clock.now_ns()
         # The grid is the period's multiples of CLOCK_MONOTONIC, so that the controllers of
         # one machine tick together (the HIL plant phase-locks to all of them at once).
         self._t0, self._slot = now - now % self.period_ns, 1
         self._next_status_ns = now + self.period_ns
         self._next_snapshot_ns = now + self._snapshot_period_ns
+        self._cur_slot = 0
         self._send_status(PssState.STARTING, PssMode.OFF)
         self._started = True
         self.notifier.ready(f"unit {self.config.unit} at {self.config.rate_hz:g} Hz")
@@ -273,7 +322,7 @@ class ControllerService:
         self._stopped = True
         self.notifier.stopping()
         try:
-            self._send(AvrPssCmd(0.0, PssMode.OFF, CommandFlags()), self._cmd_counter)
+            self._send_command(AvrPssCmd(0.0, PssMode.OFF, CommandFlags()))
             self._last_vs = 0.0
             self._send_status(PssState.STOPPING, PssMode.OFF)
         except Exception as exc:  # encoding cannot fail for these values; kept as a guard
@@ -297,6 +346,10 @@ class ControllerService:
             self._log_once(f"sleep-{type(exc).__name__}", "sleep failed: %r", exc)
             time.sleep(max(0, deadline - clock.now_ns()) / 1e9)
         wake = clock.now_ns()
+        self._cur_slot = slot
+        if self._prev_wake is not None and wake - self._prev_wake > self._stall_gap_ns:
+            self._on_stall(wake - self._prev_wake - period)
+        self._prev_wake = wake
         try:
             self._tick(wake)
         except Exception as exc:
@@ -328,7 +381,6 @@ class ControllerService:
             if self._overrun_run >= self.config.overrun_degrade_count and not self.degraded:
                 self.degraded = True
                 c.degrade_entries += 1
-                self.controller.set_external_degrade(True)
                 self._log_limited(
                     logging.WARNING,
                     "%d consecutive deadline overruns: DEGRADED (CPSS output); %d time(s) so far",
@@ -340,7 +392,6 @@ class ControllerService:
             self._ontime_run += 1
             if self.degraded and self._ontime_run >= self.config.overrun_release_cycles:
                 self.degraded = False
-                self.controller.set_external_degrade(False)
                 self._log_limited(
                     logging.INFO, "%d on-time cycles: DEGRADED released", self._ontime_run
                 )
@@ -376,8 +427,20 @@ class ControllerService:
         if self.commands:
             self._apply_commands()
         rx = self.receiver
-        rx.drain(self.bus, wake + self._rx_budget_ns)
+        n_read = rx.drain(self.bus, wake + self._rx_budget_ns)
+        if self._discarding:  # the backlog of a stall: counted, checked, never used
+            c.stale_discarded += n_read
+            rx.discard_candidate()
+            self._discarding = not rx.emptied
         sample = rx.end_tick(self.clock.now_ns())
+        self._check_loop_delay(c.cycles)
+        self._check_senders(self._cur_slot)
+        if self._resume_left > 0 and not self._discarding:
+            self._resume_left = (
+                self._resume_left - 1 if sample is not None else (self.config.resume_samples)
+            )
+            if self._resume_left == 0:
+                self._event("resumed", samples=self.config.resume_samples)
 
         # E2E INVALID holds FAILSAFE until VALID; so does the recovery after an exception.
         state = rx.state
@@ -388,10 +451,25 @@ class ControllerService:
         if self._fault_hold > 0:
             self._fault_hold -= 1
             self._envelope = max(0.0, self._envelope - self._du_failsafe)
-        external = self._e2e_failsafe or self._fault_hold > 0
+        delay = self._delay_guard
+        external = (
+            self._e2e_failsafe
+            or self._fault_hold > 0
+            or self._sender_conflict
+            or (delay and self._delay_zero)
+        )
         if external is not self._external_failsafe:
             self.controller.set_external_failsafe(external)
             self._external_failsafe = external
+        degrade = (
+            self.degraded
+            or self._resume_left > 0
+            or self._discarding
+            or (delay and not self._delay_zero)
+        )
+        if degrade is not self._external_degrade:
+            self.controller.set_external_degrade(degrade)
+            self._external_degrade = degrade
 
         if sample is not None:
             v = sample.value
@@ -422,7 +500,7 @@ class ControllerService:
         )
         mode = self._effective_mode(result)
         self._tx_ok = True
-        self._send(AvrPssCmd(vs, mode, flags), self._cmd_counter)
+        self._send_command(AvrPssCmd(vs, mode, flags))
         now = self.clock.now_ns()
         if sample is not None and self._tx_ok:
             self.stats.record_io(now - sample.rx_ns)
@@ -443,6 +521,88 @@ class ControllerService:
                 self._write_snapshot()
         if self.healthy:
             self.notifier.watchdog(now)
+
+    # -- guards ------------------------------------------------------------------------------
+    def _check_loop_delay(self, cycle: int) -> None:
+        """Feed this tick's echoes to the monitor and follow its guard (if enabled)."""
+        rx, mon = self.receiver, self.loop_delay
+        mon.on_frames(rx.echoes, cycle)
+        rx.echoes.clear()
+        change = mon.end_tick(cycle)
+        if not self.config.loop_delay.enabled or change is None:
+            return
+        self._delay_guard = change
+        action = self.config.loop_delay.action.value
+        if change:
+            self.counters.loop_delay_trips += 1
+            _LOG.warning(
+                "loop delay %s periods (round trip %s ms) beyond %d: %s",
+                mon.delay_periods,
+                None if mon.round_trip_ns is None else round(mon.round_trip_ns / 1e6, 1),
+                mon.max_periods,
+                "FAILSAFE (Vs 0)" if self._delay_zero else "DEGRADED (CPSS)",
+            )
+        else:
+            _LOG.info("loop delay back within %d periods: released", mon.max_periods)
+        self._event(
+            "loop_delay",
+            exceeded=change,
+            action=action,
+            delay_periods=mon.delay_periods,
+            round_trip_ms=mon.summary()["round_trip_ms"],
+        )
+
+    def _check_senders(self, slot: int) -> None:
+        """FAILSAFE while another sender commands this unit's AVR, and a while after."""
+        rx = self.receiver
+        if rx.foreign_commands:
+            if not self._sender_conflict:
+                self._sender_conflict = True
+                self.counters.sender_conflicts += 1
+                _LOG.error(
+                    "unit %d: AVR_PSS_CMD frames this controller did not send (a second "
+                    "controller on the unit?): FAILSAFE",
+                    self.config.unit,
+                )
+                self._event("foreign_sender", active=True, frames=rx.foreign_commands)
+            self._foreign_last_slot = slot
+            rx.foreign_commands = 0
+        elif self._sender_conflict and slot - self._foreign_last_slot >= self._foreign_hold_slots:
+            self._sender_conflict = False
+            _LOG.warning(
+                "unit %d: no foreign commands for %.1f s: released",
+                self.config.unit,
+                self.config.foreign_sender_hold_s,
+            )
+            self._event("foreign_sender", active=False, frames=0)
+
+    def _on_stall(self, stall_ns: int) -> None:
+        """The loop did not run for ``stall_ns`` beyond its period: discard, re-validate."""
+        self.counters.stalls += 1
+        self._discarding = True
+        self._resume_left = self.config.resume_samples
+        ms = round(stall_ns / 1e6, 1)
+        _LOG.warning(
+            "the loop stalled for %.1f ms (%d periods): backlog discarded, DEGRADED until %d "
+            "clean samples",
+            ms,
+            stall_ns // self.period_ns,
+            self.config.resume_samples,
+        )
+        self._event("stall", stall_ms=ms, periods=stall_ns // self.period_ns)
+
+    def _event(self, event: str, **fields: object) -> None:
+        """Record an event; published on ``events`` when telemetry is on."""
+        rec: dict[str, Any] = {
+            "cycle": self.counters.cycles,
+            "t_ns": self.clock.now_ns(),
+            "utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="milliseconds"),
+            "event": event,
+            **fields,
+        }
+        self.events.append(rec)
+        if self.telemetry is not None:
+            self.telemetry.offer("events", rec)
 
     def _offer_telemetry(
         self, result: StepResult, x: float, vs: float, mode: PssMode, now: int, periodic: bool
@@ -543,9 +703,8 @@ class ControllerService:
             if not self._external_failsafe:
                 self.controller.set_external_failsafe(True)
                 self._external_failsafe = True
-            self._send(
-                AvrPssCmd(vs, PssMode.FAILSAFE, CommandFlags(input_invalid=True, ramping=vs != 0)),
-                self._cmd_counter,
+            self._send_command(
+                AvrPssCmd(vs, PssMode.FAILSAFE, CommandFlags(input_invalid=True, ramping=vs != 0))
             )
             self._last_vs = vs
         except Exception as exc2:
@@ -594,8 +753,18 @@ class ControllerService:
         _LOG.warning("bus reopened after %d failing cycles", REOPEN_AFTER_CYCLES)
 
     # -- output ------------------------------------------------------------------------------
+    def _send_command(self, value: AvrPssCmd) -> None:
+        """Send AVR_PSS_CMD; remember its bytes (own-echo check) and when it left (loop delay)."""
+        counter = self._cmd_counter.next()
+        msg = self.codec.encode(value, unit=self.config.unit, counter=counter)
+        self.receiver.note_sent(msg)
+        self._transmit(msg)
+        self.loop_delay.on_command(counter, self.counters.cycles, self.clock.now_ns())
+
     def _send(self, value: FrameValue, counter: SequenceCounter) -> None:
-        msg = self.codec.encode(value, unit=self.config.unit, counter=counter.next())
+        self._transmit(self.codec.encode(value, unit=self.config.unit, counter=counter.next()))
+
+    def _transmit(self, msg: can.Message) -> None:
         try:
             self.bus.send(msg, timeout=self.config.send_timeout_s)
         except (can.CanError, OSError, ValueError) as exc:
@@ -628,8 +797,10 @@ class ControllerService:
         path = self.config.snapshot.path
         assert path is not None
         try:
-            write_snapshot(path, self.controller, self.config.unit)
-        except Exception as exc:  # OSError mostly; never out of the loop
+            self._snapshot_stat = write_snapshot(
+                path, self.controller, self.config.unit, self._snapshot_stat
+            )
+        except Exception as exc:  # OSError mostly, SnapshotError; never out of the loop
             self.counters.snapshot_errors += 1
             self._log_once("snapshot", "snapshot write to %s failed: %s", path, exc)
         else:
@@ -641,10 +812,11 @@ class ControllerService:
         """Select APSS, CPSS or OFF (bumpless through the controller's rate limit)."""
         return self.controller.set_mode(mode)
 
-    def report(self) -> dict[str, object]:
-        """Counters, deadline statistics and controller counters as plain data."""
+    def report(self, *, events: bool = False) -> dict[str, object]:
+        """Counters, deadline statistics, guards and controller counters as plain data (the
+        ``health`` payload); with ``events`` also the latest events (the exit report)."""
         r = self.last_result
-        return {
+        out: dict[str, object] = {
             "unit": self.config.unit,
             "counters": self.counters.as_dict(),
             "controller_counters": dict(self.controller.counters),
@@ -653,7 +825,18 @@ class ControllerService:
             "state": None if r is None else r.state.value,
             "degraded_by_overruns": self.degraded,
             "snapshot_restored": self.restored,
+            "loop_delay": {
+                **self.loop_delay.summary(),
+                "enabled": self.config.loop_delay.enabled,
+                "action": self.config.loop_delay.action.value,
+            },
+            "foreign_sender": self._sender_conflict,
+            "input_conflict": self.receiver.in_conflict,
+            "resuming_after_stall": self._resume_left > 0 or self._discarding,
         }
+        if events:
+            out["events"] = list(self.events)
+        return out
 
 
 def _next_on_grid(scheduled: int, period: int, now: int) -> int:

@@ -10,14 +10,22 @@ wall-clock time) and judged in this order:
 2. :meth:`protocol.codec.PssCodec.decode` with this unit: unknown, other-unit, length, CRC
    and range errors are counted by kind; length, CRC and range errors of this unit's
    PSS_INPUT also enter the E2E window as errors (``crc_valid=False``);
-3. a good frame of another kind of this unit (AVR_PSS_CMD, PSS_STATUS) is counted as
+3. a good AVR_PSS_CMD of this unit that this service did not send (its bytes are not those
+   of a recent command of ours, or it arrived as received rather than as our own echo) is a
+   *foreign command*: a second controller or anyone else commands this unit's AVR; counted
+   and reported to the loop, which goes to FAILSAFE. A PSS_STATUS of this unit is counted as
    unexpected;
-4. a good PSS_INPUT enters the E2E counter check; it becomes this tick's candidate when the
-   verdict is OK or OKSOMELOST and the E2E state is VALID.
+4. a good PSS_INPUT enters the E2E counter check with its bytes (two interleaved senders are
+   a sequence conflict: state INVALID, nothing usable, see :mod:`protocol.e2e`); its
+   ``cmd_echo`` goes to the loop-delay monitor (:mod:`firmware_py.service.loopdelay`); it
+   becomes this tick's candidate when the verdict is OK or OKSOMELOST and the E2E state is
+   VALID.
 
 A tick without any frame of the PSS_INPUT stream enters NONEWDATA (a timeout). The candidate
 is returned only when the E2E state is still VALID at the end of the tick and the sample is
-younger than the age limit when it is used.
+younger than the age limit when it is used. After a stall the loop discards the tick's
+candidate (:meth:`InputReceiver.discard_candidate`): those frames waited in the queue while
+the process did not run, so their read time says nothing about their age.
 """
 
 from __future__ import annotations
@@ -30,6 +38,7 @@ import can
 
 from firmware_py.errors import ProtocolError
 from firmware_py.service.counters import ServiceCounters
+from firmware_py.service.loopdelay import EchoFrame
 from protocol.codec import PssCodec, default_codec
 from protocol.e2e import (
     E2ECheckConfig,
@@ -46,7 +55,7 @@ from protocol.errors import (
     UnitMismatchError,
     UnknownFrameError,
 )
-from protocol.frames import FrameKind, PssInput
+from protocol.frames import AvrPssCmd, FrameKind, PssInput
 
 __all__ = ["BUS_OFF_CLASS", "InputReceiver", "Sample"]
 
@@ -119,11 +128,31 @@ class InputReceiver:
         self._stream_seen = False
         self._rx_error_logged = False
         self.last_status: E2EStatus | None = None
+        self.emptied = True
+        """The last :meth:`drain` read until the queue was empty (not cut by its budget)."""
+        self.echoes: list[EchoFrame] = []
+        """This tick's CRC-valid PSS_INPUT frames for the loop-delay monitor (the loop
+        takes and clears them)."""
+        self.foreign_commands = 0
+        """Foreign AVR_PSS_CMD frames of this unit read in this tick (the loop clears it)."""
+        self._own: dict[int, bytes] = {}
+        self._conflict_entries = 0
 
     @property
     def state(self) -> E2EState:
-        """E2E state of the PSS_INPUT stream."""
+        """E2E state of the PSS_INPUT stream (INVALID during a sequence conflict)."""
         return self.e2e.state
+
+    @property
+    def in_conflict(self) -> bool:
+        """Two interleaved PSS_INPUT senders for this unit (see :mod:`protocol.e2e`)."""
+        return self.e2e.in_conflict
+
+    def note_sent(self, msg: can.Message) -> None:
+        """Remember the bytes of a command this service sent, so that its own frame coming
+        back (``receive_own_messages``) is not taken for another sender's."""
+        if msg.data:
+            self._own[msg.data[1] & 0x0F] = bytes(msg.data)
 
     def drain(self, bus: can.BusABC, budget_end_ns: int) -> int:
         """Read every waiting frame without blocking, until none is left or the budget ends.
@@ -133,6 +162,7 @@ class InputReceiver:
         """
         n = 0
         clock = self._clock_ns
+        self.emptied = False
         while True:
             try:
                 msg = bus.recv(timeout=0)
@@ -143,6 +173,7 @@ class InputReceiver:
                     _LOG.warning("bus receive failed: %s (further failures only counted)", exc)
                 break
             if msg is None:
+                self.emptied = True
                 break
             n += 1
             now = clock()
@@ -151,6 +182,11 @@ class InputReceiver:
                 self.counters.rx_budget_exhausted += 1
                 break
         return n
+
+    def discard_candidate(self) -> bool:
+        """Drop this tick's candidate sample (backlog after a stall); True if there was one."""
+        had, self._candidate = self._candidate is not None, None
+        return had
 
     def accept(self, msg: can.Message, rx_ns: int) -> None:
         """Judge one received frame (see the module docstring); never raises for bad input."""
@@ -185,12 +221,23 @@ class InputReceiver:
             c.protocol_errors += 1
             self._stream_error(msg)
             return
+        if isinstance(frame.value, AvrPssCmd):
+            if not msg.is_rx and self._own.get(frame.counter) == bytes(msg.data):
+                c.own_echoes += 1  # our own frame back (receive_own_messages)
+            else:
+                c.foreign_commands += 1
+                self.foreign_commands += 1
+            return
         if frame.kind is not FrameKind.PSS_INPUT or not isinstance(frame.value, PssInput):
             c.unexpected_frames += 1
             return
         self._stream_seen = True
-        res = self._update(frame.counter, True)
+        res = self._update(frame.counter, True, bytes(msg.data))
         status = res.status
+        if res.conflict:
+            c.input_conflict_frames += 1
+        else:
+            self.echoes.append(EchoFrame(frame.value.cmd_echo, status is E2EStatus.OK, rx_ns))
         if status is E2EStatus.REPEATED:
             c.e2e_repeated += 1
         elif status is E2EStatus.OKSOMELOST:
@@ -206,12 +253,24 @@ class InputReceiver:
             self._stream_seen = True
             self._update(None, False)
 
-    def _update(self, counter: int | None, crc_valid: bool) -> E2EResult:
-        before = self.e2e.state
-        res = self.e2e.update(counter, crc_valid=crc_valid)
+    def _update(
+        self, counter: int | None, crc_valid: bool, payload: bytes | None = None
+    ) -> E2EResult:
+        e2e = self.e2e
+        before = e2e.state
+        res = e2e.update(counter, crc_valid=crc_valid, payload=payload)
         self.last_status = res.status
         if res.state is E2EState.INVALID and before is not E2EState.INVALID:
             self.counters.e2e_invalid_entries += 1
+        if e2e.conflict_entries != self._conflict_entries:
+            self._conflict_entries = e2e.conflict_entries
+            self.counters.input_conflicts += 1
+            _LOG.warning(
+                "unit %d: two interleaved PSS_INPUT streams (sequence conflict); input "
+                "INVALID until a window of %d frames is free of them",
+                self.unit,
+                e2e.check_config.conflict_window,
+            )
         return res
 
     def end_tick(self, now_ns: int) -> Sample | None:

@@ -4,6 +4,11 @@ SIGTERM and SIGINT ask the loop to stop after the current cycle; the service the
 zero command and PSS_STATUS STOPPING, writes the identifier snapshot, tells systemd
 ``STOPPING=1``, and the bus is shut down: exit 0. Configuration and bus errors are
 :class:`~firmware_py.errors.PssError` for ``pss``'s ``main()`` to report (exit 2).
+
+``--check`` and a start run the same :func:`check_startable`: everything a start builds from
+the configuration (the controller and its filters, the unit's frames, the service loop) is
+built, and the files it will use are checked, so a file that passes ``--check`` does not
+fail at start (under systemd that would be a restart loop). Only the bus is not opened.
 """
 
 from __future__ import annotations
@@ -29,9 +34,11 @@ if TYPE_CHECKING:  # imported where used: building the parser stays cheap for ``
     from protocol.bus import CanFilter
 
 __all__ = [
+    "FILTERING_INTERFACES",
     "KERNEL_FILTER_INTERFACES",
     "add_controller_parser",
     "bus_filters",
+    "check_startable",
     "install_stop_handlers",
     "main",
     "run_controller",
@@ -40,20 +47,64 @@ __all__ = [
 _LOG = logging.getLogger("firmware_py.service")
 
 KERNEL_FILTER_INTERFACES = frozenset({"socketcan"})
-"""Interfaces that filter in the kernel. Elsewhere python-can filters in ``recv`` and, with
-``timeout=0``, returns ``None`` at the first frame that does not match even when matching
-frames wait behind it, which would cut the drain short; there the service opens the bus
-unfiltered and rejects other frames itself (counted, cheap)."""
+"""Interfaces that filter in the kernel."""
+FILTERING_INTERFACES = KERNEL_FILTER_INTERFACES | {"socketcand"}
+"""Interfaces whose filters cost the control process nothing: the kernel's, and the embedded
+hub's (:class:`protocol.hub_client.HubClientBus`). Elsewhere python-can filters in ``recv``
+and, with ``timeout=0``, returns ``None`` at the first frame that does not match even when
+matching frames wait behind it, which would cut the drain short; there the service opens the
+bus unfiltered and rejects other frames itself (counted, cheap)."""
 
 
 def bus_filters(config: ServiceConfig) -> tuple[CanFilter, ...]:
-    """Receive filters for the controller's bus: this unit's PSS_INPUT where kernel-filtered."""
+    """Receive filters for the controller's bus where they are applied below the process:
+    this unit's PSS_INPUT, and its AVR_PSS_CMD and PSS_STATUS (a second sender for the unit
+    must be seen to be detected)."""
     from protocol.bus import unit_filters
     from protocol.frames import FrameKind
 
-    if config.bus.interface in KERNEL_FILTER_INTERFACES:
-        return unit_filters(config.unit, [FrameKind.PSS_INPUT])
+    if config.bus.interface in FILTERING_INTERFACES:
+        return unit_filters(config.unit, list(FrameKind))
     return ()
+
+
+def check_startable(config: ServiceConfig) -> None:
+    """Build everything a start builds from ``config`` except the bus, and check the files.
+
+    Raises
+    ------
+    ConfigError
+        Naming the field whose value the construction refused (or ``controller`` when the
+        refusal does not name one), ``snapshot.path`` for a file that must not be replaced,
+        ``telemetry.config_file`` for an unreadable zenoh configuration.
+    """
+    import can
+
+    from firmware_py.errors import ConfigError, PssError
+    from firmware_py.service.loop import ControllerService
+    from firmware_py.service.sdnotify import SdNotifier
+    from firmware_py.service.snapshot import check_snapshot_path
+
+    bus = can.Bus(interface="virtual", channel=f"pss-check-{id(config)}", ignore_config=True)
+    try:
+        ControllerService(config, bus, notifier=SdNotifier(enabled=False))
+    except PssError:
+        raise
+    except (ValueError, ArithmeticError, TypeError) as exc:
+        raise ConfigError("controller", f"cannot be built: {exc}") from exc
+    finally:
+        bus.shutdown()
+    if config.snapshot.path:
+        check_snapshot_path(config.snapshot.path, config.unit)
+    tcfg = config.telemetry
+    if tcfg.enabled and tcfg.config_file:
+        try:
+            with open(tcfg.config_file, "rb") as fh:
+                fh.read(1)
+        except OSError as exc:
+            raise ConfigError(
+                "telemetry.config_file", f"{tcfg.config_file}: {exc.strerror or exc}"
+            ) from exc
 
 
 def install_stop_handlers(service: ControllerService) -> Callable[[], None]:
@@ -157,12 +208,16 @@ def run_controller(args: argparse.Namespace) -> int:
     if args.duration is not None and not args.duration > 0:
         raise PssError("--duration must be > 0 seconds")
     if not logging.getLogger().handlers:
+        from protocol.lograte import rate_limit_library_logs
+
         logging.basicConfig(
             level=getattr(logging, args.log_level.upper()),
             stream=sys.stderr,
             format="%(asctime)s %(levelname)s %(name)s: %(message)s",
         )
+        rate_limit_library_logs()  # python-can repeats some warnings once per bad frame
     config = load_service_config(args.config)
+    check_startable(config)
     if getattr(args, "check", False):
         print(json.dumps(config.as_mapping(), indent=2, sort_keys=True))
         return 0
@@ -193,7 +248,7 @@ def run_controller(args: argparse.Namespace) -> int:
                 tel.close()  # always close the zenoh session (exit hang otherwise)
     finally:
         (service.bus if service is not None else bus).shutdown()
-    report = service.report()
+    report = service.report(events=True)
     _LOG.info("stopped: %s", json.dumps(report["deadline"]))
     if args.json:
         write_json(args.json, report)

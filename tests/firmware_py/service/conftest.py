@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from collections.abc import Callable, Iterator
@@ -44,6 +45,10 @@ class Rig:
         self.counter = SequenceCounter()
         self.received: list[DecodedFrame[Any]] = []
         self.k = 0
+        self.echo = 0
+        """The plant side's CmdEcho: the counter of the last command it read (an ideal AVR)."""
+        self.echoing = True
+        """Update :attr:`echo` from the commands read (False: a frozen echo)."""
 
     def close(self) -> None:
         self.ctl_bus.shutdown()
@@ -60,6 +65,7 @@ class Rig:
         """Send one PSS_INPUT frame; returns its counter."""
         c = self.counter.next() if counter is None else counter
         v = value if value is not None else self.signal(self.k)
+        v = dataclasses.replace(v, cmd_echo=self.echo)
         self.plant.send(self.codec.encode(v, unit=unit or self.config.unit, counter=c))
         return c
 
@@ -72,7 +78,10 @@ class Rig:
         """Decode everything the service sent since the last call."""
         out = []
         while (msg := self.plant.recv(timeout=0)) is not None:
-            out.append(self.codec.decode(msg, unit=self.config.unit))
+            frame = self.codec.decode(msg, unit=self.config.unit)
+            out.append(frame)
+            if self.echoing and frame.kind is FrameKind.AVR_PSS_CMD:
+                self.echo = frame.counter
         self.received.extend(out)
         return out
 

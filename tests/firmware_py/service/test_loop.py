@@ -208,12 +208,17 @@ def test_frames_of_another_unit_are_ignored(make_rig: Callable[..., Rig]) -> Non
     assert all(f.arbitration_id in (0x113, 0x303) for f in rig.received)
 
 
-def test_own_unit_command_frames_are_unexpected(make_rig: Callable[..., Rig]) -> None:
+def test_own_unit_command_frames_of_another_sender_are_foreign(
+    make_rig: Callable[..., Rig],
+) -> None:
+    """Issue 11: an AVR_PSS_CMD of this unit that the service did not send is a second
+    sender (it was only counted as unexpected before): FAILSAFE (see test_senders.py)."""
     rig = make_rig()
     rig.cycles(5)
     rig.plant.send(rig.codec.encode(AvrPssCmd(0.1, PssMode.APSS), unit=1, counter=0))
     rig.cycle()
-    assert rig.service.counters.unexpected_frames == 1
+    assert rig.service.counters.foreign_commands == 1
+    assert last_cmd(rig.received).mode is PssMode.FAILSAFE
 
 
 def test_error_frames_and_bus_off_are_counted(make_rig: Callable[..., Rig]) -> None:

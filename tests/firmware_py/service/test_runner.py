@@ -62,13 +62,19 @@ def test_parser_options() -> None:
         _parser().parse_args(["controller"])  # --config is required
 
 
-def test_bus_filters_only_where_the_kernel_filters() -> None:
+def test_bus_filters_only_where_filtered_below_the_process() -> None:
     virtual = service_config_from_mapping({"bus": {"interface": "virtual"}, "unit": 3})
     assert bus_filters(virtual) == ()
+    # the unit's input, and its command and status frames: a second sender must be seen
+    want = (CanFilter(0x103), CanFilter(0x113), CanFilter(0x303))
     sock = service_config_from_mapping(
         {"bus": {"interface": "socketcan", "channel": "x"}, "unit": 3}
     )
-    assert bus_filters(sock) == (CanFilter(0x103),)
+    assert bus_filters(sock) == want
+    hub = service_config_from_mapping(
+        {"bus": {"interface": "socketcand", "channel": "pss0"}, "unit": 3}
+    )
+    assert bus_filters(hub) == want  # the embedded hub applies them (protocol.hub_client)
 
 
 def test_run_controller_in_process(tmp_path: Path) -> None:
@@ -98,11 +104,12 @@ def test_check_validates_without_running(
 
 
 def test_run_controller_bad_config_raises_config_error(tmp_path: Path) -> None:
-    cfg = _write_config(tmp_path, "bad", unit="99")
+    # (a repeated "unit:" key, as this test used before, is now itself an error: duplicate key)
+    cfg = _write_config(tmp_path, "bad", max_missing="-1")
     args = _parser().parse_args(["controller", "--config", str(cfg)])
     with pytest.raises(ConfigError) as info:
         run_controller(args)
-    assert info.value.field == "unit"
+    assert info.value.field == "max_missing"
 
 
 def test_process_stops_on_sigterm_with_exit_0(tmp_path: Path) -> None:

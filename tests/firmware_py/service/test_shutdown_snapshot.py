@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from firmware_py.errors import ConfigError
 from firmware_py.service.runner import install_stop_handlers
 from firmware_py.service.snapshot import SERVICE_SNAPSHOT_FORMAT, restore_snapshot
 from protocol.frames import PssMode, PssState
@@ -30,6 +31,7 @@ def test_signal_stops_the_loop_and_shutdown_sends_zero(
 
     def sleep_then_signal(deadline: int) -> None:
         real_sleep(deadline)
+        rig.collect()  # the AVR side reads the command (its counter goes into CmdEcho)
         rig.send_input()
         rig.k += 1
         if len(clock.sleeps) == 70:
@@ -108,25 +110,37 @@ def test_snapshot_restored_at_start(make_rig: Callable[..., Rig], tmp_path: Path
         ("{not json", "not JSON"),
         ('{"format": "other"}', "format"),
         (json.dumps({"format": SERVICE_SNAPSHOT_FORMAT, "unit": 2, "controller": {}}), "unit 2"),
-        (json.dumps({"format": SERVICE_SNAPSHOT_FORMAT, "unit": 1}), "controller section"),
     ],
 )
-def test_bad_snapshot_warns_and_starts_fresh(
-    make_rig: Callable[..., Rig],
-    tmp_path: Path,
-    caplog: pytest.LogCaptureFixture,
-    content: str,
-    why: str,
+def test_a_file_that_is_not_this_units_snapshot_is_never_replaced(
+    make_rig: Callable[..., Rig], tmp_path: Path, content: str, why: str
 ) -> None:
+    """Issue 11: ``snapshot.path`` never replaces a file that is not a snapshot (this test
+    used to expect a warning, a fresh start and the file overwritten at shutdown)."""
     path = tmp_path / "unit1.json"
     path.write_text(content)
+    rig = make_rig(snapshot={"path": str(path), "period_s": 0})
+    with pytest.raises(ConfigError, match=why) as info:
+        rig.service.start()
+    assert info.value.field == "snapshot.path"
+    rig.service.shutdown()
+    assert path.read_text() == content
+
+
+def test_an_unusable_snapshot_of_this_unit_warns_and_starts_fresh(
+    make_rig: Callable[..., Rig], tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    path = tmp_path / "unit1.json"
+    path.write_text(json.dumps({"format": SERVICE_SNAPSHOT_FORMAT, "unit": 1}))
     rig = make_rig(snapshot={"path": str(path), "period_s": 0})
     with caplog.at_level(logging.WARNING):
         rig.service.start()
     assert not rig.service.restored
-    assert any(why in r.getMessage() for r in caplog.records)
+    assert any("controller section" in r.getMessage() for r in caplog.records)
     rig.cycles(5)
     assert rig.service.counters.exceptions == 0
+    rig.service.shutdown()
+    assert json.loads(path.read_text())["controller"]  # ours: replaced by a good one
 
 
 def test_snapshot_of_another_identifier_config_is_refused(
@@ -151,9 +165,12 @@ def test_missing_snapshot_is_a_fresh_start(make_rig: Callable[..., Rig], tmp_pat
 
 
 def test_snapshot_write_failure_is_counted(make_rig: Callable[..., Rig], tmp_path: Path) -> None:
-    blocker = tmp_path / "file"
-    blocker.write_text("x")
-    rig = make_rig(snapshot={"path": str(blocker / "unit1.json"), "period_s": 0.5})
+    state = tmp_path / "state"
+    state.mkdir()
+    rig = make_rig(snapshot={"path": str(state / "unit1.json"), "period_s": 0.5})
+    rig.service.start()
+    state.rmdir()
+    state.write_text("x")  # the directory became a file after start: every write fails
     rig.cycles(25)
     rig.service.shutdown()
     c = rig.service.counters
