@@ -34,8 +34,12 @@ follow one another, so a frame whose counter does not follow the previous frame 
 first; so does a REPEATED counter with a different payload. Each such frame is a *sequence
 conflict*. ``conflict_limit`` conflicts within the last ``conflict_window`` frames put the
 receiver into conflict: the state is forced to INVALID and no frame is usable until a whole
-window passes without one. A single sender cannot produce a conflict short of losing 13
-frames in a row and then aliasing, and never two within one window from one gap.
+window passes without one. Below the limit, a frame that skips counters (OKSOMELOST) is not
+usable while a conflict is in the window: that is what a second sender's frame looks like,
+so at most its first frame, before any conflict, is ever used. A single sender produces a
+conflict only by losing 13 or more frames in a row and then aliasing, at most one per gap:
+over 20000 frames, none up to 35 % random loss, 0-2 entries at 50 %
+(``tests/protocol/test_e2e_two_senders.py``).
 
 State machine (``E2E_SMCheck``, with one window size for all states as in AUTOSAR R4.2; later
 releases allow one per state): OK and OKSOMELOST count as *ok*, WRONGCRC as *error*;
@@ -384,11 +388,19 @@ class E2EResult:
     state: E2EState
     conflict: bool = False
     """The receiver is in sequence conflict (two interleaved senders): nothing is usable."""
+    suspect: bool = False
+    """An OKSOMELOST frame while a sequence conflict is in the window: not used (a second
+    sender's frames look like frames after a loss)."""
 
     @property
     def usable(self) -> bool:
-        """The frame's data may be used: verdict ok, state VALID and no sequence conflict."""
-        return self.status.is_ok and self.state is E2EState.VALID and not self.conflict
+        """The frame's data may be used: verdict ok, state VALID, no sequence conflict."""
+        return (
+            self.status.is_ok
+            and self.state is E2EState.VALID
+            and not self.conflict
+            and not self.suspect
+        )
 
 
 @dataclass(eq=False)
@@ -441,7 +453,8 @@ class E2EReceiver:
         if self.in_conflict:
             self._machine.force_invalid()
             return E2EResult(status, E2EState.INVALID, True)
-        return E2EResult(status, self._machine.update(status))
+        suspect = status is E2EStatus.OKSOMELOST and any(self._conflicts)
+        return E2EResult(status, self._machine.update(status), suspect=suspect)
 
     def reset(self) -> None:
         """Back to start-up: reference counter 15, state NODATA, no conflict."""

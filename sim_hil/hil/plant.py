@@ -3,17 +3,23 @@
 Every ``1/plant_rate_hz`` of wall time (5 ms by default) the process
 
 1. drains the bus and takes each unit's AVR_PSS_CMD through the AVR-side checks: decode
-   (typed errors counted), E2E (:class:`protocol.e2e.E2EReceiver`); a repeated command is
-   never acted on and does not refresh the command's age;
+   (typed errors counted; a CRC, length or range error is an error in the E2E window), E2E
+   (:class:`protocol.e2e.E2EReceiver`, with the frame's bytes, so that two interleaved
+   command streams are a sequence conflict: INVALID, Vs 0); a repeated command is never
+   acted on and does not refresh the command's age. The contract is enforced: a Vs beyond
+   the DBC's range (±0.1 pu, ``pss.dbc`` 1.1) is a range error, rejected and counted
+   (``SignalRangeError``), never applied;
 2. applies Vs per unit: the last accepted command while it is younger than
    ``avr_timeout_periods`` controller periods and the E2E state is VALID, else 0;
 3. applies the scenario's plant events when their time has come;
 4. steps the plant by one period of the inner loop;
 
-and every ``1/rate_hz`` (50 ms) it sends each unit's PSS_INPUT (ΔP, Δω, V_t) through the
-scenario's bus faults (drop, blackout, corrupt CRC, delay). Pacing is by absolute deadlines
-on the monotonic clock; a late wake-up is reported and caught up (the plant is physics: it
-does not skip time). Everything is recorded in a capture (NPZ).
+and every ``1/measurement_rate_hz`` (5 ms) it sends each unit's PSS_INPUT (ΔP, Δω, V_t and
+``cmd_echo``, the counter of the last command it applied, from which the controller measures
+the loop's round trip) through the scenario's bus faults (drop, blackout, corrupt CRC,
+delay). Pacing is by absolute deadlines on the monotonic clock; a late wake-up is reported
+and caught up (the plant is physics: it does not skip time). Everything is recorded in a
+capture (NPZ).
 """
 
 from __future__ import annotations
@@ -33,6 +39,7 @@ import numpy as np
 from firmware_py.errors import ProtocolError
 from protocol.codec import PssCodec, default_codec
 from protocol.e2e import E2EReceiver, E2EState, E2EStatus, SequenceCounter
+from protocol.errors import E2ECrcError, FrameLengthError, SignalRangeError
 from protocol.faults import FaultConfig, FaultInjectingBus
 from protocol.frames import AvrPssCmd, FrameKind, PssInput
 from sim_hil.hil.plant_adapter import PlantAdapter, make_adapter
@@ -91,6 +98,8 @@ class AvrSide:
     mode: int = -1
     """PssMode of the last accepted command (-1: none yet)."""
     last_ok_ns: int | None = None
+    echo: int = 0
+    """E2E counter of the last command applied, sent back in PSS_INPUT's ``cmd_echo``."""
     counters: dict[str, int] = field(default_factory=dict)
 
     def count(self, key: str) -> None:
@@ -227,11 +236,10 @@ class HilPlant:
             frame = self.codec.decode(msg)
         except ProtocolError as exc:
             self.stats["rx_errors"] += 1
-            unit = msg.arbitration_id & 0x0F
-            name = self._by_unit.get(unit)
-            if name is not None:
+            name = self._command_unit(msg)
+            if name is not None:  # a command of ours that fails the contract: never applied
                 self.avr[name].count(type(exc).__name__)
-                if type(exc).__name__ == "E2ECrcError":
+                if isinstance(exc, E2ECrcError | FrameLengthError | SignalRangeError):
                     self.avr[name].e2e.update(None, crc_valid=False)
             return
         if frame.kind is not FrameKind.AVR_PSS_CMD:
@@ -242,8 +250,14 @@ class HilPlant:
             return
         side = self.avr[name]
         self._arrivals.append((name, now_ns))
-        res = side.e2e.update(frame.counter)
+        before = side.e2e.conflict_entries
+        res = side.e2e.update(frame.counter, payload=bytes(msg.data))
         side.count(res.status.name)
+        if res.conflict:
+            side.count("conflict")  # two interleaved command streams: INVALID, Vs 0
+            if side.e2e.conflict_entries != before:
+                side.count("conflict_entries")
+                log.warning("unit %d: two interleaved command streams: Vs 0", side.unit)
         if res.status is E2EStatus.REPEATED:
             return  # never act on a repeated command
         value = frame.value
@@ -252,6 +266,17 @@ class HilPlant:
             side.vs = value.vs
             side.mode = int(value.mode)
             side.last_ok_ns = now_ns
+            side.echo = frame.counter
+
+    def _command_unit(self, msg: can.Message) -> str | None:
+        """The machine whose AVR_PSS_CMD ID ``msg`` carries (None for any other frame)."""
+        try:
+            spec = self.codec.database.lookup(int(msg.arbitration_id), bool(msg.is_extended_id))
+        except ProtocolError:
+            return None
+        if spec.kind is not FrameKind.AVR_PSS_CMD:
+            return None
+        return self._by_unit.get(spec.unit)
 
     def applied_vs(self, now_ns: int) -> dict[str, float]:
         """Vs per unit after the AVR-side checks (stale, not VALID → 0)."""
@@ -446,7 +471,9 @@ class HilPlant:
         for name, unit in self.config.units.items():
             dp, dw, vt = meas[name]
             msg = self.codec.encode(
-                PssInput(dp, dw, vt), unit=unit, counter=self._counters[name].next()
+                PssInput(dp, dw, vt, self.avr[name].echo),
+                unit=unit,
+                counter=self._counters[name].next(),
             )
             try:
                 self.bus.send(msg)
