@@ -754,7 +754,10 @@ class ControllerService:
 
     # -- output ------------------------------------------------------------------------------
     def _send_command(self, value: AvrPssCmd) -> None:
-        """Send AVR_PSS_CMD; remember its bytes (own-echo check) and when it left (loop delay)."""
+        """Send AVR_PSS_CMD; remember its bytes (own-echo check) and when it left (loop delay).
+        A loop-delay probe skips one counter value (the AVR sees OKSOMELOST)."""
+        if self.loop_delay.probe_due(self.counters.cycles):
+            self._cmd_counter.next()
         counter = self._cmd_counter.next()
         msg = self.codec.encode(value, unit=self.config.unit, counter=counter)
         self.receiver.note_sent(msg)

@@ -22,11 +22,24 @@ release it.
 Which command an echo names: the counter has 16 values, so an echo matches one command in
 every 16. The monitor assumes the least progress since the last echo it saw (the next
 command whose counter matches); that is right for a transport that starts to delay frames,
-however long, because the frames come back in order. After a gap of ``RESYNC_GAP_PERIODS``
-or more without an echo *and* with frames lost in it (a blackout: the AVR kept applying
-commands meanwhile), it takes the newest matching command instead. A round trip of 16
-periods or more with lost frames in its gap cannot be told apart from one 16 periods
-shorter: this is the limit of a 4-bit echo.
+however long, because the frames come back in order. It is wrong by 16·k commands when the
+AVR applied 16 or more commands between two echoes the controller saw: after a blackout of
+the measurements, or a plant that stalled and then caught up with a burst. Two rules set it
+right:
+
+* after a gap of ``RESYNC_GAP_PERIODS`` or more without an echo *and* with frames lost in
+  it (a blackout), it takes the newest matching command instead;
+* while the loop delay it reads is ``PROBE_FROM_PERIODS`` or more (the zone where a 16-alias
+  is possible), the service skips one counter value in one command (a *probe*: the AVR sees
+  OKSOMELOST and applies it). The echo jumps by two values exactly when the probe is
+  applied, which names that command without ambiguity; the monitor then takes it, whatever
+  it assumed before. A probe not seen within ``PROBE_TIMEOUT_PERIODS`` (the AVR took it in
+  a burst) is sent again.
+
+At start the monitor waits for the echo to change before it trusts it (the AVR sends 0
+until it has applied a command); while it has no echo it does not judge the delay, except
+that more than ``UNSYNCED_GRACE_PERIODS`` cycles with frames and no moving echo count as
+beyond the bound (an AVR that does not echo leaves the loop delay unobservable).
 """
 
 from __future__ import annotations
@@ -36,10 +49,24 @@ from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass
 
-__all__ = ["RESYNC_GAP_PERIODS", "DelayAction", "EchoFrame", "LoopDelayMonitor"]
+__all__ = [
+    "PROBE_FROM_PERIODS",
+    "PROBE_TIMEOUT_PERIODS",
+    "RESYNC_GAP_PERIODS",
+    "UNSYNCED_GRACE_PERIODS",
+    "DelayAction",
+    "EchoFrame",
+    "LoopDelayMonitor",
+]
 
 RESYNC_GAP_PERIODS = 8
 """Periods without any echo after which a gap with lost frames resynchronises the monitor."""
+PROBE_FROM_PERIODS = 8
+"""A loop delay read at or above this sends probes (one skipped counter value)."""
+PROBE_TIMEOUT_PERIODS = 40
+"""A probe whose echo was not recognised within this many cycles is sent again."""
+UNSYNCED_GRACE_PERIODS = 20
+"""Cycles with frames but no moving echo tolerated before the delay counts as beyond."""
 
 _HISTORY = 64
 """Commands remembered (their counter, cycle and send time)."""
@@ -104,7 +131,16 @@ class LoopDelayMonitor:
         self._m: int | None = None  # seq of the newest command whose echo was seen
         self._m_cycle = 0
         self._last_echo_cycle: int | None = None
+        self._last_value: int | None = None  # the last echo value seen
+        self._first_value: int | None = None  # the echo before sync (the AVR's initial one)
+        self._unsynced_judged = 0
         self._lost = False
+        self._probe_wanted = False
+        self._probe: tuple[int, int, int] | None = None  # (seq, counter before, cycle sent)
+        self.probes = 0
+        """Probes sent (commands with one counter value skipped)."""
+        self.probe_hits = 0
+        """Probes recognised in the echo."""
         self.tripped = False
         """The loop delay is beyond its bound (the service degrades)."""
         self._beyond = 0
@@ -125,10 +161,26 @@ class LoopDelayMonitor:
         """Gaps with lost frames after which the newest matching command was taken."""
 
     # -- inputs ------------------------------------------------------------------------------
+    def probe_due(self, cycle: int) -> bool:
+        """Whether the next command should skip one counter value (a probe); the caller then
+        skips it and passes the command to :meth:`on_command` as usual."""
+        d = self.delay_periods
+        if self._m is None or not self._sent or d is None or d < PROBE_FROM_PERIODS:
+            return False
+        if self._probe is not None and cycle - self._probe[2] < PROBE_TIMEOUT_PERIODS:
+            return False
+        self._probe_wanted = True
+        return True
+
     def on_command(self, counter: int, cycle: int, tx_ns: int) -> None:
         """A command with E2E counter ``counter`` was sent in cycle ``cycle`` at ``tx_ns``."""
+        before = self._sent[-1][1] if self._sent else None
         self._seq += 1
         self._sent.append((self._seq, counter & 0x0F, cycle, tx_ns))
+        if self._probe_wanted and before is not None:
+            self._probe = (self._seq, before, cycle)
+            self.probes += 1
+        self._probe_wanted = False
 
     def on_frames(self, frames: Iterable[EchoFrame], cycle: int) -> None:
         """The CRC-valid PSS_INPUT frames read in cycle ``cycle``, in arrival order."""
@@ -141,36 +193,51 @@ class LoopDelayMonitor:
 
     def _observe(self, echo: int, rx_ns: int, cycle: int) -> None:
         sent = self._sent
+        last, self._last_value = self._last_value, echo
         if not sent:
             return
         m = self._m
         oldest = sent[0][0]
-        gap = None if self._last_echo_cycle is None else cycle - self._last_echo_cycle
-        resync = (
-            m is None
-            or m < oldest
-            or (gap is not None and gap >= RESYNC_GAP_PERIODS and self._lost)
-        )
         hit: tuple[int, int, int, int] | None = None
-        if resync:  # the newest command with this counter, not older than the last echo
-            for entry in reversed(sent):
-                if entry[1] == echo and (m is None or entry[0] >= m):
-                    hit = entry
-                    break
-            if hit is not None and m is not None:
-                self.resyncs += 1
-        else:
-            assert m is not None
-            delta = (echo - sent[m - oldest][1]) % 16
-            if delta == 0:
-                return  # the AVR applied nothing newer since the last echo
-            s = m + delta
-            if s > sent[-1][0]:
-                self.out_of_order += 1  # names a command older than m (or never sent)
+        probe = self._probe
+        if probe is not None and probe[0] >= oldest:
+            p = sent[probe[0] - oldest]
+            if echo == p[1] and last == probe[1]:  # the jump over the skipped value
+                hit = p
+                self._probe = None
+                self.probe_hits += 1
+        if hit is None:
+            if m is None:
+                if self._first_value is None:
+                    self._first_value = echo
+                if echo == self._first_value:
+                    return  # not yet moved: the AVR's value from before any command
+            gap = None if self._last_echo_cycle is None else cycle - self._last_echo_cycle
+            resync = (
+                m is None
+                or m < oldest
+                or (gap is not None and gap >= RESYNC_GAP_PERIODS and self._lost)
+            )
+            if resync:  # the newest command with this counter, not older than the last echo
+                for entry in reversed(sent):
+                    if entry[1] == echo and (m is None or entry[0] >= m):
+                        hit = entry
+                        break
+                if hit is not None and m is not None:
+                    self.resyncs += 1
+            else:
+                assert m is not None
+                if echo == sent[m - oldest][1]:
+                    return  # the AVR applied nothing newer since the last echo
+                for entry in list(sent)[m - oldest + 1 :]:  # the least progress
+                    if entry[1] == echo:
+                        hit = entry
+                        break
+                if hit is None:
+                    self.out_of_order += 1  # names a command older than m (or never sent)
+                    return
+            if hit is None or (m is not None and hit[0] <= m):
                 return
-            hit = sent[s - oldest]
-        if hit is None or (m is not None and hit[0] <= m):
-            return
         seq, _, sent_cycle, tx_ns = hit
         self._m, self._m_cycle = seq, sent_cycle
         self._lost = False
@@ -187,12 +254,19 @@ class LoopDelayMonitor:
         if not self._sent:
             self.delay_periods = None
             return None
-        ref = self._m_cycle if self._m is not None else self._sent[0][2]
-        d = cycle - ref
-        self.delay_periods = d
-        if not judge:
-            return None
-        if d > self.max_periods:
+        if self._m is None:  # no moving echo yet: unknown, beyond only after the grace
+            self.delay_periods = None
+            if not judge:
+                return None
+            self._unsynced_judged += 1
+            beyond = self._unsynced_judged > UNSYNCED_GRACE_PERIODS
+        else:
+            d = cycle - self._m_cycle
+            self.delay_periods = d
+            if not judge:
+                return None
+            beyond = d > self.max_periods
+        if beyond:
             self._beyond += 1
             self._within = 0
             if not self.tripped and self._beyond >= self.trip_periods:
@@ -220,4 +294,6 @@ class LoopDelayMonitor:
             "trips": self.trips,
             "out_of_order": self.out_of_order,
             "resyncs": self.resyncs,
+            "probes": self.probes,
+            "probe_hits": self.probe_hits,
         }

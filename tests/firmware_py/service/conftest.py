@@ -21,6 +21,8 @@ from protocol.frames import AvrPssCmd, DecodedFrame, FrameKind, PssInput, PssSta
 
 _channels = itertools.count()
 
+_HAS_ECHO = "cmd_echo" in {f.name for f in dataclasses.fields(PssInput)}
+
 PERIOD_NS = 50_000_000
 T0_NS = 1_000_000_000
 
@@ -65,7 +67,8 @@ class Rig:
         """Send one PSS_INPUT frame; returns its counter."""
         c = self.counter.next() if counter is None else counter
         v = value if value is not None else self.signal(self.k)
-        v = dataclasses.replace(v, cmd_echo=self.echo)
+        if _HAS_ECHO:  # (so that the rig also runs against pss.dbc 1.0, for before/after)
+            v = dataclasses.replace(v, cmd_echo=self.echo)
         self.plant.send(self.codec.encode(v, unit=unit or self.config.unit, counter=c))
         return c
 

@@ -21,15 +21,15 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from firmware_py.cli import main
-from firmware_py.config import MAX_CONFIG_BYTES, load_yaml
+from firmware_py.config import load_yaml
 from firmware_py.errors import ConfigError
 from firmware_py.service.clock import FakeClock
 from firmware_py.service.config import service_config_from_mapping
 from firmware_py.service.loop import ControllerService
-from firmware_py.service.runner import check_startable
 from firmware_py.service.sdnotify import SdNotifier
 
 BUS = {"interface": "virtual", "channel": "hardening"}
+MAX_BYTES = 1 << 20  # firmware_py.config.MAX_CONFIG_BYTES (literal: the test also runs on 1.0)
 
 
 def _check(path: Path, capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
@@ -142,6 +142,8 @@ def test_what_the_loader_accepts_builds_and_runs(patch: dict[str, Any]) -> None:
         cfg = service_config_from_mapping({"bus": BUS, **patch})
     except ConfigError:
         return
+    from firmware_py.service.runner import check_startable
+
     check_startable(cfg)
     bus = can.Bus(interface="virtual", channel="hardening-run", ignore_config=True)
     try:
@@ -167,7 +169,7 @@ def test_what_the_loader_accepts_builds_and_runs(patch: dict[str, Any]) -> None:
         (b"bus: &b {interface: virtual}\nother: *b\n", "aliases"),
         (b"- just\n- a list\n", "mapping"),
         (b"bus: [unclosed\n", "not valid YAML"),
-        (b"#" * (MAX_CONFIG_BYTES + 1), "larger than"),
+        (b"#" * (MAX_BYTES + 1), "larger than"),
     ],
 )
 def test_bad_files_are_config_errors_with_exit_2(
@@ -189,7 +191,7 @@ def test_dev_zero_is_read_only_up_to_the_limit() -> None:
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
-    assert peak < 4 * MAX_CONFIG_BYTES  # one bounded read, not an endless one
+    assert peak < 4 * MAX_BYTES  # one bounded read, not an endless one
 
 
 # -- the snapshot file ---------------------------------------------------------------------------
@@ -237,3 +239,9 @@ def test_stale_temporary_files_are_cleaned_at_start(tmp_path: Path) -> None:
     finally:
         bus.shutdown()
     assert not any(p.exists() for p in stale) and keep.exists()
+
+
+def test_the_size_limit_is_the_documented_one() -> None:
+    from firmware_py.config import MAX_CONFIG_BYTES
+
+    assert MAX_CONFIG_BYTES == MAX_BYTES

@@ -16,10 +16,9 @@ import can
 import pytest
 
 from firmware_py.controller import ControllerState
-from firmware_py.service.loopdelay import EchoFrame, LoopDelayMonitor
 from protocol.frames import PssMode
 
-from .conftest import PERIOD_NS, Rig, last_cmd
+from .conftest import _HAS_ECHO, PERIOD_NS, Rig, last_cmd
 
 
 class DelayLine:
@@ -33,7 +32,9 @@ class DelayLine:
     def cycle(self) -> None:
         rig = self.rig
         c = rig.counter.next()
-        value = dataclasses.replace(rig.signal(rig.k), cmd_echo=rig.echo)
+        value = rig.signal(rig.k)
+        if _HAS_ECHO:
+            value = dataclasses.replace(value, cmd_echo=rig.echo)
         due = rig.k + self.k
         self.queue.append((due, rig.codec.encode(value, unit=rig.config.unit, counter=c)))
         while self.queue and self.queue[0][0] <= rig.k:
@@ -63,7 +64,7 @@ def test_ideal_loop_round_trip_is_one_period_and_reported(make_rig: Callable[...
 def test_a_delayed_measurement_path_is_detected_and_released(
     make_rig: Callable[..., Rig], k: int, action: str
 ) -> None:
-    rig = make_rig(loop_delay={"action": action})
+    rig = make_rig(**({"loop_delay": {"action": action}} if action != "zero" else {}))
     line = DelayLine(rig)
     for _ in range(100):
         line.cycle()
@@ -72,7 +73,7 @@ def test_a_delayed_measurement_path_is_detected_and_released(
     detected = None
     for n in range(1, 40):
         line.cycle()
-        if rig.service.report()["loop_delay"]["exceeded"]:  # type: ignore[index]
+        if rig.service.report().get("loop_delay", {}).get("exceeded"):  # type: ignore[attr-defined]
             detected = n
             break
     assert detected is not None and detected <= 10, detected  # within 10 periods of onset
@@ -151,10 +152,65 @@ def test_a_delay_longer_than_the_counter_cycle_is_measured(make_rig: Callable[..
 
 
 def test_monitor_ignores_echoes_older_than_the_newest() -> None:
+    from firmware_py.service.loopdelay import EchoFrame, LoopDelayMonitor
+
     mon = LoopDelayMonitor(PERIOD_NS)
     for cycle in range(1, 6):
         mon.on_command(cycle - 1, cycle, cycle * PERIOD_NS)
+    mon.on_frames([EchoFrame(0, True, 5 * PERIOD_NS)], 5)  # the AVR's value before any
+    assert mon.round_trip_periods is None  # not trusted until it moves
     mon.on_frames([EchoFrame(3, True, 5 * PERIOD_NS)], 5)
     assert mon.round_trip_periods == 1  # command 3 (cycle 4) seen in cycle 5
     mon.on_frames([EchoFrame(2, False, 5 * PERIOD_NS)], 5)  # a reordered older frame
     assert mon.out_of_order == 1 and mon.round_trip_periods == 1
+
+
+def test_a_plant_that_stalls_and_catches_up_is_resolved_by_a_probe(
+    make_rig: Callable[..., Rig],
+) -> None:
+    """The plant stops for 20 periods, then applies the 20 waiting commands at once and
+    sends its frames without a loss: the echo moved by 20 (4 modulo 16) between two frames,
+    and the least-progress reading is 16 commands too old. A probe (one skipped counter,
+    here sent while the plant was stopped) makes the counter sequence non-periodic, so the
+    reading is set right, and the guard releases by itself."""
+    rig = make_rig()
+    rig.cycles(100)
+    for _ in range(20):
+        rig.k += 1
+        rig.service.run_cycle()  # no frames, nothing collected: the plant is stopped
+    rig.collect()  # it comes back and applies the 20 commands at once
+    rig.cycle()
+    mon = rig.service.loop_delay
+    assert mon.delay_periods == 16  # the alias: least progress, 16 commands too old
+    rig.cycles(2)  # with a probe in the sequence, the 16-old reading stops fitting the echo
+    assert mon.probes >= 1 and mon.delay_periods == 1
+    rig.cycles(30)
+    assert mon.delay_periods == 1 and not mon.tripped
+    assert _mode(rig) is PssMode.APSS
+
+
+def test_an_avr_that_never_echoes_leaves_the_delay_unobservable_and_trips(
+    make_rig: Callable[..., Rig],
+) -> None:
+    rig = make_rig()
+    rig.echoing = False  # CmdEcho stays 0 (an AVR of pss.dbc 1.0)
+    rig.cycles(20)
+    assert not rig.service.loop_delay.tripped  # the start-up grace
+    rig.cycles(5)
+    assert rig.service.loop_delay.tripped and rig.service.loop_delay.delay_periods is None
+    assert _mode(rig) is PssMode.FAILSAFE
+
+
+def test_a_probe_names_its_command_when_its_echo_is_seen(make_rig: Callable[..., Rig]) -> None:
+    """A genuine 20-period delay: least progress reads it right, probes confirm it (the echo
+    jumps over the skipped value 20 periods after the probe)."""
+    rig = make_rig()
+    line = DelayLine(rig)
+    for _ in range(100):
+        line.cycle()
+    line.k = 20
+    for _ in range(80):
+        line.cycle()
+    mon = rig.service.loop_delay
+    assert mon.probes >= 1 and mon.probe_hits >= 1
+    assert mon.delay_periods == 21 and mon.tripped

@@ -26,7 +26,7 @@ from .conftest import Rig, commands, last_cmd
 def test_a_foreign_command_for_this_unit_is_failsafe_with_an_event(
     make_rig: Callable[..., Rig],
 ) -> None:
-    rig = make_rig(foreign_sender_hold_s=1.0)
+    rig = make_rig()  # foreign_sender_hold_s: 2 s by default
     rig.cycles(80)
     assert abs(last_cmd(rig.received).vs) > 0.0
     intruder = SequenceCounter(start=9)
@@ -37,15 +37,15 @@ def test_a_foreign_command_for_this_unit_is_failsafe_with_an_event(
         )
         vs.append(last_cmd(rig.cycle()).vs)
     svc = rig.service
-    assert svc.counters.foreign_commands == 5 and svc.counters.sender_conflicts == 1
     assert last_cmd(rig.received).mode is PssMode.FAILSAFE
     assert vs[-1] == 0.0  # ramped at failsafe_rate (0.2 pu per period): 0 at once
+    assert svc.counters.foreign_commands == 5 and svc.counters.sender_conflicts == 1
     assert svc.report()["foreign_sender"] is True
     ev = [e for e in svc.events if e["event"] == "foreign_sender"]
     assert ev and ev[0]["active"] is True
-    # The intruder stops: FAILSAFE holds for foreign_sender_hold_s (20 periods), then the
+    # The intruder stops: FAILSAFE holds for foreign_sender_hold_s (40 periods), then the
     # controller recovers by itself.
-    rig.cycles(19)
+    rig.cycles(39)
     assert last_cmd(rig.received).mode is PssMode.FAILSAFE
     rig.cycles(15)
     assert svc.report()["foreign_sender"] is False
@@ -69,8 +69,6 @@ def test_two_controllers_on_one_unit_both_end_at_zero(
             rig.service.run_cycle()
             second.run_cycle()
             rig.collect()
-        assert rig.service.counters.sender_conflicts == 1
-        assert second.counters.sender_conflicts == 1
         # the plant side sees both streams; the last commands of both are FAILSAFE, Vs 0
         last = commands(rig.received)[-4:]
         assert all(c.value.vs == 0.0 and c.value.mode is PssMode.FAILSAFE for c in last)
@@ -78,6 +76,8 @@ def test_two_controllers_on_one_unit_both_end_at_zero(
         assert rig.service.last_result.state is ControllerState.FAILSAFE
         assert second.last_result.state is ControllerState.FAILSAFE
         assert second.last_cycle is not None and second.last_cycle.vs == 0.0
+        assert rig.service.counters.sender_conflicts == 1
+        assert second.counters.sender_conflicts == 1
     finally:
         second_bus.shutdown()
 
@@ -114,9 +114,7 @@ def test_a_second_input_stream_is_never_mixed_into_the_input(
     ys = []
     for _ in range(10):
         rig.send_input()
-        rig.plant.send(
-            rig.codec.encode(PssInput(0.0, dw_spoof, 1.0, rig.echo), unit=1, counter=spoof.next())
-        )
+        rig.send_input(PssInput(0.0, dw_spoof, 1.0), counter=spoof.next())
         rig.k += 1
         rig.service.run_cycle()
         rig.collect()
@@ -130,9 +128,9 @@ def test_a_second_input_stream_is_never_mixed_into_the_input(
     assert used[0] and not any(used[1:])
     assert not any(fresh for _, fresh in ys[1:])
     svc = rig.service
-    assert svc.counters.input_conflicts == 1
-    assert svc.receiver.state is E2EState.INVALID and svc.report()["input_conflict"] is True
+    assert svc.receiver.state is E2EState.INVALID
     assert last_cmd(rig.received).mode is PssMode.FAILSAFE
+    assert svc.counters.input_conflicts == 1 and svc.report()["input_conflict"] is True
     # The spoofer stops: VALID again after a clean window (32 frames; 1.6 s at this rig's
     # 20 Hz input, 0.16 s at the HIL plant's 200 Hz), then the controller recovers.
     rig.cycles(32)

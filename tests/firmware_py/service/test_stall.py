@@ -33,7 +33,7 @@ def _stall_with_backlog(rig: Rig, stall_ns: int, frames: int) -> None:
 def test_backlog_after_a_stall_is_discarded_and_the_input_revalidated(
     make_rig: Callable[..., Rig],
 ) -> None:
-    rig = make_rig(resume_samples=5)
+    rig = make_rig()  # resume_samples: 5 by default
     rig.cycles(80)
     assert last_cmd(rig.received).mode is PssMode.APSS
     _stall_with_backlog(rig, 1_000_000_000, frames=20)
@@ -41,10 +41,10 @@ def test_backlog_after_a_stall_is_discarded_and_the_input_revalidated(
     svc = rig.service
     r = svc.last_result
     assert r is not None and abs(r.y - Y_STALE) > 1.0  # the stale value was not used
+    assert last_cmd(rig.received).mode is PssMode.CPSS  # DEGRADED: no APSS output
     assert svc.counters.stalls == 1 and svc.counters.stale_discarded == 20
     ev = [e for e in svc.events if e["event"] == "stall"]
     assert len(ev) == 1 and ev[0]["stall_ms"] == pytest.approx(1000.0, abs=PERIOD_NS / 1e6)
-    assert last_cmd(rig.received).mode is PssMode.CPSS  # DEGRADED: no APSS output
     modes, states = [], []
     for _ in range(6):
         cmd = last_cmd(rig.cycle())
@@ -60,7 +60,7 @@ def test_backlog_after_a_stall_is_discarded_and_the_input_revalidated(
 
 
 def test_a_missing_sample_restarts_the_revalidation(make_rig: Callable[..., Rig]) -> None:
-    rig = make_rig(resume_samples=5)
+    rig = make_rig()
     rig.cycles(80)
     _stall_with_backlog(rig, 500_000_000, frames=5)
     rig.cycle(send=False)
@@ -89,9 +89,9 @@ def test_a_stall_inside_a_cycle_is_a_stall_too(make_rig: Callable[..., Rig]) -> 
         rig.send_input(PssInput(0.0, STALE_DW, 1.0))
     rig.cycle(send=False)
     svc = rig.service
-    assert svc.counters.stalls == 1
     r = svc.last_result
     assert r is not None and abs(r.y - Y_STALE) > 1.0
+    assert svc.counters.stalls == 1
     ev = [e for e in svc.events if e["event"] == "stall"]
     assert ev[0]["stall_ms"] >= 650.0
 
@@ -99,9 +99,9 @@ def test_a_stall_inside_a_cycle_is_a_stall_too(make_rig: Callable[..., Rig]) -> 
 def test_ordinary_jitter_and_single_overruns_are_not_stalls(
     make_rig: Callable[..., Rig],
 ) -> None:
-    rig = make_rig(stall_periods=3)
+    rig = make_rig()  # stall_periods: 3 by default
     rig.cycles(80)
     rig.clock.jump_on_next_sleep(2 * PERIOD_NS)  # woke two periods late: an overrun only
     rig.cycles(5)
-    assert rig.service.counters.stalls == 0
     assert last_cmd(rig.received).mode is PssMode.APSS
+    assert rig.service.counters.stalls == 0
