@@ -65,7 +65,9 @@ VARIANTS: dict[str, dict[str, Any] | None] = {
 }
 
 
-def _scenario_file(work: Path, delay_periods: int, onset: float, seed: int) -> Path:
+def _scenario_file(
+    work: Path, delay_periods: int, onset: float, seed: int, duration: float | None
+) -> Path:
     base = NAMED["smib-normal-load"]
     events: list[dict[str, Any]] = [{"t": e.t, "kind": e.kind, **e.params} for e in base.events]
     if delay_periods:
@@ -74,7 +76,7 @@ def _scenario_file(work: Path, delay_periods: int, onset: float, seed: int) -> P
                 "t": onset,
                 "kind": "bus_delay",
                 "delay_s": delay_periods * PERIOD_S,
-                "duration": base.duration_s - onset,
+                "duration": base.duration_s - onset if duration is None else duration,
             }
         )
     data = {
@@ -90,8 +92,10 @@ def _scenario_file(work: Path, delay_periods: int, onset: float, seed: int) -> P
     return path
 
 
-def one_run(delay: int, seed: int, onset: float, variant: str, work: Path) -> dict[str, Any]:
-    path = _scenario_file(work, delay, onset, seed)
+def one_run(
+    delay: int, seed: int, onset: float, variant: str, work: Path, duration: float | None = None
+) -> dict[str, Any]:
+    path = _scenario_file(work, delay, onset, seed, duration)
     sc = load_scenario_file(path)
     setattr(orchestrate, "yaml", _YamlWithLoopDelay(VARIANTS[variant]))  # noqa: B010
     try:
@@ -112,6 +116,10 @@ def one_run(delay: int, seed: int, onset: float, variant: str, work: Path) -> di
     trips = [e for e in events if e["event"] == "loop_delay" and e["exceeded"]]
     detect = (trips[0]["t_ns"] / 1e9 - onset_wall) / PERIOD_S if trips and delay else None
     after = t >= onset
+    recover = None
+    if duration is not None and delay:
+        back = np.nonzero((t >= onset + duration) & (mode == 2))[0]
+        recover = round((float(t[back[0]]) - onset - duration) / PERIOD_S, 2) if back.size else -1
     return {
         "delay_periods": delay,
         "seed": seed,
@@ -119,6 +127,7 @@ def one_run(delay: int, seed: int, onset: float, variant: str, work: Path) -> di
         "iae": run.result.metrics["iae_domega"],
         "max_abs_vs": float(np.max(np.abs(vs))),
         "detect_periods": None if detect is None else round(detect, 2),
+        "recover_periods": recover,
         "loop_delay": rep.get("loop_delay"),
         "failsafe_share_after_onset": float(np.mean(mode[after] == 3)),
         "apss_share_after_onset": float(np.mean(mode[after] == 2)),
@@ -140,6 +149,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     p.add_argument("--variant", choices=sorted(VARIANTS), default="zero")
     p.add_argument("--onset", type=float, default=0.5, help="bus_delay start, scenario s")
+    p.add_argument(
+        "--duration", type=float, help="bus_delay length, s (default: to the end of the run)"
+    )
     p.add_argument("--json", type=Path)
     args = p.parse_args(argv)
     none = run_smib(NAMED["smib-normal-load"], "none").metrics["iae_domega"]
@@ -148,12 +160,13 @@ def main(argv: list[str] | None = None) -> int:
     for delay in args.delays:
         for seed in args.seeds:
             t0 = time.monotonic()
-            r = one_run(delay, seed, args.onset, args.variant, work)
+            r = one_run(delay, seed, args.onset, args.variant, work, args.duration)
             r["iae_vs_none"] = r["iae"] / none
             rows.append(r)
             print(
                 f"delay {delay} seed {seed} {args.variant}: IAE/none {r['iae_vs_none']:.3f} "
-                f"detect {r['detect_periods']} periods, plant late {r['plant_max_late_ms']} ms "
+                f"detect {r['detect_periods']} periods, APSS again {r['recover_periods']} "
+                f"periods after its end, plant late {r['plant_max_late_ms']} ms "
                 f"({time.monotonic() - t0:.0f} s)",
                 file=sys.stderr,
                 flush=True,

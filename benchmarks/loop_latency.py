@@ -60,15 +60,18 @@ class PlantClock(MonotonicClock):
         self.counter = SequenceCounter()
         self.k = 0
         self.commands = 0
+        self.echo = 0
         self.w = 2 * math.pi / rate_hz  # a 1 Hz oscillation in Δω
 
     def sleep_until(self, deadline_ns: int) -> None:
         # The plant's work happens in the slack before the deadline, so that it is part of
         # neither the wake-up latency nor the execution time: read the commands, then send
         # the sample the loop will find when it wakes.
-        while self.plant.recv(timeout=0) is not None:
+        while (msg := self.plant.recv(timeout=0)) is not None:
             self.commands += 1
-        value = PssInput(0.0, 5e-4 * math.sin(self.w * self.k), 1.0)
+            if msg.arbitration_id == 0x111:  # AVR_PSS_CMD of unit 1: echo its counter
+                self.echo = msg.data[1] & 0x0F  # (CmdEcho, pss.dbc 1.1)
+        value = PssInput(0.0, 5e-4 * math.sin(self.w * self.k), 1.0, self.echo)
         self.k += 1
         self.plant.send(self.codec.encode(value, unit=1, counter=self.counter.next()))
         super().sleep_until(deadline_ns)

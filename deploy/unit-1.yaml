@@ -7,6 +7,15 @@ rate_hz: 20
 max_missing: 3
 recovery_frames: 10
 overrun_degrade_count: 3
+# Loop delay from the AVR's echo of the command counter (pss.dbc 1.1, PSS_INPUT CmdEcho):
+# beyond one period for 3 cycles → FAILSAFE (Vs 0). `action: cpss` keeps the CPSS instead,
+# which measured worse than no PSS with 2 or more periods of delay (issue 11 note).
+loop_delay:
+  max_round_trip_periods: 1
+  action: zero
+stall_periods: 3             # a cycle more than 3 periods late: backlog discarded
+resume_samples: 5            # then DEGRADED (CPSS) until 5 clean samples
+foreign_sender_hold_s: 2.0   # another sender's AVR_PSS_CMD for this unit: FAILSAFE
 snapshot:
   path: /var/lib/pss/identifier-unit-1.json
   period_s: 60

@@ -27,9 +27,9 @@ an event and automatic release):
 * **two input streams**: E2E sequence conflict on PSS_INPUT: state INVALID, so FAILSAFE as
   for any INVALID input;
 * **stall**: a cycle that starts more than ``stall_periods`` after the one before it (the
-  process was stopped or starved): the frames that waited meanwhile are discarded unused,
-  then DEGRADED until ``resume_samples`` consecutive usable samples; an event gives the
-  stall's length.
+  process was stopped or starved): the frames that waited meanwhile are dropped unjudged
+  (up to ``DISCARD_BUDGET`` of a period per cycle until the queue is empty), then DEGRADED
+  until ``resume_samples`` consecutive usable samples; an event gives the stall's length.
 
 Nothing raises out of a cycle: an unexpected exception is counted, logged once per kind, the
 output is ramped to 0 (at the controller's ``failsafe_rate``, from the last value sent) and
@@ -82,6 +82,9 @@ REOPEN_AFTER_CYCLES = 10
 """Consecutive cycles with bus errors before the bus is reopened (0.5 s at 20 Hz)."""
 REOPEN_INTERVAL_S = 1.0
 """Least time between two reopen attempts."""
+DISCARD_BUDGET = 0.8
+"""Share of a period that dropping the backlog after a stall may take (once per stall; more
+than ``max_missing`` periods of it would be input loss)."""
 """Repeated state-change messages (DEGRADED entered/released) are logged at most this often."""
 
 _MODE = {OutputMode.APSS: PssMode.APSS, OutputMode.CPSS: PssMode.CPSS, OutputMode.OFF: PssMode.OFF}
@@ -212,6 +215,7 @@ class ControllerService:
             config.recovery_frames, math.ceil(limit / self._du_failsafe) + 1
         )
         self._rx_budget_ns = int(self.period_ns * config.rx_budget)
+        self._discard_budget_ns = int(self.period_ns * DISCARD_BUDGET)
         self._status_period_ns = round(config.status_period_s * 1e9)
         snap = config.snapshot
         self._snapshot_period_ns = round(snap.period_s * 1e9) if snap.path and snap.period_s else 0
@@ -427,11 +431,11 @@ class ControllerService:
         if self.commands:
             self._apply_commands()
         rx = self.receiver
-        n_read = rx.drain(self.bus, wake + self._rx_budget_ns)
-        if self._discarding:  # the backlog of a stall: counted, checked, never used
-            c.stale_discarded += n_read
-            rx.discard_candidate()
+        if self._discarding:  # the backlog of a stall: dropped unread, up to 80 % of a period
+            c.stale_discarded += rx.discard(self.bus, wake + self._discard_budget_ns)
             self._discarding = not rx.emptied
+        else:
+            rx.drain(self.bus, wake + self._rx_budget_ns)
         sample = rx.end_tick(self.clock.now_ns())
         self._check_loop_delay(c.cycles)
         self._check_senders(self._cur_slot)

@@ -23,9 +23,9 @@ wall-clock time) and judged in this order:
 
 A tick without any frame of the PSS_INPUT stream enters NONEWDATA (a timeout). The candidate
 is returned only when the E2E state is still VALID at the end of the tick and the sample is
-younger than the age limit when it is used. After a stall the loop discards the tick's
-candidate (:meth:`InputReceiver.discard_candidate`): those frames waited in the queue while
-the process did not run, so their read time says nothing about their age.
+younger than the age limit when it is used. After a stall the loop drops the backlog
+unjudged (:meth:`InputReceiver.discard`): those frames waited in the queue while the process
+did not run, so their read time says nothing about their age.
 """
 
 from __future__ import annotations
@@ -183,10 +183,30 @@ class InputReceiver:
                 break
         return n
 
-    def discard_candidate(self) -> bool:
-        """Drop this tick's candidate sample (backlog after a stall); True if there was one."""
-        had, self._candidate = self._candidate is not None, None
-        return had
+    def discard(self, bus: can.BusABC, budget_end_ns: int) -> int:
+        """Read and drop, unjudged, every waiting frame until none is left or the budget ends
+        (the backlog after a stall: faster than :meth:`drain`, nothing of it is used).
+
+        Returns the number of frames dropped; :attr:`emptied` says whether the queue was
+        emptied. The E2E counter check resynchronises on the first frame read afterwards.
+        """
+        n = 0
+        clock = self._clock_ns
+        self.emptied = False
+        while True:
+            try:
+                msg = bus.recv(timeout=0)
+            except (can.CanError, OSError, ValueError):
+                self.counters.rx_bus_errors += 1
+                break
+            if msg is None:
+                self.emptied = True
+                break
+            n += 1
+            if clock() >= budget_end_ns:
+                break
+        self.counters.rx_frames += n
+        return n
 
     def accept(self, msg: can.Message, rx_ns: int) -> None:
         """Judge one received frame (see the module docstring); never raises for bad input."""

@@ -46,15 +46,17 @@ def test_backlog_after_a_stall_is_discarded_and_the_input_revalidated(
     ev = [e for e in svc.events if e["event"] == "stall"]
     assert len(ev) == 1 and ev[0]["stall_ms"] == pytest.approx(1000.0, abs=PERIOD_NS / 1e6)
     modes, states = [], []
-    for _ in range(6):
+    for _ in range(7):
         cmd = last_cmd(rig.cycle())
         modes.append(cmd.mode)
         r = svc.last_result
         assert r is not None
         states.append(r.state)
-    # five clean samples re-validate (DEGRADED meanwhile); the fifth one's cycle is APSS
-    assert modes == [PssMode.CPSS] * 4 + [PssMode.APSS] * 2, modes
-    assert states[:4] == [ControllerState.DEGRADED] * 4 and states[4] is ControllerState.ACTIVE
+    # The backlog was dropped unjudged, so the first fresh frame's counter jumps (the E2E
+    # check resynchronises on it, WRONGSEQUENCE: not used); then five clean samples
+    # re-validate (DEGRADED meanwhile), and the fifth one's cycle is APSS.
+    assert modes == [PssMode.CPSS] * 5 + [PssMode.APSS] * 2, modes
+    assert states[:5] == [ControllerState.DEGRADED] * 5 and states[5] is ControllerState.ACTIVE
     assert [e["event"] for e in svc.events][-2:] == ["stall", "resumed"]
     assert svc.report()["resuming_after_stall"] is False
 
