@@ -22,6 +22,9 @@ def test_fast_ident_health_events(make_rig: Callable[..., Rig]) -> None:
     health = sink.on("/health")
     assert 2 <= len(health) <= 4  # once a second
     assert "deadline" in health[-1] and "counters" in health[-1]
+    # the loop's measured round trip (issue 11): command → its echo in PSS_INPUT
+    assert health[-1]["loop_delay"]["round_trip_periods"] == 1
+    assert health[-1]["loop_delay"]["round_trip_ms"] == 50.0  # fake clock: exact
     events = sink.on("/events")
     assert events and events[0]["event"] == "state"  # warm-up -> active at least
     status = rig.service.status_text
@@ -70,3 +73,15 @@ def test_operator_command_takes_effect_within_one_period_and_is_bumpless(
         rig.cycle()
     assert rig.service.last_result.u == 0.0
     assert any(e.get("event") == "command" for e in sink.on("/events"))
+
+
+def test_guard_events_are_published_with_utc(make_rig: Callable[..., Rig]) -> None:
+    rig = make_rig()
+    sink = MemorySink()
+    rig.service.telemetry = TelemetryPublisher(sink, "pss/test/1")
+    rig.cycles(80)
+    rig.clock.jump_on_next_sleep(500_000_000)  # a stall of 0.5 s
+    rig.cycles(10)
+    ev = [e for e in sink.on("/events") if e["event"] in ("stall", "resumed")]
+    assert [e["event"] for e in ev] == ["stall", "resumed"]
+    assert ev[0]["stall_ms"] == 500.0 and ev[0]["utc"].endswith("+00:00")
