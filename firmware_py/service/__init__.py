@@ -3,7 +3,9 @@
 The fixed-rate loop (:mod:`~firmware_py.service.loop`) around the pure
 :class:`~firmware_py.controller.Controller`, with its configuration
 (:mod:`~firmware_py.service.config`), clock (:mod:`~firmware_py.service.clock`), receive path
-(:mod:`~firmware_py.service.receive`), deadline statistics (:mod:`~firmware_py.service.stats`),
+(:mod:`~firmware_py.service.receive`), the guards on loop delay, a second sender and stalls
+(:mod:`~firmware_py.service.guards`, :mod:`~firmware_py.service.loopdelay`), deadline
+statistics (:mod:`~firmware_py.service.stats`),
 real-time setup (:mod:`~firmware_py.service.rtsetup`), systemd notifications
 (:mod:`~firmware_py.service.sdnotify`), identifier snapshot
 (:mod:`~firmware_py.service.snapshot`) and the command (:mod:`~firmware_py.service.runner`).

@@ -268,7 +268,10 @@ class LoopDelayConfig:
         back by the next tick (the controller reads once per period).
     action:
         While beyond the bound: ``zero`` (FAILSAFE: Vs ramps to 0, the identifier is frozen)
-        or ``cpss`` (DEGRADED: the CPSS output).
+        or ``cpss`` (DEGRADED: the CPSS output). ``zero`` by default: in HIL runs of
+        smib-normal-load with the delay from 0.5 s on (benchmarks/loop_delay_hil.py, 5 seeds)
+        the CPSS on delayed samples gave 0.88× the no-PSS speed IAE at 1 period of delay but
+        1.05× at 2 and 1.60× at 4; ``zero`` gives 1.00× (no PSS) at each.
     trip_periods:
         Consecutive periods beyond the bound that trip the guard, 1..100.
     release_periods:

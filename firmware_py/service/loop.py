@@ -15,21 +15,10 @@ One cycle per period slot ``t0 + k·period`` of the monotonic clock:
    the first slot still ahead (never a burst of late cycles). K consecutive overruns hold the
    controller in DEGRADED (CPSS output) until ``overrun_release_cycles`` on-time cycles.
 
-Guards that hold the controller in FAILSAFE or DEGRADED from outside (each with a counter,
-an event and automatic release):
-
-* **loop delay**: the round trip from a command to its echo in PSS_INPUT
-  (:mod:`firmware_py.service.loopdelay`) beyond ``loop_delay.max_round_trip_periods`` for
-  ``trip_periods`` periods: FAILSAFE (``action: zero``) or DEGRADED (``cpss``) until
-  ``release_periods`` periods within the bound;
-* **foreign sender**: an AVR_PSS_CMD of this unit that this service did not send (a second
-  controller on the unit): FAILSAFE until ``foreign_sender_hold_s`` after the last one;
-* **two input streams**: E2E sequence conflict on PSS_INPUT: state INVALID, so FAILSAFE as
-  for any INVALID input;
-* **stall**: a cycle that starts more than ``stall_periods`` after the one before it (the
-  process was stopped or starved): the frames that waited meanwhile are dropped unjudged
-  (up to ``DISCARD_BUDGET`` of a period per cycle until the queue is empty), then DEGRADED
-  until ``resume_samples`` consecutive usable samples; an event gives the stall's length.
+Guards that hold the controller in FAILSAFE or DEGRADED from outside (loop delay, a foreign
+sender for the unit, a stall), each with a counter, an event and automatic release, are in
+:mod:`firmware_py.service.guards`; two interleaved PSS_INPUT streams make the input E2E
+INVALID, hence FAILSAFE.
 
 Nothing raises out of a cycle: an unexpected exception is counted, logged once per kind, the
 output is ramped to 0 (at the controller's ``failsafe_rate``, from the last value sent) and
@@ -58,7 +47,8 @@ from firmware_py.controller import Controller, ControllerState, Status, StepResu
 from firmware_py.service.clock import Clock, MonotonicClock
 from firmware_py.service.config import ServiceConfig
 from firmware_py.service.counters import ServiceCounters
-from firmware_py.service.loopdelay import DelayAction, LoopDelayMonitor
+from firmware_py.service.guards import ServiceGuards
+from firmware_py.service.loopdelay import LoopDelayMonitor
 from firmware_py.service.receive import InputReceiver
 from firmware_py.service.sdnotify import SdNotifier
 from firmware_py.service.snapshot import (
@@ -82,9 +72,6 @@ REOPEN_AFTER_CYCLES = 10
 """Consecutive cycles with bus errors before the bus is reopened (0.5 s at 20 Hz)."""
 REOPEN_INTERVAL_S = 1.0
 """Least time between two reopen attempts."""
-DISCARD_BUDGET = 0.8
-"""Share of a period that dropping the backlog after a stall may take (once per stall; more
-than ``max_missing`` periods of it would be input loss)."""
 """Repeated state-change messages (DEGRADED entered/released) are logged at most this often."""
 
 _MODE = {OutputMode.APSS: PssMode.APSS, OutputMode.CPSS: PssMode.CPSS, OutputMode.OFF: PssMode.OFF}
@@ -215,7 +202,6 @@ class ControllerService:
             config.recovery_frames, math.ceil(limit / self._du_failsafe) + 1
         )
         self._rx_budget_ns = int(self.period_ns * config.rx_budget)
-        self._discard_budget_ns = int(self.period_ns * DISCARD_BUDGET)
         self._status_period_ns = round(config.status_period_s * 1e9)
         snap = config.snapshot
         self._snapshot_period_ns = round(snap.period_s * 1e9) if snap.path and snap.period_s else 0
@@ -245,23 +231,11 @@ class ControllerService:
         self._tx_ok = True
         self._logged: set[str] = set()
         self._last_limited_log: int | None = None
-        ld = config.loop_delay
-        self.loop_delay = LoopDelayMonitor(
-            self.period_ns, ld.max_round_trip_periods, ld.trip_periods, ld.release_periods
-        )
-        """Round trip of command → echo, and its guard."""
-        self._delay_zero = ld.action is DelayAction.ZERO
-        self._delay_guard = False
-        self._sender_conflict = False
-        self._foreign_last_slot = 0
-        self._foreign_hold_slots = max(1, math.ceil(config.foreign_sender_hold_s * config.rate_hz))
-        self._stall_gap_ns = (config.stall_periods + 1) * self.period_ns
-        self._discarding = False
-        self._resume_left = 0
-        self._prev_wake: int | None = None
         self._cur_slot = 0
         self.events: deque[dict[str, Any]] = deque(maxlen=64)
         """The latest events (also published on ``events`` when telemetry is on)."""
+        self.guards = ServiceGuards(config, self.counters, self.receiver, self._event)
+        """Loop delay, foreign sender and stall (see :mod:`firmware_py.service.guards`)."""
         self.last_result: StepResult | None = None
         """The controller's result of the last cycle (None before the first)."""
         self.last_cycle: CycleInfo | None = None
@@ -351,9 +325,7 @@ class ControllerService:
             time.sleep(max(0, deadline - clock.now_ns()) / 1e9)
         wake = clock.now_ns()
         self._cur_slot = slot
-        if self._prev_wake is not None and wake - self._prev_wake > self._stall_gap_ns:
-            self._on_stall(wake - self._prev_wake - period)
-        self._prev_wake = wake
+        self.guards.on_wake(wake)
         try:
             self._tick(wake)
         except Exception as exc:
@@ -430,21 +402,14 @@ class ControllerService:
         c.cycles += 1
         if self.commands:
             self._apply_commands()
-        rx = self.receiver
-        if self._discarding:  # the backlog of a stall: dropped unread, up to 80 % of a period
-            c.stale_discarded += rx.discard(self.bus, wake + self._discard_budget_ns)
-            self._discarding = not rx.emptied
+        rx, guards = self.receiver, self.guards
+        if guards.discarding:  # the backlog of a stall: dropped unread
+            c.stale_discarded += rx.discard(self.bus, wake + guards.discard_budget_ns)
+            guards.discarding = not rx.emptied
         else:
             rx.drain(self.bus, wake + self._rx_budget_ns)
         sample = rx.end_tick(self.clock.now_ns())
-        self._check_loop_delay(c.cycles)
-        self._check_senders(self._cur_slot)
-        if self._resume_left > 0 and not self._discarding:
-            self._resume_left = (
-                self._resume_left - 1 if sample is not None else (self.config.resume_samples)
-            )
-            if self._resume_left == 0:
-                self._event("resumed", samples=self.config.resume_samples)
+        guards.after_receive(c.cycles, self._cur_slot, sample is not None)
 
         # E2E INVALID holds FAILSAFE until VALID; so does the recovery after an exception.
         state = rx.state
@@ -455,22 +420,11 @@ class ControllerService:
         if self._fault_hold > 0:
             self._fault_hold -= 1
             self._envelope = max(0.0, self._envelope - self._du_failsafe)
-        delay = self._delay_guard
-        external = (
-            self._e2e_failsafe
-            or self._fault_hold > 0
-            or self._sender_conflict
-            or (delay and self._delay_zero)
-        )
+        external = self._e2e_failsafe or self._fault_hold > 0 or guards.failsafe
         if external is not self._external_failsafe:
             self.controller.set_external_failsafe(external)
             self._external_failsafe = external
-        degrade = (
-            self.degraded
-            or self._resume_left > 0
-            or self._discarding
-            or (delay and not self._delay_zero)
-        )
+        degrade = self.degraded or guards.degrade
         if degrade is not self._external_degrade:
             self.controller.set_external_degrade(degrade)
             self._external_degrade = degrade
@@ -526,75 +480,7 @@ class ControllerService:
         if self.healthy:
             self.notifier.watchdog(now)
 
-    # -- guards ------------------------------------------------------------------------------
-    def _check_loop_delay(self, cycle: int) -> None:
-        """Feed this tick's echoes to the monitor and follow its guard (if enabled)."""
-        rx, mon = self.receiver, self.loop_delay
-        mon.on_frames(rx.echoes, cycle)
-        rx.echoes.clear()
-        change = mon.end_tick(cycle)
-        if not self.config.loop_delay.enabled or change is None:
-            return
-        self._delay_guard = change
-        action = self.config.loop_delay.action.value
-        if change:
-            self.counters.loop_delay_trips += 1
-            _LOG.warning(
-                "loop delay %s periods (round trip %s ms) beyond %d: %s",
-                mon.delay_periods,
-                None if mon.round_trip_ns is None else round(mon.round_trip_ns / 1e6, 1),
-                mon.max_periods,
-                "FAILSAFE (Vs 0)" if self._delay_zero else "DEGRADED (CPSS)",
-            )
-        else:
-            _LOG.info("loop delay back within %d periods: released", mon.max_periods)
-        self._event(
-            "loop_delay",
-            exceeded=change,
-            action=action,
-            delay_periods=mon.delay_periods,
-            round_trip_ms=mon.summary()["round_trip_ms"],
-        )
-
-    def _check_senders(self, slot: int) -> None:
-        """FAILSAFE while another sender commands this unit's AVR, and a while after."""
-        rx = self.receiver
-        if rx.foreign_commands:
-            if not self._sender_conflict:
-                self._sender_conflict = True
-                self.counters.sender_conflicts += 1
-                _LOG.error(
-                    "unit %d: AVR_PSS_CMD frames this controller did not send (a second "
-                    "controller on the unit?): FAILSAFE",
-                    self.config.unit,
-                )
-                self._event("foreign_sender", active=True, frames=rx.foreign_commands)
-            self._foreign_last_slot = slot
-            rx.foreign_commands = 0
-        elif self._sender_conflict and slot - self._foreign_last_slot >= self._foreign_hold_slots:
-            self._sender_conflict = False
-            _LOG.warning(
-                "unit %d: no foreign commands for %.1f s: released",
-                self.config.unit,
-                self.config.foreign_sender_hold_s,
-            )
-            self._event("foreign_sender", active=False, frames=0)
-
-    def _on_stall(self, stall_ns: int) -> None:
-        """The loop did not run for ``stall_ns`` beyond its period: discard, re-validate."""
-        self.counters.stalls += 1
-        self._discarding = True
-        self._resume_left = self.config.resume_samples
-        ms = round(stall_ns / 1e6, 1)
-        _LOG.warning(
-            "the loop stalled for %.1f ms (%d periods): backlog discarded, DEGRADED until %d "
-            "clean samples",
-            ms,
-            stall_ns // self.period_ns,
-            self.config.resume_samples,
-        )
-        self._event("stall", stall_ms=ms, periods=stall_ns // self.period_ns)
-
+    # -- events ------------------------------------------------------------------------------
     def _event(self, event: str, **fields: object) -> None:
         """Record an event; published on ``events`` when telemetry is on."""
         rec: dict[str, Any] = {
@@ -760,13 +646,12 @@ class ControllerService:
     def _send_command(self, value: AvrPssCmd) -> None:
         """Send AVR_PSS_CMD; remember its bytes (own-echo check) and when it left (loop delay).
         A loop-delay probe skips one counter value (the AVR sees OKSOMELOST)."""
-        if self.loop_delay.probe_due(self.counters.cycles):
-            self._cmd_counter.next()
-        counter = self._cmd_counter.next()
+        counter = self.guards.on_command(
+            self._cmd_counter.next, self.counters.cycles, self.clock.now_ns()
+        )
         msg = self.codec.encode(value, unit=self.config.unit, counter=counter)
         self.receiver.note_sent(msg)
         self._transmit(msg)
-        self.loop_delay.on_command(counter, self.counters.cycles, self.clock.now_ns())
 
     def _send(self, value: FrameValue, counter: SequenceCounter) -> None:
         self._transmit(self.codec.encode(value, unit=self.config.unit, counter=counter.next()))
@@ -814,6 +699,11 @@ class ControllerService:
             self.counters.snapshot_writes += 1
             self._snapshot_updates = self.controller.identifier.updates
 
+    @property
+    def loop_delay(self) -> LoopDelayMonitor:
+        """The loop-delay monitor (round trip command → echo)."""
+        return self.guards.loop_delay
+
     # -- operator hooks ----------------------------------------------------------------------
     def set_mode(self, mode: OutputMode) -> OutputMode:
         """Select APSS, CPSS or OFF (bumpless through the controller's rate limit)."""
@@ -832,14 +722,7 @@ class ControllerService:
             "state": None if r is None else r.state.value,
             "degraded_by_overruns": self.degraded,
             "snapshot_restored": self.restored,
-            "loop_delay": {
-                **self.loop_delay.summary(),
-                "enabled": self.config.loop_delay.enabled,
-                "action": self.config.loop_delay.action.value,
-            },
-            "foreign_sender": self._sender_conflict,
-            "input_conflict": self.receiver.in_conflict,
-            "resuming_after_stall": self._resume_left > 0 or self._discarding,
+            **self.guards.summary(),
         }
         if events:
             out["events"] = list(self.events)
