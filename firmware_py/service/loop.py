@@ -15,6 +15,11 @@ One cycle per period slot ``t0 + k·period`` of the monotonic clock:
    the first slot still ahead (never a burst of late cycles). K consecutive overruns hold the
    controller in DEGRADED (CPSS output) until ``overrun_release_cycles`` on-time cycles.
 
+Guards that hold the controller in FAILSAFE or DEGRADED from outside (loop delay, a foreign
+sender for the unit, a stall), each with a counter, an event and automatic release, are in
+:mod:`firmware_py.service.guards`; two interleaved PSS_INPUT streams make the input E2E
+INVALID, hence FAILSAFE.
+
 Nothing raises out of a cycle: an unexpected exception is counted, logged once per kind, the
 output is ramped to 0 (at the controller's ``failsafe_rate``, from the last value sent) and
 the controller is held in FAILSAFE for a recovery period.
@@ -23,13 +28,17 @@ the controller is held in FAILSAFE for a recovery period.
 from __future__ import annotations
 
 import contextlib
+import datetime
 import hashlib
 import json
 import logging
 import math
+import os
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import can
 
@@ -39,9 +48,16 @@ from firmware_py.controller import Controller, ControllerState, Status, StepResu
 from firmware_py.service.clock import Clock, MonotonicClock
 from firmware_py.service.config import ServiceConfig
 from firmware_py.service.counters import ServiceCounters
+from firmware_py.service.guards import ServiceGuards
+from firmware_py.service.loopdelay import LoopDelayMonitor
 from firmware_py.service.receive import InputReceiver
 from firmware_py.service.sdnotify import SdNotifier
-from firmware_py.service.snapshot import restore_snapshot, write_snapshot
+from firmware_py.service.snapshot import (
+    check_snapshot_path,
+    clean_stale_temps,
+    restore_snapshot,
+    write_snapshot,
+)
 from firmware_py.service.stats import DeadlineStats
 from firmware_py.telemetry import TelemetryPublisher, dominant_mode
 from protocol.codec import PssCodec, default_codec
@@ -205,6 +221,7 @@ class ControllerService:
         self._overrun_pending = False
         self._e2e_failsafe = False
         self._external_failsafe = False
+        self._external_degrade = False
         self._fault_hold = 0
         self._envelope = 0.0
         self._last_vs = 0.0
@@ -212,9 +229,15 @@ class ControllerService:
         self._next_status_ns = 0
         self._next_snapshot_ns = 0
         self._snapshot_updates = -1
+        self._snapshot_stat: os.stat_result | None = None
         self._tx_ok = True
         self._logged: set[str] = set()
         self._last_limited_log: int | None = None
+        self._cur_slot = 0
+        self.events: deque[dict[str, Any]] = deque(maxlen=64)
+        """The latest events (also published on ``events`` when telemetry is on)."""
+        self.guards = ServiceGuards(config, self.counters, self.receiver, self._event)
+        """Loop delay, foreign sender and stall (see :mod:`firmware_py.service.guards`)."""
         self.last_result: StepResult | None = None
         """The controller's result of the last cycle (None before the first)."""
         self.last_cycle: CycleInfo | None = None
@@ -228,15 +251,20 @@ class ControllerService:
         if self._started:
             return
         snap = self.config.snapshot
-        if snap.path:
+        if snap.path:  # ConfigError if the file there is not this unit's snapshot
+            check_snapshot_path(snap.path, self.config.unit)
+            clean_stale_temps(snap.path, _LOG)
             self.restored = restore_snapshot(snap.path, self.controller, self.config.unit, _LOG)
             self._snapshot_updates = self.controller.identifier.updates
+            with contextlib.suppress(OSError):
+                self._snapshot_stat = os.lstat(snap.path)
         now = self.clock.now_ns()
         # The grid is the period's multiples of CLOCK_MONOTONIC, so that the controllers of
         # one machine tick together (the HIL plant phase-locks to all of them at once).
         self._t0, self._slot = now - now % self.period_ns, 1
         self._next_status_ns = now + self.period_ns
         self._next_snapshot_ns = now + self._snapshot_period_ns
+        self._cur_slot = 0
         self._send_status(PssState.STARTING, PssMode.OFF)
         self._started = True
         self.notifier.ready(f"unit {self.config.unit} at {self.config.rate_hz:g} Hz")
@@ -274,7 +302,7 @@ class ControllerService:
         self._stopped = True
         self.notifier.stopping()
         try:
-            self._send(AvrPssCmd(0.0, PssMode.OFF, CommandFlags()), self._cmd_counter)
+            self._send_command(AvrPssCmd(0.0, PssMode.OFF, CommandFlags()))
             self._last_vs = 0.0
             self._send_status(PssState.STOPPING, PssMode.OFF)
         except Exception as exc:  # encoding cannot fail for these values; kept as a guard
@@ -298,6 +326,8 @@ class ControllerService:
             self._log_once(f"sleep-{type(exc).__name__}", "sleep failed: %r", exc)
             time.sleep(max(0, deadline - clock.now_ns()) / 1e9)
         wake = clock.now_ns()
+        self._cur_slot = slot
+        self.guards.on_wake(wake)
         try:
             self._tick(wake)
         except Exception as exc:
@@ -329,7 +359,6 @@ class ControllerService:
             if self._overrun_run >= self.config.overrun_degrade_count and not self.degraded:
                 self.degraded = True
                 c.degrade_entries += 1
-                self.controller.set_external_degrade(True)
                 self._log_limited(
                     logging.WARNING,
                     "%d consecutive deadline overruns: DEGRADED (CPSS output); %d time(s) so far",
@@ -341,7 +370,6 @@ class ControllerService:
             self._ontime_run += 1
             if self.degraded and self._ontime_run >= self.config.overrun_release_cycles:
                 self.degraded = False
-                self.controller.set_external_degrade(False)
                 self._log_limited(
                     logging.INFO, "%d on-time cycles: DEGRADED released", self._ontime_run
                 )
@@ -361,9 +389,14 @@ class ControllerService:
         c.cycles += 1
         if self.commands:
             self._apply_commands()
-        rx = self.receiver
-        rx.drain(self.bus, wake + self._rx_budget_ns)
+        rx, guards = self.receiver, self.guards
+        if guards.discarding:  # the backlog of a stall: dropped unread
+            c.stale_discarded += rx.discard(self.bus, wake + guards.discard_budget_ns)
+            guards.discarding = not rx.emptied
+        else:
+            rx.drain(self.bus, wake + self._rx_budget_ns)
         sample = rx.end_tick(self.clock.now_ns())
+        guards.after_receive(c.cycles, self._cur_slot, sample is not None)
 
         # E2E INVALID holds FAILSAFE until VALID; so does the recovery after an exception.
         state = rx.state
@@ -374,10 +407,14 @@ class ControllerService:
         if self._fault_hold > 0:
             self._fault_hold -= 1
             self._envelope = max(0.0, self._envelope - self._du_failsafe)
-        external = self._e2e_failsafe or self._fault_hold > 0
+        external = self._e2e_failsafe or self._fault_hold > 0 or guards.failsafe
         if external is not self._external_failsafe:
             self.controller.set_external_failsafe(external)
             self._external_failsafe = external
+        degrade = self.degraded or guards.degrade
+        if degrade is not self._external_degrade:
+            self.controller.set_external_degrade(degrade)
+            self._external_degrade = degrade
 
         if sample is not None:
             v = sample.value
@@ -408,7 +445,7 @@ class ControllerService:
         )
         mode = self._effective_mode(result)
         self._tx_ok = True
-        self._send(AvrPssCmd(vs, mode, flags), self._cmd_counter)
+        self._send_command(AvrPssCmd(vs, mode, flags))
         now = self.clock.now_ns()
         if sample is not None and self._tx_ok:
             self.stats.record_io(now - sample.rx_ns)
@@ -429,6 +466,20 @@ class ControllerService:
                 self._write_snapshot()
         if self.healthy:
             self.notifier.watchdog(now)
+
+    # -- events ------------------------------------------------------------------------------
+    def _event(self, event: str, **fields: object) -> None:
+        """Record an event; published on ``events`` when telemetry is on."""
+        rec: dict[str, Any] = {
+            "cycle": self.counters.cycles,
+            "t_ns": self.clock.now_ns(),
+            "utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="milliseconds"),
+            "event": event,
+            **fields,
+        }
+        self.events.append(rec)
+        if self.telemetry is not None:
+            self.telemetry.offer("events", rec)
 
     def _offer_telemetry(
         self, result: StepResult, x: float, vs: float, mode: PssMode, now: int, periodic: bool
@@ -529,9 +580,8 @@ class ControllerService:
             if not self._external_failsafe:
                 self.controller.set_external_failsafe(True)
                 self._external_failsafe = True
-            self._send(
-                AvrPssCmd(vs, PssMode.FAILSAFE, CommandFlags(input_invalid=True, ramping=vs != 0)),
-                self._cmd_counter,
+            self._send_command(
+                AvrPssCmd(vs, PssMode.FAILSAFE, CommandFlags(input_invalid=True, ramping=vs != 0))
             )
             self._last_vs = vs
         except Exception as exc2:
@@ -580,8 +630,20 @@ class ControllerService:
         _LOG.warning("bus reopened after %d failing cycles", REOPEN_AFTER_CYCLES)
 
     # -- output ------------------------------------------------------------------------------
+    def _send_command(self, value: AvrPssCmd) -> None:
+        """Send AVR_PSS_CMD; remember its bytes (own-echo check) and when it left (loop delay).
+        A loop-delay probe skips one counter value (the AVR sees OKSOMELOST)."""
+        counter = self.guards.on_command(
+            self._cmd_counter.next, self.counters.cycles, self.clock.now_ns()
+        )
+        msg = self.codec.encode(value, unit=self.config.unit, counter=counter)
+        self.receiver.note_sent(msg)
+        self._transmit(msg)
+
     def _send(self, value: FrameValue, counter: SequenceCounter) -> None:
-        msg = self.codec.encode(value, unit=self.config.unit, counter=counter.next())
+        self._transmit(self.codec.encode(value, unit=self.config.unit, counter=counter.next()))
+
+    def _transmit(self, msg: can.Message) -> None:
         try:
             self.bus.send(msg, timeout=self.config.send_timeout_s)
         except (can.CanError, OSError, ValueError) as exc:
@@ -614,23 +676,31 @@ class ControllerService:
         path = self.config.snapshot.path
         assert path is not None
         try:
-            write_snapshot(path, self.controller, self.config.unit)
-        except Exception as exc:  # OSError mostly; never out of the loop
+            self._snapshot_stat = write_snapshot(
+                path, self.controller, self.config.unit, self._snapshot_stat
+            )
+        except Exception as exc:  # OSError mostly, SnapshotError; never out of the loop
             self.counters.snapshot_errors += 1
             self._log_once("snapshot", "snapshot write to %s failed: %s", path, exc)
         else:
             self.counters.snapshot_writes += 1
             self._snapshot_updates = self.controller.identifier.updates
 
+    @property
+    def loop_delay(self) -> LoopDelayMonitor:
+        """The loop-delay monitor (round trip command → echo)."""
+        return self.guards.loop_delay
+
     # -- operator hooks ----------------------------------------------------------------------
     def set_mode(self, mode: OutputMode) -> OutputMode:
         """Select APSS, CPSS or OFF (bumpless through the controller's rate limit)."""
         return self.controller.set_mode(mode)
 
-    def report(self) -> dict[str, object]:
-        """Counters, deadline statistics and controller counters as plain data."""
+    def report(self, *, events: bool = False) -> dict[str, object]:
+        """Counters, deadline statistics, guards and controller counters as plain data (the
+        ``health`` payload); with ``events`` also the latest events (the exit report)."""
         r = self.last_result
-        return {
+        out: dict[str, object] = {
             "unit": self.config.unit,
             "counters": self.counters.as_dict(),
             "controller_counters": dict(self.controller.counters),
@@ -640,7 +710,11 @@ class ControllerService:
             "degraded_by_overruns": self.degraded,
             "snapshot_restored": self.restored,
             "commands": self.commands.counters.as_dict(),
+            **self.guards.summary(),
         }
+        if events:
+            out["events"] = list(self.events)
+        return out
 
 
 def _next_on_grid(scheduled: int, period: int, now: int) -> int:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from collections.abc import Callable, Iterator
@@ -19,6 +20,8 @@ from protocol.e2e import SequenceCounter
 from protocol.frames import AvrPssCmd, DecodedFrame, FrameKind, PssInput, PssStatus
 
 _channels = itertools.count()
+
+_HAS_ECHO = "cmd_echo" in {f.name for f in dataclasses.fields(PssInput)}
 
 PERIOD_NS = 50_000_000
 T0_NS = 1_000_000_000
@@ -44,6 +47,10 @@ class Rig:
         self.counter = SequenceCounter()
         self.received: list[DecodedFrame[Any]] = []
         self.k = 0
+        self.echo = 0
+        """The plant side's CmdEcho: the counter of the last command it read (an ideal AVR)."""
+        self.echoing = True
+        """Update :attr:`echo` from the commands read (False: a frozen echo)."""
 
     def close(self) -> None:
         self.ctl_bus.shutdown()
@@ -60,6 +67,8 @@ class Rig:
         """Send one PSS_INPUT frame; returns its counter."""
         c = self.counter.next() if counter is None else counter
         v = value if value is not None else self.signal(self.k)
+        if _HAS_ECHO:  # (so that the rig also runs against pss.dbc 1.0, for before/after)
+            v = dataclasses.replace(v, cmd_echo=self.echo)
         self.plant.send(self.codec.encode(v, unit=unit or self.config.unit, counter=c))
         return c
 
@@ -72,7 +81,10 @@ class Rig:
         """Decode everything the service sent since the last call."""
         out = []
         while (msg := self.plant.recv(timeout=0)) is not None:
-            out.append(self.codec.decode(msg, unit=self.config.unit))
+            frame = self.codec.decode(msg, unit=self.config.unit)
+            out.append(frame)
+            if self.echoing and frame.kind is FrameKind.AVR_PSS_CMD:
+                self.echo = frame.counter
         self.received.extend(out)
         return out
 
