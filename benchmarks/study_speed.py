@@ -14,7 +14,8 @@ import platform
 import time
 
 from sim_hil.scenarios import NAMED
-from sim_hil.studies.runner import PSS_KINDS, apss_config, commission, operating_point, runner_for
+from sim_hil.studies.dispatch import runner_for
+from sim_hil.studies.runner import PSS_KINDS, apss_config, commission, operating_point
 
 
 def main() -> None:

@@ -1,6 +1,8 @@
 """One exception tree for the whole project.
 
-Every error the project raises on purpose derives from :class:`PssError`. Where a built-in
+Every error the project raises on purpose derives from :class:`PssError`, which is
+defined, with :class:`ConfigError` and :class:`ProtocolError`, in :mod:`protocol.errors` (the
+bottom layer, which imports nothing of the project) and re-exported here. Where a built-in
 exception has the same meaning the class inherits it too (python-can's habit:
 ``CanTimeoutError`` is a ``TimeoutError``), so callers may catch either. Library code never
 calls ``sys.exit``; only the command-line ``main()`` maps these to exit codes.
@@ -8,26 +10,22 @@ calls ``sys.exit``; only the command-line ``main()`` maps these to exit codes.
 
 from __future__ import annotations
 
+# The root, the configuration error and the protocol error are defined in the bottom layer
+# (protocol imports nothing of the project); these are the same classes.
+from protocol.errors import BusError as BusError
+from protocol.errors import ConfigError as ConfigError
+from protocol.errors import ProtocolError as ProtocolError
+from protocol.errors import PssError as PssError
 
-class PssError(Exception):
-    """Base class of every error raised on purpose by this project."""
-
-
-class ConfigError(PssError, ValueError):
-    """A configuration value is missing, has the wrong type or is out of range.
-
-    Parameters
-    ----------
-    field:
-        Dotted path of the offending field, e.g. ``"identifier.lambda_min"``.
-    message:
-        What is wrong with it, in words a person can act on.
-    """
-
-    def __init__(self, field: str, message: str) -> None:
-        self.field = field
-        self.message = message
-        super().__init__(f"{field}: {message}")
+__all__ = [
+    "BusError",
+    "ConfigError",
+    "ProtocolError",
+    "PssError",
+    "ScenarioError",
+    "SimulationError",
+    "SnapshotError",
+]
 
 
 class SnapshotError(PssError, ValueError):
@@ -40,7 +38,3 @@ class ScenarioError(PssError, ValueError):
 
 class SimulationError(PssError, RuntimeError):
     """A simulation diverged or could not be initialised."""
-
-
-class ProtocolError(PssError, ValueError):
-    """A CAN frame could not be encoded or decoded under the contract in ``pss.dbc``."""

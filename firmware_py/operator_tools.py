@@ -71,6 +71,7 @@ def add_operator_parsers(sub: Any) -> None:
     rec.add_argument("--site", default="*")
     rec.add_argument("--unit", action="append", default=[], metavar="U")
     rec.add_argument("--duration", type=float, help="stop after this many seconds")
+    rec.set_defaults(run=run_record)
     plot = sub.add_parser(
         "plot",
         help="plot a pss record file to PNG",
@@ -82,6 +83,7 @@ def add_operator_parsers(sub: Any) -> None:
         "file", metavar="FILE", help="a pss record file (JSON lines) or a plant capture"
     )
     plot.add_argument("--out", metavar="DIR", default=".", help="output directory (default .)")
+    plot.set_defaults(run=run_plot)
     mon = sub.add_parser(
         "monitor",
         help="live dashboard of one or many units",
@@ -96,6 +98,7 @@ def add_operator_parsers(sub: Any) -> None:
     mon.add_argument("--site", default="*")
     mon.add_argument("--unit", action="append", default=[], metavar="U")
     mon.add_argument("--duration", type=float, help="stop after this many seconds")
+    mon.set_defaults(run=run_monitor)
     cmd = sub.add_parser(
         "command",
         help="change one unit's stabiliser mode (apss, cpss, off)",
@@ -121,6 +124,7 @@ def add_operator_parsers(sub: Any) -> None:
         metavar="S",
         help=f"wait this long for the answer (default {2 * COMMAND_WAIT_S:g} s)",
     )
+    cmd.set_defaults(run=run_command)
 
 
 def run_record(args: argparse.Namespace) -> int:

@@ -23,10 +23,9 @@ from typing import Any
 
 import can
 
-from firmware_py.errors import ConfigError
 from protocol.codec import default_codec
 from protocol.dbc import PssDatabase
-from protocol.errors import BusError
+from protocol.errors import BusError, ConfigError
 from protocol.frames import FrameKind
 
 __all__ = [

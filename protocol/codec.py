@@ -4,7 +4,7 @@ Encoding saturates every value to its signal range, sends non-finite analog valu
 signal's ``INVALID`` raw value, writes the alive counter and then the Profile 2 CRC.
 Decoding checks, in this order: frame type and ID, the expected unit, the payload length, the
 CRC, and every raw value against its range and value table (cantools' decode checks none of
-these). Each failure raises a :class:`~firmware_py.errors.ProtocolError` subclass from
+these). Each failure raises a :class:`~protocol.errors.ProtocolError` subclass from
 :mod:`protocol.errors`; no other exception escapes :meth:`PssCodec.decode` for any input.
 
 Fast path: the control loop encodes and decodes a few frames every period, and cantools'

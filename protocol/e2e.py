@@ -69,7 +69,7 @@ from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 
-from firmware_py.errors import ConfigError
+from protocol.errors import ConfigError
 
 __all__ = [
     "COUNTER_MODULUS",

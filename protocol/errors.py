@@ -1,25 +1,53 @@
-"""Typed errors of the CAN contract.
+"""Typed errors of the CAN contract, and the root of the project's exception tree.
 
-Every error the codec raises derives from :class:`firmware_py.errors.ProtocolError` (itself a
-:class:`~firmware_py.errors.PssError` and a :class:`ValueError`), so a receive path can catch
-exactly one class, count the event and go on. :class:`BusError` covers failures to open a bus;
-it is a :class:`~firmware_py.errors.PssError` and an :class:`OSError`.
+``protocol`` is the bottom layer and imports nothing of the project, so the root class
+:class:`PssError` and the two kinds of error every layer raises, :class:`ConfigError` and
+:class:`ProtocolError`, live here; :mod:`firmware_py.errors` re-exports them (the same
+classes) with the rest of the tree. Every error the codec raises derives from
+:class:`ProtocolError` (a :class:`PssError` and a :class:`ValueError`), so a receive path can
+catch exactly one class, count the event and go on. :class:`BusError` covers failures to open
+a bus; it is a :class:`PssError` and an :class:`OSError`.
 """
 
 from __future__ import annotations
 
-from firmware_py.errors import ProtocolError, PssError
-
 __all__ = [
     "BusError",
+    "ConfigError",
     "DatabaseError",
     "E2ECrcError",
     "FrameLengthError",
     "ProtocolError",
+    "PssError",
     "SignalRangeError",
     "UnitMismatchError",
     "UnknownFrameError",
 ]
+
+
+class PssError(Exception):
+    """Base class of every error raised on purpose by this project (all layers)."""
+
+
+class ConfigError(PssError, ValueError):
+    """A configuration value is missing, has the wrong type or is out of range.
+
+    Parameters
+    ----------
+    field:
+        Dotted path of the offending field, e.g. ``"identifier.lambda_min"``.
+    message:
+        What is wrong with it, in words a person can act on.
+    """
+
+    def __init__(self, field: str, message: str) -> None:
+        self.field = field
+        self.message = message
+        super().__init__(f"{field}: {message}")
+
+
+class ProtocolError(PssError, ValueError):
+    """A CAN frame could not be encoded or decoded under the contract in ``pss.dbc``."""
 
 
 class DatabaseError(ProtocolError):

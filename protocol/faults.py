@@ -32,7 +32,7 @@ from typing import Literal
 
 import can
 
-from firmware_py.errors import ConfigError
+from protocol.errors import ConfigError
 
 __all__ = ["CRC_BYTE", "FaultConfig", "FaultInjectingBus", "FaultStats"]
 

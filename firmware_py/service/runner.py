@@ -155,6 +155,7 @@ def add_controller_parser(sub: argparse._SubParsersAction[argparse.ArgumentParse
         choices=("debug", "info", "warning", "error"),
         help="log level (default info)",
     )
+    p.set_defaults(run=run_controller)
 
 
 def open_telemetry(

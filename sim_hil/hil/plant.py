@@ -463,6 +463,7 @@ class HilPlant:
             values[f"{name}.cmd_mode"] = float(self.avr[name].mode)
             last = self.avr[name].last_ok_ns
             values[f"{name}.cmd_age_ms"] = math.inf if last is None else (now_ns - last) / 1e6
+        values["utc_s"] = time.time()  # UTC of the row, for exports (COMTRADE, CSV)
         self.capture.add(t, now_ns / 1e9, values)
 
     def close(self) -> None:

@@ -21,13 +21,12 @@ from rich.console import Console
 from rich.table import Table
 
 from firmware_py.errors import ScenarioError
-from sim_hil.hil.plant_adapter import multimachine_plant
+from sim_hil.hil.plant_adapter import multimachine_plant, operating_point
 from sim_hil.models.pss.pss1a import THESIS_PSS1A
 from sim_hil.models.small_signal import modes
 from sim_hil.models.smib import SmibParams, SmibPlant
 from sim_hil.scenarios import Scenario
 from sim_hil.studies.report import make_console
-from sim_hil.studies.runner import operating_point
 
 BAND_HZ = (0.1, 5.0)
 MIN_ROTOR_PARTICIPATION = 0.2

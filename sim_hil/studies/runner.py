@@ -52,52 +52,26 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import numpy.typing as npt
 
 from firmware_py.config import ControllerConfig, InputSignal, OutputMode
 from firmware_py.controller import Controller, StepResult
-from firmware_py.errors import ConfigError, ScenarioError, SimulationError
+from firmware_py.errors import ConfigError, SimulationError
 from sim_hil.hil.plant_adapter import PlantAdapter, SmibAdapter
 from sim_hil.hil.plant_adapter import operating_point as operating_point  # the studies' name
 from sim_hil.models.operating_point import OperatingPoint
 from sim_hil.scenarios import Event, Scenario
+from sim_hil.studies.results import FloatArray as FloatArray
+from sim_hil.studies.results import RunResult as RunResult
 
-FloatArray = npt.NDArray[np.float64]
 PSS_KINDS = ("none", "cpss", "apss")
 INPUT_SIGNALS = ("speed", "dp")
 OMEGA0 = 2.0 * math.pi * 60.0
 COMMISSION_NOISE_PU = 0.002
-
-
-@dataclass
-class RunResult:
-    """Time series (at the controller rate) and metrics of one scenario × stabiliser."""
-
-    scenario: str
-    pss: str
-    t: FloatArray
-    domega: FloatArray
-    delta: FloatArray
-    pe: FloatArray
-    vt: FloatArray
-    efd: FloatArray
-    vs: FloatArray
-    states: list[str]
-    wall_s: float
-    metrics: dict[str, float] = field(default_factory=dict)
-    unit: str = "G1"
-    """The machine whose signals are recorded (five machines: the largest relative swing)."""
-    all_domega: dict[str, FloatArray] = field(default_factory=dict)
-    """Five machines: every unit's speed deviation relative to the centre of inertia."""
-
-    def as_json(self) -> dict[str, Any]:
-        """The JSON record of ``pss study run``."""
-        return {"scenario": self.scenario, "pss": self.pss, "metrics": dict(self.metrics)}
 
 
 SIGNALS = ("domega", "delta", "pe", "vt", "efd", "vs")
@@ -332,17 +306,3 @@ def compute_metrics(
         "damping_ratio": damping,
         "max_abs_u": float(np.max(np.abs(vs))),
     }
-
-
-Runner = Callable[..., RunResult]
-
-
-def runner_for(scenario: Scenario) -> Runner:
-    """The run function for the scenario's system."""
-    if scenario.system == "smib":
-        return run_smib
-    if scenario.system == "five-machine":
-        from sim_hil.studies.runner_mm import run_multimachine
-
-        return run_multimachine
-    raise ScenarioError(f"{scenario.name}: system {scenario.system!r} is not supported yet")

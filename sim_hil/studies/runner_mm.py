@@ -31,8 +31,7 @@ as new.
 from __future__ import annotations
 
 import functools
-import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -43,10 +42,21 @@ from sim_hil.hil.plant_adapter import MultiMachineAdapter, multimachine_plant
 from sim_hil.models.multimachine import MultiMachinePlant
 from sim_hil.models.multimachine_params import THESIS_MULTIMACHINE
 from sim_hil.scenarios import Scenario
-from sim_hil.studies.modal_fit import FittedMode, ReferenceMode, fit_modes, match_modes
+from sim_hil.studies.modal_fit import ReferenceMode, fit_modes, match_modes
+from sim_hil.studies.results import (  # moved there (import circle); re-exported here
+    DISTURBANCE_GAP_S as DISTURBANCE_GAP_S,
+)
+from sim_hil.studies.results import MIN_WINDOW_S as MIN_WINDOW_S
+from sim_hil.studies.results import WINDOW_SKIP_S as WINDOW_SKIP_S
+from sim_hil.studies.results import FloatArray as FloatArray
+from sim_hil.studies.results import LinearMode as LinearMode
+from sim_hil.studies.results import ModalRunResult as ModalRunResult
+from sim_hil.studies.results import RunResult as RunResult
+from sim_hil.studies.results import WindowModes as WindowModes
+from sim_hil.studies.results import disturbance_groups as disturbance_groups
+from sim_hil.studies.results import fit_windows as fit_windows
+from sim_hil.studies.results import mode_json as mode_json
 from sim_hil.studies.runner import (
-    FloatArray,
-    RunResult,
     apss_config,
     check_run_args,
     commission_lockstep,
@@ -69,45 +79,6 @@ def relative_speed_metrics(
     metrics = compute_metrics(t, rel[:, worst], vs_abs, scenario)
     metrics["iae_domega"] = float(np.sum(np.abs(rel)) * (t[1] - t[0]))
     return metrics, rel, worst
-
-
-DISTURBANCE_GAP_S = 0.2
-"""Events less than this apart (s) are one disturbance (a fault and its clearing)."""
-WINDOW_SKIP_S = 0.1
-"""A fitting window starts this long (two controller periods, s) after a disturbance ends."""
-MIN_WINDOW_S = 3.0
-"""Shortest window fitted, s (two periods of the slowest mode of interest, 0.64 Hz)."""
-
-
-@dataclass(frozen=True)
-class LinearMode:
-    """An electromechanical mode of the plant without stabiliser (the reference of the fits).
-
-    ``ref.shape`` is the speed part of the right eigenvector relative to the centre of
-    inertia; ``damping_ratio``, ``kind`` and ``participation`` are those of
-    :class:`~sim_hil.models.multimachine_modes.ElectromechanicalMode`.
-    """
-
-    ref: ReferenceMode
-    damping_ratio: float
-    kind: str
-    participation: dict[str, float]
-
-
-@dataclass(frozen=True)
-class WindowModes:
-    """Modes found in one window of a run (see the module docstring).
-
-    ``matched`` maps each reference mode's name to the window's mode or ``None`` (not
-    excited); ``others`` are the present modes that match no reference.
-    """
-
-    window_s: tuple[float, float]
-    order: int
-    residual: float
-    matched: dict[str, FittedMode | None]
-    mac: dict[str, float]
-    others: list[FittedMode]
 
 
 def _mode_name(freq_hz: float, kind: str, participation: dict[str, float]) -> str:
@@ -137,29 +108,6 @@ def reference_modes(scenario: Scenario) -> tuple[LinearMode, ...]:
     return _reference_modes_case1()
 
 
-def disturbance_groups(scenario: Scenario) -> list[list[float]]:
-    """The plant events' times, grouped into disturbances (events < 0.2 s apart are one)."""
-    groups: list[list[float]] = []
-    for ev in scenario.plant_events:
-        if groups and ev.t - groups[-1][-1] < DISTURBANCE_GAP_S:
-            groups[-1].append(ev.t)
-        else:
-            groups.append([ev.t])
-    return groups
-
-
-def fit_windows(scenario: Scenario, t_end: float) -> list[tuple[float, float]]:
-    """The fitting windows (start, end) in s of a run ending at ``t_end`` (module docstring)."""
-    groups = disturbance_groups(scenario)
-    out = []
-    for k, g in enumerate(groups):
-        start = g[-1] + WINDOW_SKIP_S
-        end = groups[k + 1][0] if k + 1 < len(groups) else t_end
-        if end - start >= MIN_WINDOW_S:
-            out.append((start, end))
-    return out
-
-
 def modal_analysis(
     t: FloatArray, rel: FloatArray, names: tuple[str, ...], scenario: Scenario
 ) -> list[WindowModes]:
@@ -172,48 +120,6 @@ def modal_analysis(
         span = (round(fit.window_s[0], 6), round(fit.window_s[1], 6))  # t = k·h, no 1e-15 tails
         out.append(WindowModes(span, fit.order, fit.residual, m.matched, m.mac, m.others))
     return out
-
-
-def mode_json(mode: FittedMode, window: int, ref: LinearMode | None, mac: float) -> dict[str, Any]:
-    """One entry of the study JSON's ``modes``: ``mode`` found in fitting window ``window``,
-    matched to reference ``ref`` with MAC ``mac`` (``None``/NaN: a mode matching none)."""
-    return {
-        "window": window,
-        "mode": ref.ref.name if ref else None,
-        "ref_freq_hz": ref.ref.freq_hz if ref else None,
-        "freq_hz": mode.freq_hz,
-        "damping_ratio": mode.damping_ratio,
-        "energy_share": mode.energy_share,
-        "mac": mac,
-        "poles": mode.poles,
-        "spread": mode.spread,
-        "shape": {u: [v.real, v.imag] for u, v in mode.shape.items()},
-    }
-
-
-@dataclass
-class ModalRunResult(RunResult):
-    """:class:`RunResult` plus the modes found after each disturbance (either system)."""
-
-    modal: list[WindowModes] = field(default_factory=list)
-    references: tuple[LinearMode, ...] = ()
-
-    def as_json(self) -> dict[str, Any]:
-        """``{"scenario", "pss", "metrics", "modal_fit", "modes"}`` (README, study JSON)."""
-        out = super().as_json()
-        out["modal_fit"] = [
-            {"window": k, "window_s": list(w.window_s), "order": w.order, "residual": w.residual}
-            for k, w in enumerate(self.modal)
-        ]
-        modes: list[dict[str, Any]] = []
-        for k, w in enumerate(self.modal):
-            for r in self.references:
-                fm = w.matched.get(r.ref.name)
-                if fm is not None:
-                    modes.append(mode_json(fm, k, r, w.mac[r.ref.name]))
-            modes += [mode_json(o, k, None, math.nan) for o in w.others]
-        out["modes"] = modes
-        return out
 
 
 @dataclass

@@ -2,7 +2,7 @@
 
 After each disturbance of a single-machine run the speed deviation Δω (one channel, G1) is
 fitted with damped sinusoids by the matrix pencil method of :mod:`.modal_fit`, over the
-windows of :func:`sim_hil.studies.runner_mm.fit_windows` (from 0.1 s after the
+windows of :func:`sim_hil.studies.results.fit_windows` (from 0.1 s after the
 disturbance's last event to the next disturbance or the end of the run; events less than
 0.2 s apart, a fault and its clearing, are one disturbance). The reference is the
 electromechanical mode of the plant without stabiliser linearised at the initial operating
@@ -35,8 +35,8 @@ from dataclasses import dataclass
 from sim_hil.scenarios import Scenario
 from sim_hil.studies.modal_fit import ReferenceMode, fit_modes, match_modes
 from sim_hil.studies.modes import modes_report
-from sim_hil.studies.runner import FloatArray
-from sim_hil.studies.runner_mm import (
+from sim_hil.studies.results import (
+    FloatArray,
     LinearMode,
     ModalRunResult,
     WindowModes,

@@ -1,0 +1,35 @@
+"""Which study runner runs a scenario: :func:`runner_for`.
+
+Apart from :mod:`sim_hil.studies.runner` (the single machine and the lock-step loop) and
+:mod:`sim_hil.studies.runner_mm` (the five machines, built on the first), so that neither of
+them has to import the other back.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from firmware_py.errors import ScenarioError
+from sim_hil.scenarios import Scenario
+from sim_hil.studies.results import RunResult
+from sim_hil.studies.runner import PSS_KINDS, run_smib
+from sim_hil.studies.runner_mm import run_multimachine
+
+__all__ = ["PSS_KINDS", "Runner", "runner_for"]
+
+Runner = Callable[..., RunResult]
+
+
+def runner_for(scenario: Scenario) -> Runner:
+    """The run function for the scenario's system (``smib`` or ``five-machine``).
+
+    Raises
+    ------
+    ScenarioError
+        For a system no runner handles.
+    """
+    if scenario.system == "smib":
+        return run_smib
+    if scenario.system == "five-machine":
+        return run_multimachine
+    raise ScenarioError(f"{scenario.name}: system {scenario.system!r} is not supported yet")

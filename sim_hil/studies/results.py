@@ -1,0 +1,168 @@
+"""Result types of the lock-step studies, and the fitting windows of the modal analysis.
+
+The bottom of :mod:`sim_hil.studies`: :mod:`.runner`, :mod:`.runner_mm`, :mod:`.smib_modal`
+and the reports import from here, and this module imports none of them, so the runners and
+the modal analysis do not import each other in a circle. :class:`RunResult` is one scenario
+× stabiliser (time series at the controller rate and the metrics of
+:func:`sim_hil.studies.runner.compute_metrics`); :class:`ModalRunResult` adds the modes
+fitted after each disturbance (:mod:`sim_hil.studies.runner_mm` explains the method and the
+windows, :func:`fit_windows`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from sim_hil.scenarios import Scenario
+from sim_hil.studies.modal_fit import FittedMode, ReferenceMode
+
+__all__ = [
+    "DISTURBANCE_GAP_S",
+    "MIN_WINDOW_S",
+    "WINDOW_SKIP_S",
+    "FloatArray",
+    "LinearMode",
+    "ModalRunResult",
+    "RunResult",
+    "WindowModes",
+    "disturbance_groups",
+    "fit_windows",
+    "mode_json",
+]
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass
+class RunResult:
+    """Time series (at the controller rate) and metrics of one scenario × stabiliser."""
+
+    scenario: str
+    pss: str
+    t: FloatArray
+    domega: FloatArray
+    delta: FloatArray
+    pe: FloatArray
+    vt: FloatArray
+    efd: FloatArray
+    vs: FloatArray
+    states: list[str]
+    wall_s: float
+    metrics: dict[str, float] = field(default_factory=dict)
+    unit: str = "G1"
+    """The machine whose signals are recorded (five machines: the largest relative swing)."""
+    all_domega: dict[str, FloatArray] = field(default_factory=dict)
+    """Five machines: every unit's speed deviation relative to the centre of inertia."""
+
+    def as_json(self) -> dict[str, Any]:
+        """The JSON record of ``pss study run``."""
+        return {"scenario": self.scenario, "pss": self.pss, "metrics": dict(self.metrics)}
+
+
+DISTURBANCE_GAP_S = 0.2
+"""Events less than this apart (s) are one disturbance (a fault and its clearing)."""
+WINDOW_SKIP_S = 0.1
+"""A fitting window starts this long (two controller periods, s) after a disturbance ends."""
+MIN_WINDOW_S = 3.0
+"""Shortest window fitted, s (two periods of the slowest mode of interest, 0.64 Hz)."""
+
+
+@dataclass(frozen=True)
+class LinearMode:
+    """An electromechanical mode of the plant without stabiliser (the reference of the fits).
+
+    ``ref.shape`` is the speed part of the right eigenvector relative to the centre of
+    inertia; ``damping_ratio``, ``kind`` and ``participation`` are those of
+    :class:`~sim_hil.models.multimachine_modes.ElectromechanicalMode`.
+    """
+
+    ref: ReferenceMode
+    damping_ratio: float
+    kind: str
+    participation: dict[str, float]
+
+
+@dataclass(frozen=True)
+class WindowModes:
+    """Modes found in one window of a run (see the module docstring).
+
+    ``matched`` maps each reference mode's name to the window's mode or ``None`` (not
+    excited); ``others`` are the present modes that match no reference.
+    """
+
+    window_s: tuple[float, float]
+    order: int
+    residual: float
+    matched: dict[str, FittedMode | None]
+    mac: dict[str, float]
+    others: list[FittedMode]
+
+
+def disturbance_groups(scenario: Scenario) -> list[list[float]]:
+    """The plant events' times, grouped into disturbances (events < 0.2 s apart are one)."""
+    groups: list[list[float]] = []
+    for ev in scenario.plant_events:
+        if groups and ev.t - groups[-1][-1] < DISTURBANCE_GAP_S:
+            groups[-1].append(ev.t)
+        else:
+            groups.append([ev.t])
+    return groups
+
+
+def fit_windows(scenario: Scenario, t_end: float) -> list[tuple[float, float]]:
+    """The fitting windows (start, end) in s of a run ending at ``t_end`` (module docstring)."""
+    groups = disturbance_groups(scenario)
+    out = []
+    for k, g in enumerate(groups):
+        start = g[-1] + WINDOW_SKIP_S
+        end = groups[k + 1][0] if k + 1 < len(groups) else t_end
+        if end - start >= MIN_WINDOW_S:
+            out.append((start, end))
+    return out
+
+
+def mode_json(mode: FittedMode, window: int, ref: LinearMode | None, mac: float) -> dict[str, Any]:
+    """One entry of the study JSON's ``modes``: ``mode`` found in fitting window ``window``,
+    matched to reference ``ref`` with MAC ``mac`` (``None``/NaN: a mode matching none)."""
+    return {
+        "window": window,
+        "mode": ref.ref.name if ref else None,
+        "ref_freq_hz": ref.ref.freq_hz if ref else None,
+        "freq_hz": mode.freq_hz,
+        "damping_ratio": mode.damping_ratio,
+        "energy_share": mode.energy_share,
+        "mac": mac,
+        "poles": mode.poles,
+        "spread": mode.spread,
+        "shape": {u: [v.real, v.imag] for u, v in mode.shape.items()},
+    }
+
+
+@dataclass
+class ModalRunResult(RunResult):
+    """:class:`RunResult` plus the modes found after each disturbance (either system)."""
+
+    modal: list[WindowModes] = field(default_factory=list)
+    references: tuple[LinearMode, ...] = ()
+
+    def as_json(self) -> dict[str, Any]:
+        """``{"scenario", "pss", "metrics", "modal_fit", "modes"}`` (README, study JSON)."""
+        out = super().as_json()
+        out["modal_fit"] = [
+            {"window": k, "window_s": list(w.window_s), "order": w.order, "residual": w.residual}
+            for k, w in enumerate(self.modal)
+        ]
+        modes: list[dict[str, Any]] = []
+        for k, w in enumerate(self.modal):
+            for r in self.references:
+                fm = w.matched.get(r.ref.name)
+                if fm is not None:
+                    modes.append(mode_json(fm, k, r, w.mac[r.ref.name]))
+            modes += [mode_json(o, k, None, math.nan) for o in w.others]
+        out["modes"] = modes
+        return out
