@@ -22,14 +22,13 @@ from collections.abc import Callable, Sequence
 from importlib import metadata
 from typing import Any
 
-from firmware_py import __version__
+from firmware_py import package_version
 from firmware_py.errors import PssError
 
 EXIT_OK = 0
 EXIT_CHECK_FAILED = 1
 EXIT_BAD_INPUT = 2
 
-DISTRIBUTION = "fln-apss"
 EXTENSION_GROUP = "pss.commands"
 """Entry-point group of the command providers (``register(subparsers)`` functions)."""
 FALLBACK_EXTENSIONS = ("sim_hil.commands:register",)
@@ -39,10 +38,7 @@ STUDIES_HINT = "pip install 'fln-apss[studies]'"
 
 def version() -> str:
     """The installed distribution's version (the package's own when not installed)."""
-    try:
-        return metadata.version(DISTRIBUTION)
-    except metadata.PackageNotFoundError:
-        return __version__
+    return package_version()
 
 
 Register = Callable[[Any], None]

@@ -13,7 +13,10 @@ The path is built so that no operator, however many or however fast, can upset t
   decides, so a command is either applied and answered ``ok`` or dropped and answered with
   an error, never both;
 - an applied command is logged and returned as an ``events`` payload with the caller's
-  identity (:attr:`CommandRequest.caller`) and the UTC time.
+  identity (:attr:`CommandRequest.caller`), the operator's reason and the UTC time; when
+  the slot has a :attr:`CommandSlot.persist` hook (the service's mode file), the replier
+  thread (never the loop) calls it before answering, and the answer says whether the mode
+  was persisted.
 
 The loop never blocks here: :meth:`CommandSlot.take` reads one reference and tries one
 non-blocking lock. Bad commands are counted where they arrive (:class:`CommandCounters`).
@@ -25,6 +28,7 @@ import json
 import logging
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from datetime import UTC, datetime
 from typing import Any
@@ -36,11 +40,13 @@ __all__ = [
     "CMD_MAX_DEPTH",
     "COMMAND_MODES",
     "COMMAND_WAIT_S",
+    "REASON_MAX_CHARS",
     "CommandCounters",
     "CommandError",
     "CommandRequest",
     "CommandSlot",
     "parse_command",
+    "parse_command_fields",
     "utc_now",
 ]
 
@@ -51,6 +57,8 @@ CMD_MAX_BYTES = 1024
 """Longest ``cmd`` payload read, bytes (a valid one is about 20)."""
 CMD_MAX_DEPTH = 2
 """Deepest nesting of JSON arrays and objects parsed (a valid command has depth 1)."""
+REASON_MAX_CHARS = 200
+"""Longest operator reason kept (``{"mode": ..., "reason": TEXT}``), characters."""
 COMMAND_WAIT_S = 1.0
 """A command's deadline after its query arrived, s (≫ one 50 ms period). The queryable
 answers by then; a command not applied by then is dropped. Queriers should wait longer
@@ -101,14 +109,21 @@ def _no_constants(name: str) -> Any:
 
 
 def parse_command(payload: bytes | None) -> str:
-    """Validate a ``cmd`` payload ``{"mode": "apss"|"cpss"|"off"}`` and return the mode.
+    """Validate a ``cmd`` payload and return its mode (see :func:`parse_command_fields`)."""
+    return parse_command_fields(payload)[0]
+
+
+def parse_command_fields(payload: bytes | None) -> tuple[str, str]:
+    """Validate a ``cmd`` payload ``{"mode": "apss"|"cpss"|"off", "reason": TEXT}`` (the
+    reason is optional) and return ``(mode, reason)``.
 
     Raises
     ------
     CommandError
         Empty, longer than :data:`CMD_MAX_BYTES`, nested deeper than :data:`CMD_MAX_DEPTH`,
-        not UTF-8, not JSON, duplicate keys, other keys than ``mode``, or an unknown mode;
-        the message says which.
+        not UTF-8, not JSON, duplicate keys, other keys than ``mode`` and ``reason``, an
+        unknown mode, or a reason that is not a single line of at most
+        :data:`REASON_MAX_CHARS` characters; the message says which.
     """
     if not payload:
         raise CommandError('empty command; expected {"mode": "apss"|"cpss"|"off"}')
@@ -125,12 +140,17 @@ def parse_command(payload: bytes | None) -> str:
         raise
     except ValueError as exc:
         raise CommandError(f"command is not JSON: {exc}") from None
-    if not isinstance(obj, dict) or set(obj) != {"mode"}:
-        raise CommandError('expected exactly {"mode": ...}')
+    if not isinstance(obj, dict) or "mode" not in obj or not set(obj) <= {"mode", "reason"}:
+        raise CommandError('expected exactly {"mode": ...} and optionally "reason"')
     mode = obj["mode"]
     if not isinstance(mode, str) or mode not in COMMAND_MODES:
         raise CommandError(f"mode must be one of {list(COMMAND_MODES)}, got {mode!r}")
-    return mode
+    reason = obj.get("reason", "")
+    if not isinstance(reason, str):
+        raise CommandError(f"reason must be text, got {type(reason).__name__}")
+    if len(reason) > REASON_MAX_CHARS or any(c in reason for c in "\r\n\x00"):
+        raise CommandError(f"reason must be one line of at most {REASON_MAX_CHARS} characters")
+    return mode, reason
 
 
 def utc_now() -> str:
@@ -148,6 +168,8 @@ class CommandRequest:
     caller:
         Who sent it: the TLS certificate's name when known (see
         :meth:`firmware_py.telemetry.ZenohSink.caller_of`), else a description.
+    reason:
+        The operator's reason (``pss mode --reason``), "" when none was given.
     deadline_s:
         Time from now (monotonic clock) after which it must not be applied, s.
 
@@ -156,9 +178,17 @@ class CommandRequest:
     so exactly one of them wins; :attr:`outcome` and :attr:`done` tell the result.
     """
 
-    def __init__(self, mode: str, *, caller: str = "local", deadline_s: float = COMMAND_WAIT_S):
+    def __init__(
+        self,
+        mode: str,
+        *,
+        caller: str = "local",
+        deadline_s: float = COMMAND_WAIT_S,
+        reason: str = "",
+    ):
         self.mode = mode
         self.caller = caller
+        self.reason = reason
         self.received_utc = utc_now()
         self.deadline_ns = time.monotonic_ns() + round(deadline_s * 1e9)
         self.done = threading.Event()
@@ -213,16 +243,18 @@ class CommandRequest:
             "previous": previous,
             "cycle": cycle,
             "caller": self.caller,
+            "reason": self.reason,
             "utc": utc,
         }
         self.outcome = "applied"
         _LOG.info(
-            "operator command from %s: mode %s -> %s (cycle %d, %s)",
+            "operator command from %s: mode %s -> %s (cycle %d, %s)%s",
             self.caller,
             previous,
             self.mode,
             cycle,
             utc,
+            f": {self.reason}" if self.reason else "",
         )
         self.done.set()
         return {"event": "command", **{k: v for k, v in self.result.items() if k != "ok"}}
@@ -253,10 +285,14 @@ class CommandSlot:
     before its deadline. ``bool(slot)`` is a cheap "anything pending?" for the loop.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, persist: Callable[[dict[str, Any]], None] | None = None) -> None:
         self._lock = threading.Lock()  # zenoh threads only; the loop never takes it
         self._pending: CommandRequest | None = None
         self.counters = CommandCounters()
+        self.persist = persist
+        """Called by the replier thread with an applied command's result before it answers
+        (the service writes its mode file); an exception is reported in the answer
+        (``persisted: false``, ``persist_error``), the mode stays applied."""
 
     def __bool__(self) -> bool:
         req = self._pending

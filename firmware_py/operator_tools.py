@@ -53,7 +53,9 @@ def add_operator_parsers(sub: Any) -> None:
         "record",
         help="record telemetry to a JSON-lines file",
         description="Subscribe to pss/<site>/<unit>/** and write one JSON "
-        'object per sample: {"key", "t_rx_ns", "payload"}.',
+        'object per sample: {"key", "t_rx_ns", "utc_ns", "payload"} (t_rx_ns: arrival, '
+        "monotonic clock; utc_ns: arrival, UTC ns since the epoch). pss export turns the "
+        "file into COMTRADE and CSV.",
     )
     rec.add_argument("--out", required=True, metavar="FILE")
     rec.add_argument(
@@ -143,6 +145,7 @@ def run_record(args: argparse.Namespace) -> int:
                     {
                         "key": str(s.key_expr),
                         "t_rx_ns": time.monotonic_ns(),
+                        "utc_ns": time.time_ns(),
                         "payload": json.loads(s.payload.to_bytes()),
                     }
                 )

@@ -50,6 +50,7 @@ from firmware_py.commands import (
     CommandRequest,
     CommandSlot,
     parse_command,
+    parse_command_fields,
 )
 
 __all__ = [
@@ -211,12 +212,16 @@ class ZenohSink:
             try:
                 if size > CMD_MAX_BYTES:  # refused before the payload is copied or parsed
                     raise CommandError(f"command is {size} bytes; at most {CMD_MAX_BYTES}")
-                mode = parse_command(payload.to_bytes() if payload is not None else None)
+                mode, reason = parse_command_fields(
+                    payload.to_bytes() if payload is not None else None
+                )
             except CommandError as exc:
                 slot.count("invalid")
                 self._reply_error(query, str(exc))
                 return
-            req = CommandRequest(mode, caller=self.caller_of(query), deadline_s=self._deadline_s)
+            req = CommandRequest(
+                mode, caller=self.caller_of(query), deadline_s=self._deadline_s, reason=reason
+            )
             if not slot.submit(req):
                 self._reply_error(query, "busy: another command is pending; try again")
                 return
@@ -243,6 +248,14 @@ class ZenohSink:
                     req.done.wait(COMMAND_WAIT_S)  # taken at the deadline: set within a cycle
                 if req.outcome == "applied":
                     slot.count("applied")
+                    if slot.persist is not None:
+                        try:
+                            slot.persist(req.result)
+                            req.result["persisted"] = True
+                        except Exception as exc:  # the mode is applied; say it is not kept
+                            req.result["persisted"] = False
+                            req.result["persist_error"] = str(exc)
+                            _LOG.error("operator mode not persisted: %s", exc)
                     query.reply(key, json.dumps(req.result).encode())
                 else:
                     slot.count("expired")

@@ -19,6 +19,7 @@ field by its dotted path (:class:`~firmware_py.errors.ConfigError`). Example::
     resume_samples: 5            # after a stall: clean samples (DEGRADED) before APSS output
     foreign_sender_hold_s: 2.0   # FAILSAFE lasts this long after the last foreign command
     snapshot: {path: /var/lib/pss/unit1.json, period_s: 60}
+    operating_mode: {path: /var/lib/pss/mode-unit-1.json, initial: off}  # see modestore
     realtime: {sched_fifo_priority: 80, cpu_affinity: [1], mlockall: true, gc_freeze: true,
                idle_latency_us: 0}
     controller: {...}            # firmware_py.config.ControllerConfig
@@ -45,6 +46,7 @@ from typing import Any
 from firmware_py.config import ControllerConfig, from_mapping, load_yaml, to_mapping
 from firmware_py.errors import ConfigError
 from firmware_py.service.loopdelay import DelayAction
+from firmware_py.service.modestore import OperatingModeConfig
 from protocol.bus import BusConfig
 from protocol.e2e import E2ECheckConfig, E2EWindowConfig, config_from_mapping
 
@@ -370,6 +372,10 @@ class ServiceConfig:
         See :class:`LoopDelayConfig`.
     snapshot, realtime:
         See :class:`SnapshotConfig`, :class:`RealtimeConfig`.
+    operating_mode:
+        The operator's mode file and the first-boot mode
+        (:class:`~firmware_py.service.modestore.OperatingModeConfig`); with a file the
+        ``controller`` section must not set ``mode``.
     controller:
         The controller's own configuration.
     """
@@ -396,6 +402,7 @@ class ServiceConfig:
     snapshot: SnapshotConfig = field(default_factory=SnapshotConfig)
     realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
     telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
+    operating_mode: OperatingModeConfig = field(default_factory=OperatingModeConfig)
     controller: ControllerConfig = field(default_factory=_default_controller)
 
     def __post_init__(self) -> None:
@@ -480,7 +487,7 @@ class ServiceConfig:
                 )
             elif name == "controller":
                 out[name] = to_mapping(value)
-            elif name in ("snapshot", "realtime", "telemetry", "loop_delay"):
+            elif name in ("snapshot", "realtime", "telemetry", "loop_delay", "operating_mode"):
                 out[name] = {
                     k: list(v) if isinstance(v, tuple) else getattr(v, "value", v)
                     for k, v in ((k, getattr(value, k)) for k in value.__dataclass_fields__)
@@ -507,7 +514,16 @@ _SCALARS = (
     "resume_samples",
     "foreign_sender_hold_s",
 )
-_SECTIONS = ("bus", "e2e", "loop_delay", "snapshot", "realtime", "telemetry", "controller")
+_SECTIONS = (
+    "bus",
+    "e2e",
+    "loop_delay",
+    "snapshot",
+    "realtime",
+    "telemetry",
+    "operating_mode",
+    "controller",
+)
 _FLOATS = frozenset(
     {
         "rate_hz",
@@ -558,6 +574,15 @@ def service_config_from_mapping(data: Mapping[str, Any]) -> ServiceConfig:
         kwargs["realtime"] = RealtimeConfig.from_mapping(_mapping("realtime", data["realtime"]))
     if "telemetry" in data:
         kwargs["telemetry"] = TelemetryConfig.from_mapping(_mapping("telemetry", data["telemetry"]))
+    if "operating_mode" in data:
+        om = OperatingModeConfig.from_mapping(_mapping("operating_mode", data["operating_mode"]))
+        if om.path is not None and "mode" in (data.get("controller") or {}):
+            raise ConfigError(
+                "controller.mode",
+                "is set by the operator (pss mode) and kept in operating_mode.path; the unit "
+                f"starts in operating_mode.initial ({om.initial}) until then: remove it",
+            )
+        kwargs["operating_mode"] = om
     kwargs["controller"] = _controller_section(
         _mapping("controller", data.get("controller") or {}),
         rate_hz=kwargs.get("rate_hz", 20.0),

@@ -42,14 +42,17 @@ from typing import Any
 
 import can
 
-from firmware_py.commands import CommandSlot
+from firmware_py import package_version
+from firmware_py.commands import CommandSlot, utc_now
 from firmware_py.config import InputSignal, OutputMode, WarmupOutput
 from firmware_py.controller import Controller, ControllerState, Status, StepResult
+from firmware_py.service.busretry import BusRetry, NoBus
 from firmware_py.service.clock import Clock, MonotonicClock
 from firmware_py.service.config import ServiceConfig
 from firmware_py.service.counters import ServiceCounters
 from firmware_py.service.guards import ServiceGuards
 from firmware_py.service.loopdelay import LoopDelayMonitor
+from firmware_py.service.modestore import ModeRecord, ModeStore
 from firmware_py.service.receive import InputReceiver
 from firmware_py.service.sdnotify import SdNotifier
 from firmware_py.service.snapshot import (
@@ -71,8 +74,6 @@ _LOG = logging.getLogger("firmware_py.service.loop")
 LOG_INTERVAL_NS = 10_000_000_000
 REOPEN_AFTER_CYCLES = 10
 """Consecutive cycles with bus errors before the bus is reopened (0.5 s at 20 Hz)."""
-REOPEN_INTERVAL_S = 1.0
-"""Least time between two reopen attempts."""
 """Repeated state-change messages (DEGRADED entered/released) are logged at most this often."""
 
 _MODE = {OutputMode.APSS: PssMode.APSS, OutputMode.CPSS: PssMode.CPSS, OutputMode.OFF: PssMode.OFF}
@@ -168,16 +169,25 @@ class ControllerService:
         self.config = config
         self.bus = bus
         self.telemetry = telemetry
-        self.commands = CommandSlot()
+        om = config.operating_mode
+        self.mode_store = ModeStore(om, config.unit) if om.path else None
+        """The operator's mode file (:mod:`firmware_py.service.modestore`), if configured."""
+        self.commands = CommandSlot(persist=self.mode_store.save if self.mode_store else None)
         """Operator commands from the ``cmd`` queryable: at most one pending, applied at the
-        start of a cycle unless past its deadline."""
+        start of a cycle unless past its deadline; persisted in the mode file."""
+        self.mode_record = ModeRecord(
+            config.controller.mode.value, "config", utc_now(), "", "config"
+        )
+        """Who selected the current mode, when and why (in ``health`` and ``status``)."""
+        self.bus_retry = BusRetry()
+        """Back-off of the reopen attempts of a missing or failing bus."""
+        self.version = package_version()
         self.status_text = "{}"
         """Latest full status as JSON (swapped once a second; read by the status queryable)."""
         self._last_state_mode: tuple[str, str] | None = None
         self._bus_factory = bus_factory
         self._bus_errors_seen = 0
         self._bus_error_cycles = 0
-        self._next_reopen_ns = 0
         self.clock: Clock = clock if clock is not None else MonotonicClock()
         self.controller = controller if controller is not None else Controller(config.controller)
         self.notifier = notifier if notifier is not None else SdNotifier(enabled=config.watchdog)
@@ -250,6 +260,16 @@ class ControllerService:
         """Restore the snapshot, announce STARTING, anchor the period grid, send READY=1."""
         if self._started:
             return
+        if self.mode_store is not None:  # ConfigError if the file is not this unit's
+            self.mode_record = self.mode_store.load()
+            self.controller.set_mode(self.mode_record.output_mode)
+            _LOG.info(
+                "mode %s (%s by %s, %s)",
+                self.mode_record.mode,
+                self.mode_record.source,
+                self.mode_record.by,
+                self.mode_record.utc,
+            )
         snap = self.config.snapshot
         if snap.path:  # ConfigError if the file there is not this unit's snapshot
             check_snapshot_path(snap.path, self.config.unit)
@@ -267,6 +287,8 @@ class ControllerService:
         self._cur_slot = 0
         self._send_status(PssState.STARTING, PssMode.OFF)
         self._started = True
+        if self.bus_missing:
+            self._event("bus", state="no bus", error=getattr(self.bus, "reason", ""))
         self.notifier.ready(f"unit {self.config.unit} at {self.config.rate_hz:g} Hz")
 
     def request_stop(self) -> None:
@@ -381,6 +403,8 @@ class ControllerService:
         if req is not None:
             old = self.controller.set_mode(OutputMode(req.mode))
             event = req.applied(old.value, self.counters.cycles)
+            source = "file" if self.mode_store is not None else "command"
+            self.mode_record = ModeRecord(req.mode, req.caller, event["utc"], req.reason, source)
             if self.telemetry is not None:
                 self.telemetry.offer("events", event)
 
@@ -494,6 +518,7 @@ class ControllerService:
             {
                 "cycle": cyc,
                 "t_ns": now,
+                "utc_ns": time.time_ns(),
                 "y": x,
                 "vs": vs,
                 "mode": mode.name,
@@ -600,11 +625,21 @@ class ControllerService:
             _LOG.error(msg + " (logged once)", *args)
 
     # -- bus recovery ------------------------------------------------------------------------
+    @property
+    def bus_missing(self) -> bool:
+        """The bus could not be opened (yet): the loop runs on a :class:`NoBus`."""
+        return isinstance(self.bus, NoBus)
+
     def _maybe_reopen_bus(self, now_ns: int) -> None:
-        """Reopen the bus after REOPEN_AFTER_CYCLES cycles in a row with send or receive
-        errors (a broken TCP link to the embedded hub, an interface taken down), at most
-        once per REOPEN_INTERVAL_S. Needs a ``bus_factory``; never raises."""
+        """Open the bus when it is missing, or reopen it after REOPEN_AFTER_CYCLES cycles in
+        a row with send or receive errors (a broken TCP link to the embedded hub, an
+        interface taken down), on the back-off of :attr:`bus_retry`. Needs a
+        ``bus_factory``; never raises."""
         if self._bus_factory is None:
+            return
+        if self.bus_missing:
+            if self.bus_retry.due(now_ns):
+                self._reopen_bus(now_ns)
             return
         errors = self.counters.tx_errors + self.counters.rx_bus_errors
         if errors == self._bus_errors_seen:
@@ -612,22 +647,39 @@ class ControllerService:
             return
         self._bus_errors_seen = errors
         self._bus_error_cycles += 1
-        if self._bus_error_cycles < REOPEN_AFTER_CYCLES or now_ns < self._next_reopen_ns:
+        if self._bus_error_cycles < REOPEN_AFTER_CYCLES or not self.bus_retry.due(now_ns):
             return
-        self._next_reopen_ns = now_ns + round(REOPEN_INTERVAL_S * 1e9)
+        self._reopen_bus(now_ns)
+
+    def _reopen_bus(self, now_ns: int) -> None:
         self.counters.bus_reopen_attempts += 1
+        assert self._bus_factory is not None
         try:
             new_bus = self._bus_factory()
         except Exception as exc:
-            self._log_limited(logging.WARNING, "bus reopen failed: %s", exc)
+            self.bus_retry.failed(now_ns, exc)
+            self._log_limited(
+                logging.WARNING,
+                "bus open failed: %s (attempt %d; next in %.0f s)",
+                exc,
+                self.bus_retry.attempts,
+                self.bus_retry.delay_s,
+            )
             return
+        was_missing = self.bus_missing
         old, self.bus = self.bus, new_bus
         with contextlib.suppress(Exception):
             old.shutdown()
         self.counters.bus_reopens += 1
         self._bus_error_cycles = 0
+        self._bus_errors_seen = self.counters.tx_errors + self.counters.rx_bus_errors
+        self.bus_retry.succeeded(now_ns)
         self._tx_ok = True
-        _LOG.warning("bus reopened after %d failing cycles", REOPEN_AFTER_CYCLES)
+        if was_missing:
+            _LOG.warning("bus opened: %s", getattr(new_bus, "channel_info", new_bus))
+            self._event("bus", state="ok")
+        else:
+            _LOG.warning("bus reopened after %d failing cycles", REOPEN_AFTER_CYCLES)
 
     # -- output ------------------------------------------------------------------------------
     def _send_command(self, value: AvrPssCmd) -> None:
@@ -644,6 +696,8 @@ class ControllerService:
         self._transmit(self.codec.encode(value, unit=self.config.unit, counter=counter.next()))
 
     def _transmit(self, msg: can.Message) -> None:
+        if self.bus_missing:  # not a send error: reported as "no bus", retried on back-off
+            return
         try:
             self.bus.send(msg, timeout=self.config.send_timeout_s)
         except (can.CanError, OSError, ValueError) as exc:
@@ -710,6 +764,9 @@ class ControllerService:
             "degraded_by_overruns": self.degraded,
             "snapshot_restored": self.restored,
             "commands": self.commands.counters.as_dict(),
+            "bus": self.bus_retry.summary(self.clock.now_ns(), self.bus_missing),
+            "operating_mode": self.mode_record.as_dict(),
+            "version": self.version,
             **self.guards.summary(),
         }
         if events:

@@ -95,6 +95,10 @@ def check_startable(config: ServiceConfig) -> None:
         bus.shutdown()
     if config.snapshot.path:
         check_snapshot_path(config.snapshot.path, config.unit)
+    if config.operating_mode.path:
+        from firmware_py.service.modestore import ModeStore
+
+        ModeStore(config.operating_mode, config.unit).load()  # ConfigError if not this unit's
     tcfg = config.telemetry
     if tcfg.enabled and tcfg.config_file:
         try:
@@ -197,6 +201,21 @@ def open_bus_checked(config: ServiceConfig) -> can.BusABC:
     return open_bus(config.bus, filters=bus_filters(config))
 
 
+def open_or_placeholder(factory: Callable[[], can.BusABC]) -> can.BusABC:
+    """The bus from ``factory``, or a :class:`~firmware_py.service.busretry.NoBus` when it
+    cannot be opened: the service then runs, reports "no bus" and retries on back-off."""
+    import can
+
+    from firmware_py.errors import PssError
+    from firmware_py.service.busretry import NoBus
+
+    try:
+        return factory()
+    except (PssError, OSError, can.CanError) as exc:
+        _LOG.warning("no bus: %s; running without it, retrying with back-off", exc)
+        return NoBus(str(exc))
+
+
 def run_controller(args: argparse.Namespace) -> int:
     """Run ``pss controller``; returns the exit code (0 after a SIGTERM/SIGINT stop)."""
     from firmware_py.errors import PssError
@@ -226,7 +245,7 @@ def run_controller(args: argparse.Namespace) -> int:
     def factory() -> can.BusABC:
         return open_bus_checked(config)
 
-    bus = factory()
+    bus = open_or_placeholder(factory)
     service: ControllerService | None = None
     try:
         service = ControllerService(config, bus, bus_factory=factory)
