@@ -1,5 +1,6 @@
-"""Operator tools on zenoh: ``pss record`` (to a JSON-lines file), ``pss monitor`` (live),
-``pss command`` (change a unit's mode) and ``pss plot`` (a record file to PNG).
+"""Operator tools on zenoh: ``pss record`` (to a JSON-lines file), ``pss command`` (the raw
+mode query; ``pss mode`` and ``pss status`` are in :mod:`firmware_py.operator_mode`, ``pss
+monitor`` in :mod:`firmware_py.monitor`) and ``pss plot`` (a record file to PNG).
 
 Each opens a zenoh *client* session to the given endpoints (the controller's listening
 endpoint, or a router) or with a site's TLS configuration (``--config``, from
@@ -12,38 +13,89 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 import threading
 import time
-from collections import deque
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
+from firmware_py import monitor
 from firmware_py.commands import COMMAND_MODES, COMMAND_WAIT_S
 from firmware_py.errors import PssError
 from firmware_py.telemetry import zenoh_config
 
+_ENDPOINT = re.compile(r"^[a-z][a-z0-9-]*/[^/\s]+$")
+RETRY_MAX_S = 5.0
+"""Longest wait between two connection attempts of a tool that waits (pss monitor), s."""
 
-def _client(connect: list[str], config_file: str | None = None) -> Any:
+
+def check_endpoints(connect: list[str]) -> None:
+    """Refuse an endpoint that is not ``PROTOCOL/ADDRESS`` (e.g. ``tcp/127.0.0.1:7447``)."""
+    for ep in connect:
+        proto, _, addr = ep.partition("/")
+        if not _ENDPOINT.match(ep) or (proto in ("tcp", "udp", "tls") and ":" not in addr):
+            raise PssError(
+                f"--connect {ep!r}: not a zenoh endpoint; expected PROTOCOL/HOST:PORT, "
+                "e.g. tcp/127.0.0.1:7447"
+            )
+
+
+def _config(connect: list[str], config_file: str | None) -> Any:
     import zenoh
 
     if config_file:
         try:
-            zcfg = zenoh.Config.from_file(config_file)
+            return zenoh.Config.from_file(config_file)
         except Exception as exc:
             raise PssError(f"--config {config_file}: not a zenoh configuration: {exc}") from exc
-    elif not connect:
+    if not connect:
         raise PssError("--connect: give at least one zenoh endpoint, e.g. tcp/127.0.0.1:7447")
-    else:
-        zcfg = zenoh.Config.from_json5(json.dumps(zenoh_config(connect=connect)))
-    try:
-        return zenoh.open(zcfg)
-    except Exception as exc:
-        where = connect or config_file
-        raise PssError(f"cannot open a zenoh session to {where}: {exc}") from exc
+    check_endpoints(connect)
+    return zenoh.Config.from_json5(json.dumps(zenoh_config(connect=connect)))
 
 
-def _selector(site: str, units: list[str]) -> list[str]:
+def client_session(
+    connect: list[str],
+    config_file: str | None = None,
+    *,
+    wait_until: float | None = -1.0,
+    log: TextIO | None = None,
+) -> Any:
+    """A zenoh client session to ``connect`` or with the configuration file.
+
+    ``wait_until`` is when to give up connecting (monotonic clock, s): ``-1`` (default)
+    tries once; ``None`` waits for ever (until Ctrl-C); a tool that waits reports its
+    attempts on ``log`` and returns None when the time ran out.
+
+    Raises
+    ------
+    PssError
+        A malformed endpoint or configuration, or (trying once) no connection.
+    """
+    import zenoh
+
+    zcfg = _config(connect, config_file)
+    where = ", ".join(connect) or config_file
+    delay, attempt = 0.2, 0
+    while True:
+        attempt += 1
+        try:
+            return zenoh.open(zcfg)
+        except Exception as exc:
+            text = str(exc).split(" at /")[0]
+            if "must be of the form" in text or wait_until == -1.0:
+                raise PssError(f"cannot open a zenoh session to {where}: {text}") from exc
+            if wait_until is not None and time.monotonic() + delay > wait_until:
+                return None
+            if (log is not None and attempt in (1, 2)) or attempt % 10 == 0:
+                print(f"waiting for {where} (attempt {attempt}): {text}", file=log or sys.stderr)
+            time.sleep(delay)
+            delay = min(RETRY_MAX_S, delay * 2)
+
+
+def selectors(site: str, units: list[str]) -> list[str]:
+    """The subscriptions of the tools: ``pss/<site>/<unit>/**`` per unit (all units: ``*``)."""
     return [f"pss/{site}/{u}/**" for u in (units or ["*"])]
 
 
@@ -88,19 +140,33 @@ def add_operator_parsers(sub: Any) -> None:
     plot.set_defaults(run=run_plot)
     mon = sub.add_parser(
         "monitor",
-        help="live dashboard of one or many units",
-        description="Alive/dead, state, mode, Vs, α and health per unit.",
+        help="live table of one or many units (80 columns; waits for units not up yet)",
+        description=(monitor.__doc__ or "").split("\n\n")[0],
     )
-    mon.add_argument("--connect", action="append", default=[], metavar="ENDPOINT")
+    mon.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="zenoh endpoint (repeatable), e.g. tcp/127.0.0.1:7447",
+    )
     mon.add_argument(
         "--config",
         metavar="FILE",
         help="zenoh client configuration (TLS), e.g. from site-client.json5",
     )
-    mon.add_argument("--site", default="*")
-    mon.add_argument("--unit", action="append", default=[], metavar="U")
+    mon.add_argument("--site", default="*", help="site name (default: every site)")
+    mon.add_argument(
+        "--unit", action="append", default=[], metavar="U", help="unit (repeatable; default all)"
+    )
     mon.add_argument("--duration", type=float, help="stop after this many seconds")
-    mon.set_defaults(run=run_monitor)
+    mon.add_argument(
+        "--every",
+        type=float,
+        metavar="S",
+        help="when not on a terminal: print the table every S seconds (default 5)",
+    )
+    mon.set_defaults(run=monitor.run_monitor)
     cmd = sub.add_parser(
         "command",
         help="change one unit's stabiliser mode (apss, cpss, off)",
@@ -127,6 +193,9 @@ def add_operator_parsers(sub: Any) -> None:
         help=f"wait this long for the answer (default {2 * COMMAND_WAIT_S:g} s)",
     )
     cmd.set_defaults(run=run_command)
+    from firmware_py.operator_mode import add_mode_parsers
+
+    add_mode_parsers(sub)
 
 
 def run_record(args: argparse.Namespace) -> int:
@@ -135,7 +204,7 @@ def run_record(args: argparse.Namespace) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     lock = threading.Lock()
     count = [0]
-    session = _client(args.connect, args.config)
+    session = client_session(args.connect, args.config)
     subs: list[Any] = []
     try:
         with out.open("w", encoding="utf-8", buffering=1) as fh:  # a line is out once written
@@ -153,7 +222,7 @@ def run_record(args: argparse.Namespace) -> int:
                     fh.write(line + "\n")
                     count[0] += 1
 
-            for sel in _selector(args.site, args.unit):
+            for sel in selectors(args.site, args.unit):
                 subs.append(session.declare_subscriber(sel, on_sample))
             end = time.monotonic() + args.duration if args.duration else None
             try:
@@ -174,110 +243,6 @@ def run_record(args: argparse.Namespace) -> int:
     return 0
 
 
-def run_monitor(args: argparse.Namespace) -> int:
-    """``pss monitor``: a rich live table, one row per unit."""
-    from rich.live import Live
-    from rich.table import Table
-
-    units: dict[str, dict[str, Any]] = {}
-    trend: dict[str, deque[float]] = {}
-    lock = threading.Lock()
-    session = _client(args.connect, args.config)
-    handles: list[Any] = []
-
-    def on_sample(s: Any) -> None:
-        parts = str(s.key_expr).split("/")
-        if len(parts) < 4:
-            return
-        name = f"{parts[1]}/{parts[2]}"
-        topic = "/".join(parts[3:])
-        try:
-            p = json.loads(s.payload.to_bytes())
-        except ValueError:
-            return
-        with lock:
-            u = units.setdefault(name, {"alive": True})
-            u["last_ns"] = time.monotonic_ns()
-            if topic == "telemetry/fast":
-                u.update(state=p.get("state"), mode=p.get("mode"), vs=p.get("vs"))
-                trend.setdefault(name, deque(maxlen=40)).append(float(p.get("vs") or 0.0))
-            elif topic == "telemetry/ident":
-                u.update(alpha=p.get("alpha"), f=p.get("mode_freq_hz"), z=p.get("mode_damping"))
-            elif topic == "health":
-                d = p.get("deadline", {})
-                u.update(
-                    lat99=d.get("latency_us", {}).get("p99"),
-                    missed=d.get("missed"),
-                    overruns=d.get("overruns"),
-                )
-
-    def on_alive(s: Any) -> None:
-        parts = str(s.key_expr).split("/")
-        if len(parts) >= 4:
-            with lock:
-                units.setdefault(f"{parts[1]}/{parts[2]}", {})["alive"] = (
-                    str(s.kind) != "SampleKind.DELETE"
-                )
-
-    def table() -> Table:
-        t = Table(title="pss monitor", header_style="bold")
-        for col in (
-            "unit",
-            "alive",
-            "state",
-            "mode",
-            "Vs (pu)",
-            "Vs trend",
-            "α",
-            "mode f/ζ",
-            "latency p99",
-            "missed",
-        ):
-            t.add_column(col)
-        now = time.monotonic_ns()
-        with lock:
-            for name, u in sorted(units.items()):
-                stale = now - u.get("last_ns", 0) > 2e9
-                alive = u.get("alive", False) and not stale
-                spark = "".join(" ▁▂▃▄▅▆▇█"[min(8, int(abs(v) * 80))] for v in trend.get(name, []))
-                f, z = u.get("f"), u.get("z")
-                t.add_row(
-                    name,
-                    "[green]alive[/]" if alive else "[red]dead[/]",
-                    str(u.get("state")),
-                    str(u.get("mode")),
-                    f"{u.get('vs', 0) or 0:+.4f}",
-                    spark,
-                    f"{u['alpha']:.3f}" if isinstance(u.get("alpha"), float) else "—",
-                    f"{f:.2f} Hz/{z:.3f}" if isinstance(f, float) and isinstance(z, float) else "—",
-                    f"{u['lat99']:.0f} µs" if isinstance(u.get("lat99"), float) else "—",
-                    str(u.get("missed", "—")),
-                )
-        return t
-
-    try:
-        for sel in _selector(args.site, args.unit):
-            handles.append(session.declare_subscriber(sel, on_sample))
-            handles.append(
-                session.liveliness().declare_subscriber(
-                    sel.replace("/**", "/alive"), on_alive, history=True
-                )
-            )
-        end = time.monotonic() + args.duration if args.duration else None
-        with Live(table(), refresh_per_second=4) as live:
-            try:
-                while end is None or time.monotonic() < end:
-                    time.sleep(0.25)
-                    live.update(table())
-            except KeyboardInterrupt:
-                pass
-    finally:
-        for h in handles:
-            h.undeclare()
-        session.close()
-    return 0
-
-
 def run_command(args: argparse.Namespace) -> int:
     """``pss command``: one mode command, answered by the unit's controller.
 
@@ -293,7 +258,7 @@ def run_command(args: argparse.Namespace) -> int:
     if not args.timeout > 0:
         raise PssError("--timeout must be > 0 seconds")
     key = f"pss/{args.site}/{args.unit}/cmd"
-    session = _client(args.connect, args.config)
+    session = client_session(args.connect, args.config)
     try:
         replies = list(
             session.get(

@@ -405,6 +405,7 @@ class ControllerService:
             event = req.applied(old.value, self.counters.cycles)
             source = "file" if self.mode_store is not None else "command"
             self.mode_record = ModeRecord(req.mode, req.caller, event["utc"], req.reason, source)
+            self.events.append(event)
             if self.telemetry is not None:
                 self.telemetry.offer("events", event)
 
@@ -546,16 +547,16 @@ class ControllerService:
         key = (state, mode.name)
         if key != self._last_state_mode:
             if self._last_state_mode is not None:
-                tel.offer(
-                    "events",
-                    {
-                        "cycle": cyc,
-                        "t_ns": now,
-                        "event": "state",
-                        "from": list(self._last_state_mode),
-                        "to": list(key),
-                    },
-                )
+                change = {
+                    "cycle": cyc,
+                    "t_ns": now,
+                    "utc": utc_now(),
+                    "event": "state",
+                    "from": list(self._last_state_mode),
+                    "to": list(key),
+                }
+                self.events.append(change)
+                tel.offer("events", change)
             self._last_state_mode = key
         if periodic:
             report = self.report()
@@ -764,6 +765,8 @@ class ControllerService:
             "degraded_by_overruns": self.degraded,
             "snapshot_restored": self.restored,
             "commands": self.commands.counters.as_dict(),
+            "limited": None if r is None else bool(int(r.flags) & _LIMITED),
+            "last_event": self.events[-1] if self.events else None,
             "bus": self.bus_retry.summary(self.clock.now_ns(), self.bus_missing),
             "operating_mode": self.mode_record.as_dict(),
             "version": self.version,
