@@ -74,7 +74,10 @@ class OperatingModeConfig:
         for key in data:
             if key not in ("path", "initial"):
                 raise ConfigError(f"operating_mode.{key}", "unknown setting (known: initial, path)")
-        return cls(**dict(data))
+        kwargs = dict(data)
+        if kwargs.get("initial") is False:  # YAML 1.1 reads a bare `off` as false
+            kwargs["initial"] = "off"
+        return cls(**kwargs)
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,8 @@ from typing import Any
 import pytest
 import yaml
 
-from tests.deploy.test_zenoh_security import Tls, _wait, tls  # noqa: F401 (fixture)
+from tests.deploy.site_support import Tls
+from tests.deploy.site_support import wait as _wait
 
 pytestmark = pytest.mark.slow
 
@@ -78,7 +79,7 @@ def _status(viewer: Path) -> dict[str, Any]:
     return dict(json.loads(r.stdout))
 
 
-def test_mode_and_status_on_a_tls_site(tls: Tls, tmp_path: Path) -> None:  # noqa: F811
+def test_mode_and_status_on_a_tls_site(tls: Tls, tmp_path: Path) -> None:
     mode_file = tmp_path / "mode-unit-1.json"
     cfg = tmp_path / "unit-1.yaml"
     cfg.write_text(

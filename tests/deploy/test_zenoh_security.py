@@ -14,12 +14,11 @@ import json
 import os
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -29,74 +28,10 @@ import yaml
 
 from firmware_py.commands import CommandSlot
 from firmware_py.telemetry import TelemetryPublisher, ZenohSink
-
-ROOT = Path(__file__).resolve().parents[2]
-ZDIR = ROOT / "deploy" / "zenoh"
+from tests.deploy.site_support import Tls
+from tests.deploy.site_support import wait as _wait
 
 pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl not installed")
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _render(template: str, out: Path, **subs: str) -> Path:
-    text = (ZDIR / template).read_text()
-    for k, v in subs.items():
-        text = text.replace(f"@{k}@", v)
-    out.write_text(text)
-    return out
-
-
-def _wait(cond: Callable[[], bool], what: str, timeout: float = 30.0) -> None:
-    """Poll ``cond`` until true (a busy machine may take long; a fixed sleep would flake)."""
-    deadline = time.monotonic() + timeout
-    while not cond():
-        assert time.monotonic() < deadline, f"timed out waiting for: {what}"
-        time.sleep(0.02)
-
-
-@dataclass
-class Tls:
-    """A site's TLS material and rendered configurations, for one controller port."""
-
-    root: Path
-    port: int
-
-    def controller_config(self) -> Path:
-        return _render(
-            "site-controller.json5",
-            self.root / "controller.json5",
-            TLS_DIR=str(self.root / "tls"),
-            LISTEN=f"127.0.0.1:{self.port}",
-        )
-
-    def client_config(self, identity: str) -> Path:
-        return _render(
-            "site-client.json5",
-            self.root / f"{identity}.json5",
-            TLS_DIR=str(self.root / "tls"),
-            CONNECT=f"127.0.0.1:{self.port}",
-            IDENTITY=identity,
-        )
-
-    def client(self, identity: str) -> Any:
-        import zenoh
-
-        return zenoh.open(zenoh.Config.from_file(str(self.client_config(identity))))
-
-
-@pytest.fixture
-def tls(tmp_path: Path) -> Tls:
-    subprocess.run(
-        ["sh", str(ZDIR / "make-certs.sh"), str(tmp_path / "tls")],
-        check=True,
-        capture_output=True,
-        timeout=60,
-    )
-    return Tls(tmp_path, _free_port())
 
 
 @dataclass
