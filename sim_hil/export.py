@@ -55,7 +55,7 @@ def run_recording(run: RunResult, first_event_s: float = 0.0) -> Recording:
     ]
     return Recording(
         station=run.scenario,
-        device=f"pss study run, {run.pss}",
+        device=f"pss study run {run.pss}",
         t=np.asarray(run.t, float),
         start_utc=datetime.now(UTC),
         analog=analog,

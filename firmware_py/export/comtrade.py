@@ -125,6 +125,9 @@ class Recording:
             raise ExportError("a recording needs at least one sample")
         if n > 1 and not np.all(np.diff(self.t) > 0):
             raise ExportError("sample times must increase")
+        for text in (self.station, self.device):
+            if "," in text or "\n" in text:
+                raise ExportError(f"station and device names take no commas: {text!r}")
         if self.start_utc.tzinfo is None:
             raise ExportError("start_utc must carry a time zone (UTC)")
         channels: list[AnalogChannel | StatusChannel] = [*self.analog, *self.status]

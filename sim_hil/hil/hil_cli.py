@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import time
 from pathlib import Path
 from typing import Any
 
@@ -40,12 +41,70 @@ def plant_warnings(stats: dict[str, Any]) -> list[str]:
     return out
 
 
+def hub_endpoint_text(bus: dict[str, Any]) -> str:
+    """Where the run's CAN traffic can be watched, with the command line to do it."""
+    dbc = Path(__file__).resolve().parents[2] / "protocol" / "pss.dbc"
+    if bus.get("interface") == "socketcand":
+        o = bus.get("options", {})
+        host, port, ch = o.get("host"), o.get("port"), bus.get("channel")
+        return (
+            f"CAN bus: socketcand hub on {host}:{port}, channel {ch}; watch it with\n"
+            f"  cantools monitor -i socketcand -c {ch} --bus-kwargs host={host} port={port} {dbc}"
+        )
+    return (
+        f"CAN bus: {bus.get('interface')} {bus.get('channel')}; cantools monitor -i "
+        f"{bus.get('interface')} -c {bus.get('channel')} {dbc}"
+    )
+
+
 def run_hil_command(args: argparse.Namespace) -> int:
-    """Entry of ``pss hil``."""
+    """Entry of ``pss hil``: each scenario ('all' runs every named one) in turn."""
     if not logging.getLogger().handlers:
         configure_process_logging(logging.WARNING)
-    (scenario,) = resolve(args.scenario)[:1]
+    scenarios = resolve(args.scenario)
+    can_log = getattr(args, "can_log", None)
+    if can_log:
+        from sim_hil.canlog import check_log_path
+
+        check_log_path(can_log)
     console = make_console()
+    rows: list[Any] = []
+    worst = 0
+    for scenario in scenarios:
+        log_path = None
+        if can_log:
+            p = Path(can_log)
+            log_path = (
+                p if len(scenarios) == 1 else p.with_name(f"{p.stem}-{scenario.name}{p.suffix}")
+            )
+        per, code = _run_one(args, scenario, console, log_path)
+        rows += per
+        worst = max(worst, code)
+    if args.json:
+        write_json(
+            args.json,
+            {"runs": [{"scenario": r.scenario, "pss": r.pss, "metrics": r.metrics} for r in rows]},
+        )
+    if args.plot:
+        for name in dict.fromkeys(r.scenario for r in rows):
+            print(f"wrote {plot_scenario([r for r in rows if r.scenario == name], args.plot)}")
+    return worst
+
+
+def _run_one(
+    args: argparse.Namespace, scenario: Any, console: Any, can_log: Path | None
+) -> tuple[list[Any], int]:
+    """One scenario in real time; returns its table rows and its exit code."""
+    recorder: list[Any] = []
+
+    def on_bus(bus: dict[str, Any]) -> None:
+        console.print(hub_endpoint_text(bus))
+        if can_log is not None:
+            from sim_hil.canlog import CanLogRecorder
+
+            recorder.append(CanLogRecorder(bus, can_log))
+
+    started = time.monotonic()
     with Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
@@ -63,21 +122,30 @@ def run_hil_command(args: argparse.Namespace) -> int:
             n = len(scenario.pss_units) if scenario.system != "smib" else 1
             eps = " ".join(f"--connect tcp/127.0.0.1:{args.telemetry + i}" for i in range(n))
             console.print(f"watch live: pss monitor {eps}")
-        run = run_hil(
-            scenario,
-            bus=args.bus,
-            commission_s=args.commission,
-            workdir=Path(args.workdir) if args.workdir else None,
-            progress=progress,
-            lockstep=not args.no_lockstep,
-            scenario_arg=args.scenario,
-            telemetry_port=args.telemetry,
-            realtime=hil_realtime() if getattr(args, "realtime", False) else None,
-        )
+        try:
+            run = run_hil(
+                scenario,
+                bus=args.bus,
+                commission_s=args.commission,
+                workdir=Path(args.workdir) / scenario.name if args.workdir else None,
+                progress=progress,
+                lockstep=not args.no_lockstep,
+                scenario_arg=scenario.name if args.scenario == "all" else args.scenario,
+                telemetry_port=args.telemetry,
+                realtime=hil_realtime() if getattr(args, "realtime", False) else None,
+                on_bus=on_bus,
+            )
+        finally:
+            for r in recorder:
+                r.stop()
+    run.result.wall_s = time.monotonic() - started
+    if can_log is not None:
+        console.print(f"wrote the CAN log {can_log} (decode it with protocol/pss.dbc)")
     rows = [run.result]
     if run.lockstep is not None:
         run.lockstep.pss = "apss (lock-step)"
         rows.append(run.lockstep)
+        rows.insert(0, _no_pss(scenario))  # the "vs none" column of the table
     run.result.pss = "apss (HIL)"
     print_run_table(rows, console)
     if run.lockstep is not None:
@@ -114,12 +182,19 @@ def run_hil_command(args: argparse.Namespace) -> int:
                 f"sent p50 {io.get('p50', float('nan')):.0f} µs, p99 "
                 f"{io.get('p99', float('nan')):.0f} µs"
             )
-    if args.json:
-        write_json(
-            args.json,
-            {"runs": [{"scenario": r.scenario, "pss": r.pss, "metrics": r.metrics} for r in rows]},
-        )
-    if args.plot:
-        print(f"wrote {plot_scenario(rows, args.plot)}")
+    if getattr(args, "export", None):
+        from firmware_py.export.cli import write_recording
+        from sim_hil.export import capture_recording
+
+        rec = capture_recording(run.workdir / "plant.npz", scenario.first_event_s)
+        for path in write_recording(rec, args.export, f"{scenario.name}-hil"):
+            console.print(f"wrote {path}")
     bad = {n: c for n, c in run.controller_exit_codes.items() if c != 0}
-    return 1 if bad else 0
+    return rows, 1 if bad else 0
+
+
+def _no_pss(scenario: Any) -> Any:
+    """The lock-step run without stabiliser (a few seconds), the reference of "vs none"."""
+    from sim_hil.studies.dispatch import runner_for
+
+    return runner_for(scenario)(scenario, "none")

@@ -225,6 +225,7 @@ def run_hil(
     actions: list[tuple[float, str, str]] | None = None,
     telemetry_port: int | None = None,
     realtime: Mapping[str, Any] | None = None,
+    on_bus: Callable[[dict[str, Any]], None] | None = None,
 ) -> HilRun:
     """Run ``scenario`` in real time; see the module docstring.
 
@@ -235,7 +236,9 @@ def run_hil(
     With ``telemetry_port`` P, the i-th unit's controller publishes zenoh telemetry as a
     loopback peer on ``tcp/127.0.0.1:P+i`` (site ``hil``), for ``pss monitor``/``record``.
     ``realtime`` is the controllers' ``realtime:`` section (:func:`hil_realtime` for
-    ``pss hil --realtime``); by default they run with the service's defaults.
+    ``pss hil --realtime``); by default they run with the service's defaults. ``on_bus``
+    is called with the controllers' ``bus:`` mapping once the plant is up (``pss hil``
+    prints the hub's endpoint and starts its CAN log there).
     """
     pending = sorted(actions or [])
     bus_cfg = parse_bus(bus)
@@ -296,6 +299,8 @@ def run_hil(
             "channel": HUB_CHANNEL,
             "options": {"host": "127.0.0.1", "port": ready["port"]},
         }
+        if on_bus is not None:
+            on_bus(copy.deepcopy(ctl_bus))
         for name, unit in units.items():
             snap_path = work / f"snapshot-{name}.json"
             if name in snaps:  # the service's snapshot file wraps the controller's

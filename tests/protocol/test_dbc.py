@@ -49,7 +49,29 @@ def test_cycle_times_and_senders() -> None:
         elif msg.name.startswith("AVR_PSS_CMD"):
             assert (msg.cycle_time, msg.senders) == (50, ["PSS"])
         else:
-            assert (msg.cycle_time, msg.senders) == (50, ["PLANT"])
+            assert (msg.cycle_time, msg.senders) == (5, ["PLANT"])
+
+
+def test_cycle_times_are_what_is_sent() -> None:
+    """GenMsgCycleTime is the period the senders use by default: the plant's measurement
+    rate (PSS_INPUT), the service's rate (AVR_PSS_CMD) and status period (PSS_STATUS)."""
+    from firmware_py.service.config import service_config_from_mapping
+
+    svc = service_config_from_mapping({"bus": {"interface": "virtual"}})
+    want = {
+        "AVR_PSS_CMD": round(1000 / svc.rate_hz),
+        "PSS_STATUS": round(1000 * svc.status_period_s),
+    }
+    try:
+        from sim_hil.hil.plant_main import plant_config_from_mapping
+    except ImportError:  # pragma: no cover - a board install without the plant emulator
+        pass
+    else:
+        want["PSS_INPUT"] = round(1000 / plant_config_from_mapping({}).run.measurement_rate_hz)
+    for msg in _load().messages:
+        kind = msg.name.rsplit("_U", 1)[0]
+        if kind in want:
+            assert msg.cycle_time == want[kind], msg.name
 
 
 def _layout(msg: Any) -> list[tuple[Any, ...]]:
