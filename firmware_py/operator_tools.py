@@ -109,7 +109,7 @@ def add_operator_parsers(sub: Any) -> None:
         "monotonic clock; utc_ns: arrival, UTC ns since the epoch). pss export turns the "
         "file into COMTRADE and CSV.",
     )
-    rec.add_argument("--out", required=True, metavar="FILE")
+    rec.add_argument("--out", required=True, metavar="FILE", help="the JSON-lines file to write")
     rec.add_argument(
         "--connect",
         action="append",
@@ -122,8 +122,10 @@ def add_operator_parsers(sub: Any) -> None:
         metavar="FILE",
         help="zenoh client configuration (TLS), e.g. from site-client.json5",
     )
-    rec.add_argument("--site", default="*")
-    rec.add_argument("--unit", action="append", default=[], metavar="U")
+    rec.add_argument("--site", default="*", help="site name (default: every site)")
+    rec.add_argument(
+        "--unit", action="append", default=[], metavar="U", help="unit (repeatable; default all)"
+    )
     rec.add_argument("--duration", type=float, help="stop after this many seconds")
     rec.set_defaults(run=run_record)
     plot = sub.add_parser(
@@ -176,15 +178,21 @@ def add_operator_parsers(sub: Any) -> None:
         "and the UTC time. Exit 0 when applied, 1 when refused (busy, deadline passed), 2 on "
         "bad arguments or no answer (no controller there, or this identity may not command).",
     )
-    cmd.add_argument("--connect", action="append", default=[], metavar="ENDPOINT")
+    cmd.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="zenoh endpoint (repeatable), e.g. tcp/127.0.0.1:7447",
+    )
     cmd.add_argument(
         "--config",
         metavar="FILE",
         help="zenoh client configuration (TLS), e.g. from site-client.json5",
     )
-    cmd.add_argument("--site", required=True)
-    cmd.add_argument("--unit", required=True)
-    cmd.add_argument("--mode", required=True, choices=COMMAND_MODES)
+    cmd.add_argument("--site", required=True, help="site name (no wildcards)")
+    cmd.add_argument("--unit", required=True, help="unit number (no wildcards)")
+    cmd.add_argument("--mode", required=True, choices=COMMAND_MODES, help="the mode to select")
     cmd.add_argument(
         "--timeout",
         type=float,

@@ -133,3 +133,30 @@ def test_no_import_circle_in_the_studies() -> None:
         for name, f in files.items()
     }
     assert _cycle(graph) is None
+
+
+def test_every_option_of_pss_has_help_text() -> None:
+    import argparse
+
+    from firmware_py.cli import build_parser
+
+    missing: list[str] = []
+
+    def walk(p: argparse.ArgumentParser, path: str) -> None:
+        for a in p._actions:
+            if isinstance(a, argparse._SubParsersAction):
+                for name, sp in a.choices.items():
+                    walk(sp, f"{path} {name}")
+            elif not a.help and a.dest != "help":
+                missing.append(f"{path} {'/'.join(a.option_strings) or a.dest}")
+
+    walk(build_parser(), "pss")
+    assert missing == []
+
+
+def test_help_names_every_scenario() -> None:
+    from sim_hil.commands import scenario_help
+    from sim_hil.scenarios import NAMED
+
+    text = scenario_help()
+    assert all(name in text for name in NAMED) and len(NAMED) >= 9

@@ -155,6 +155,10 @@ def test_install_twice_update_rollback_uninstall(
         [str(opt / "current/venv/bin/python"), "-c", "import matplotlib"], capture_output=True
     )
     assert probe.returncode != 0
+    study = subprocess.run(
+        [str(pss), "study", "modes", "smib-normal-load"], capture_output=True, text=True
+    )
+    assert study.returncode == 2 and "pip install 'fln-apss[studies]'" in study.stderr
     size_mb = sum(f.stat().st_size for f in (opt / v1 / "venv").rglob("*") if f.is_file()) / 1e6
     print(f"board venv: {size_mb:.0f} MB")
     # configs: one per unit, checked; fresh units stay disabled and start in OFF
