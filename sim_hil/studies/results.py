@@ -30,12 +30,20 @@ __all__ = [
     "ModalRunResult",
     "RunResult",
     "WindowModes",
+    "coi_relative",
     "disturbance_groups",
     "fit_windows",
     "mode_json",
 ]
 
 FloatArray = npt.NDArray[np.float64]
+
+
+def coi_relative(x: FloatArray, H: FloatArray, names: tuple[str, ...]) -> dict[str, FloatArray]:
+    """Each column of ``x`` (one per machine, in ``names`` order) minus the centre of inertia
+    Σ H_k x_k / Σ H_k (``H``: the inertia constants, s)."""
+    rel = x - (x @ H / H.sum())[:, None]
+    return {name: rel[:, j] for j, name in enumerate(names)}
 
 
 @dataclass
@@ -58,6 +66,8 @@ class RunResult:
     """The machine whose signals are recorded (five machines: the largest relative swing)."""
     all_domega: dict[str, FloatArray] = field(default_factory=dict)
     """Five machines: every unit's speed deviation relative to the centre of inertia."""
+    all_delta: dict[str, FloatArray] = field(default_factory=dict)
+    """Five machines: every unit's rotor angle relative to the centre of inertia, rad."""
 
     def as_json(self) -> dict[str, Any]:
         """The JSON record of ``pss study run``."""

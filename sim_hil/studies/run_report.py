@@ -10,6 +10,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from rich.console import Console
 from rich.table import Table
 
@@ -27,6 +28,17 @@ def _fmt(v: float, spec: str) -> str:
     return "—" if not math.isfinite(v) else format(v, spec)
 
 
+def settled(r: RunResult) -> bool:
+    """Δω is within 5 % of its peak at the end of the record (the settling time's band): a
+    settling time that reached the end of the run is no settling time."""
+    peak = float(np.max(np.abs(r.domega))) if len(r.domega) else 0.0
+    return peak == 0.0 or abs(float(r.domega[-1])) <= SETTLING_BAND * peak
+
+
+SETTLING_BAND = 0.05
+"""The band of the settling time, a fraction of the peak |Δω| (``compute_metrics``)."""
+
+
 def print_run_table(results: Sequence[RunResult], console: Console | None = None) -> None:
     """One row per scenario × stabiliser, with the IAE change against no PSS."""
     con = console or make_console()
@@ -38,7 +50,7 @@ def print_run_table(results: Sequence[RunResult], console: Console | None = None
         ("vs none", "right"),
         ("settling (s)", "right"),
         ("overshoot", "right"),
-        ("ζ", "right"),
+        ("ζ (log dec.)", "right"),
         ("max |Vs|", "right"),
         ("wall (s)", "right"),
     ):
@@ -57,7 +69,7 @@ def print_run_table(results: Sequence[RunResult], console: Console | None = None
             r.pss,
             f"{m['iae_domega']:.3e}",
             rel,
-            _fmt(m["settling_time_s"], ".2f"),
+            "not settled" if not settled(r) else _fmt(m["settling_time_s"], ".2f"),
             _fmt(m["overshoot_pct"], ".0f") + " %",
             _fmt(m["damping_ratio"], ".3f"),
             f"{m['max_abs_u']:.3f}",
@@ -76,6 +88,10 @@ def plot_scenario(results: Sequence[RunResult], out_dir: str | Path) -> Path:
     name = results[0].scenario
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    if all(r.all_domega for r in results):  # five machines: one row per machine
+        from sim_hil.studies.mm_plots import plot_multimachine
+
+        return plot_multimachine(results, out / f"{name}.png", COLOURS, LABELS)
     fig, axes = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
     panels = (
         ("domega", "speed deviation Δω (pu)"),
@@ -252,7 +268,7 @@ def _print_mm_modes(summary: list[dict[str, Any]], kinds: list[str], con: Consol
     table.add_column("mode (linearised, no PSS)", no_wrap=True)
     table.add_column("ζ lin", justify="right")
     for k in kinds:
-        table.add_column(f"ζ {k}", justify="right")
+        table.add_column(f"ζ fit {k}", justify="right")
     judged = [k for k in kinds if k != "none"]
     for k in judged:
         table.add_column(k.upper(), justify="left")
@@ -280,7 +296,7 @@ def _print_smib_modes(summary: list[dict[str, Any]], kinds: list[str], con: Cons
     for j in range(n_win):
         head = heads[j] if j < len(heads) else f"window {j + 1}"
         table.add_column(f"f (Hz), {head}", justify="right")
-        table.add_column("ζ", justify="right")
+        table.add_column("ζ fit", justify="right")
     table.add_column("verdict", justify="left")
     for s in summary:
         lin = [f"{s['freq_hz']:.3f}", f"{s['damping_ratio_linear']:.3f}"]
@@ -316,7 +332,7 @@ def print_mode_table(results: Sequence[RunResult], console: Console | None = Non
             " the JSON lists all ≥ 1 %)",
             header_style="bold",
         )
-        for col in ("scenario", "pss", "window", "f (Hz)", "ζ", "energy", "machines"):
+        for col in ("scenario", "pss", "window", "f (Hz)", "ζ fit", "energy", "machines"):
             ot.add_column(col, justify="left" if col in ("scenario", "pss") else "right")
         for s in others:
             ot.add_row(

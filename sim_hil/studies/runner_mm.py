@@ -53,6 +53,7 @@ from sim_hil.studies.results import LinearMode as LinearMode
 from sim_hil.studies.results import ModalRunResult as ModalRunResult
 from sim_hil.studies.results import RunResult as RunResult
 from sim_hil.studies.results import WindowModes as WindowModes
+from sim_hil.studies.results import coi_relative
 from sim_hil.studies.results import disturbance_groups as disturbance_groups
 from sim_hil.studies.results import fit_windows as fit_windows
 from sim_hil.studies.results import mode_json as mode_json
@@ -187,6 +188,7 @@ def run_multimachine(
     result.metrics = metrics
     result.unit = names[worst]
     result.all_domega = {name: rel[:, j] for j, name in enumerate(names)}
+    result.all_delta = coi_relative(logs["delta"], H, names)
     result.references = reference_modes(scenario)
     result.modal = modal_analysis(t_log, rel, names, scenario)
     return result
