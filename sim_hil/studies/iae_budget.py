@@ -1,6 +1,6 @@
 """What a 50 % cut of the single-machine Δω IAE would take (issue 3's acceptance).
 
-Run it (about 4 s; prints the README table)::
+Run it (about 4 s; prints the table of docs/studies.md)::
 
     .venv/bin/python -m sim_hil.studies.iae_budget [SCENARIO ...] [--json PATH] [--commission S]
 
@@ -353,8 +353,8 @@ def _pct(v: float | None) -> str:
 
 
 def markdown(budgets: Sequence[dict[str, Any]]) -> str:
-    """The README table: ζ per window (after the disturbance · after the return), relative
-    changes against no PSS, first-swing shares of each run's own IAE."""
+    """The table of docs/studies.md: ζ per window (after the disturbance · after the
+    return), relative changes against no PSS, first-swing shares of each run's own IAE."""
     head = (
         "| scenario | ζ lin | ζ none | ζ CPSS | ζ APSS | IAE vs none: CPSS / APSS"
         " | IAE at the fitted ζ: CPSS / APSS | first-swing share: none / CPSS / APSS"

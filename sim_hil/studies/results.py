@@ -161,7 +161,7 @@ class ModalRunResult(RunResult):
     references: tuple[LinearMode, ...] = ()
 
     def as_json(self) -> dict[str, Any]:
-        """``{"scenario", "pss", "metrics", "modal_fit", "modes"}`` (README, study JSON)."""
+        """``{"scenario", "pss", "metrics", "modal_fit", "modes"}`` (docs/studies.md)."""
         out = super().as_json()
         out["modal_fit"] = [
             {"window": k, "window_s": list(w.window_s), "order": w.order, "residual": w.residual}

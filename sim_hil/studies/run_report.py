@@ -349,7 +349,7 @@ def print_mode_table(results: Sequence[RunResult], console: Console | None = Non
 
 def study_json(results: Sequence[RunResult]) -> dict[str, Any]:
     """The JSON of ``pss study run``: ``{"runs": [...]}``, plus ``"mode_summary"`` when
-    five-machine or single-machine runs are present (README, study JSON)."""
+    five-machine or single-machine runs are present (docs/studies.md, study JSON)."""
     out: dict[str, Any] = {"runs": [r.as_json() for r in results]}
     summary = mode_summary(results)
     if summary:
