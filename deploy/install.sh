@@ -10,7 +10,7 @@
 #   --wheelhouse DIR   offline: install from the wheels in DIR only (pip wheel -w DIR .
 #                      on a connected machine, see docs/install.md); default: this checkout
 #                      and its dependencies from the package index
-#   --tls DIR          the site's TLS material (deploy/zenoh/make-certs.sh DIR): installs
+#   --tls DIR          a board's TLS material (DIR/board of deploy/zenoh/make-certs.sh): installs
 #                      ca.pem and the controller's certificate and key (key readable by the
 #                      service user only) and renders the zenoh configuration; refuses a
 #                      DIR that holds the CA's private key (ca.key stays off the boards)
@@ -130,7 +130,9 @@ fi
 # -- install or update ---------------------------------------------------------------------
 version=$(python3 -c 'import sys, tomllib; print(tomllib.load(open(sys.argv[1], "rb"))["project"]["version"])' "$here/pyproject.toml")
 if [ -n "$tls" ]; then
-    [ -f "$tls/ca.key" ] && die "--tls $tls holds the CA's private key (ca.key): copy ca.pem, controller.pem and controller.key to a directory of their own; ca.key must stay off the boards"
+    if [ -e "$tls/ca.key" ] || [ -e "$tls/ca-private" ]; then
+        die "--tls $tls holds the CA's private key (ca.key): use the board/ directory that make-certs.sh writes (ca.pem, controller.pem, controller.key); ca.key must stay off the boards"
+    fi
     for f in ca.pem controller.pem controller.key; do
         [ -f "$tls/$f" ] || die "--tls $tls: $f missing (make it with deploy/zenoh/make-certs.sh)"
     done

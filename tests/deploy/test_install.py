@@ -77,10 +77,9 @@ def sources(tmp_path_factory: pytest.TempPathFactory) -> Sources:
         ["sh", str(ROOT / "deploy/zenoh/make-certs.sh"), str(site)],
         check=True, capture_output=True, timeout=60,
     )  # fmt: skip
-    board = base / "board-tls"
-    board.mkdir()
-    for f in ("ca.pem", "controller.pem", "controller.key"):
-        shutil.copy(site / f, board / f)
+    board = site / "board"  # what make-certs.sh sets apart for a board
+    assert sorted(p.name for p in board.iterdir()) == ["ca.pem", "controller.key", "controller.pem"]
+    assert (site / "ca-private/ca.key").exists() and not (site / "ca.key").exists()
     return Sources(wh, ROOT, v2, board, site)
 
 

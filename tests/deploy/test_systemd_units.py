@@ -88,6 +88,7 @@ def test_cpu_idle_unit_limits_the_board_rt_cpu_and_never_fails_a_start() -> None
     assert f"ExecStop=-/bin/sh -c 'echo 0 > {path}'" in idle
     assert "EnvironmentFile=/etc/pss/board.env" in idle
     assert "StopWhenUnneeded=yes" in idle and "RemainAfterExit=yes" in idle
-    assert "Wants=network-online.target pss-cpu-idle.service" in (
-        DEPLOY / "pss-controller@.service"
-    ).read_text()
+    assert (
+        "Wants=network-online.target pss-cpu-idle.service"
+        in (DEPLOY / "pss-controller@.service").read_text()
+    )
