@@ -127,7 +127,7 @@ def _run_one(
                 scenario,
                 bus=args.bus,
                 commission_s=args.commission,
-                workdir=Path(args.workdir) / scenario.name if args.workdir else None,
+                workdir=_workdir(args, scenario.name),
                 progress=progress,
                 lockstep=not args.no_lockstep,
                 scenario_arg=scenario.name if args.scenario == "all" else args.scenario,
@@ -191,6 +191,13 @@ def _run_one(
             console.print(f"wrote {path}")
     bad = {n: c for n, c in run.controller_exit_codes.items() if c != 0}
     return rows, 1 if bad else 0
+
+
+def _workdir(args: argparse.Namespace, name: str) -> Path | None:
+    """--workdir itself for one scenario; a subdirectory per scenario for 'all'."""
+    if not args.workdir:
+        return None
+    return Path(args.workdir) / name if args.scenario == "all" else Path(args.workdir)
 
 
 def _no_pss(scenario: Any) -> Any:

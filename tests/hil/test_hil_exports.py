@@ -42,7 +42,7 @@ def test_hil_exports_comtrade_and_a_decodable_can_log(tmp_path: Path) -> None:
     # COMTRADE of the plant capture: its channels, units, one sample per capture row, UTC
     rec = comtrade.Comtrade()
     rec.load(str(out / "smib-normal-load-hil.cfg"))
-    with np.load(tmp_path / "w" / "smib-normal-load" / "plant.npz") as z:
+    with np.load(tmp_path / "w" / "plant.npz") as z:
         rows = len(z["t"])
         domega = z["G1.domega"]
     ids = rec.analog_channel_ids
