@@ -5,16 +5,9 @@ or more controller configurations (the study defaults, with washout and pole-shi
 overridden from the command line), plus the no-PSS runs as the IAE reference, and prints one
 table row per scenario and configuration.
 
-Chatter metrics, on the APSS output u(t) at the controller rate (20 Hz, Nyquist 10 Hz), over
-the scenario run (after commissioning); five machines: the worst APSS unit:
-
-``d2``
-    mean |u(t) − 2u(t−1) + u(t−2)|, pu: a sample-to-sample alternation of amplitude A gives
-    4A, a 1.5 Hz sinusoid of amplitude A about 0.35A.
-``hf_rms``
-    RMS of u's spectral content above 5 Hz (FFT of u minus its mean), pu.
-``flip``
-    share of steps where the increment Δu changes sign with |Δu| > 1e-3 pu both times.
+Chatter metrics (``d2``, ``hf_rms``, ``flip``: :mod:`sim_hil.studies.chatter`), on the APSS
+output u(t) at the controller rate, over the scenario run (after commissioning); five
+machines: the worst APSS unit.
 
 Damping and voltage: ``iae_vs_none`` the relative change of ∫|Δω| dt against the no-PSS run
 (five machines: speeds relative to the centre of inertia, summed); for ``smib-voltage-step``
@@ -56,10 +49,10 @@ import sim_hil.studies.runner_mm as runner_mm
 from firmware_py.config import ControllerConfig
 from firmware_py.controller import Controller, StepResult
 from sim_hil.scenarios import NAMED, Scenario
+from sim_hil.studies.chatter import chatter
 
 SMIB = ["smib-normal-load", "smib-light-load", "smib-voltage-step", "smib-leading-pf", "smib-fault"]
 MM = ["mm-g3-step", "mm-three-apss", "mm-coordination", "mm-fault"]
-HF_HZ = 5.0
 
 _CREATED: list[RecordingController] = []
 
@@ -76,23 +69,6 @@ class RecordingController(Controller):
         r = super().step(measurement, valid, y_ref)
         self.results.append(r)
         return r
-
-
-def chatter(u: np.ndarray, rate_hz: float) -> dict[str, float]:
-    """The three chatter metrics of the module docstring for one output record."""
-    if len(u) < 3:
-        return {"d2": 0.0, "hf_rms": 0.0, "flip": 0.0}
-    d1 = np.diff(u)
-    d2 = float(np.mean(np.abs(np.diff(d1))))
-    x = u - np.mean(u)
-    spec = np.fft.rfft(x)
-    f = np.fft.rfftfreq(len(x), 1.0 / rate_hz)
-    hi = spec.copy()
-    hi[f < HF_HZ] = 0.0
-    hf = np.fft.irfft(hi, len(x))
-    big = np.abs(d1) > 1e-3
-    flips = (d1[1:] * d1[:-1] < 0) & big[1:] & big[:-1]
-    return {"d2": d2, "hf_rms": float(np.sqrt(np.mean(hf * hf))), "flip": float(np.mean(flips))}
 
 
 def _vt_at(res: Any, t: float) -> float:

@@ -20,15 +20,32 @@ transport (the plant's measurement frames): ``bus_drop`` (``fraction``, ``durati
 ``bus_blackout`` (``duration``), ``bus_corrupt`` (``fraction`` of CRCs, ``duration``),
 ``bus_delay`` (``delay_s``, ``duration``).
 
+Single-machine ``operating_point`` fields: ``P`` (pu), ``pf`` and ``leading`` (default
+false), or instead of both ``Q`` (pu, negative: leading); ``Vt``
+(default 1.0) or ``V_inf``; the tie ``x_E``, ``r_E`` and ``tie`` (``per_circuit`` or
+``total``: how x_E and r_E are read), all three or none (none: the thesis's B.5 circuits,
+r = 0.05, x = 0.06 pu each); ``governor`` (default true; false: constant mechanical torque).
+See :mod:`sim_hil.models.operating_point`.
+
 Five-machine scenarios also name the stabilised units: ``pss_units`` get the stabiliser under
 study (CPSS or APSS) and ``fixed_cpss_units`` keep a CPSS whenever any stabiliser is in
-(the coordination study); their ``operating_point`` is ``{case: 1}`` (Appendix C.6). Every
-error names the field, e.g. ``events[1].kind``.
+(the coordination study); their ``operating_point`` is ``{case: 1}`` (Appendix C.6), with
+optional ``load_scale`` (0.5-1.5: every load admittance and the scheduled generation of
+G2-G5 times this, G1 the slack) and ``line_out`` (a line ``"a-b"`` out of service before
+the run; only one 3-6 circuit leaves every machine connected), see
+:mod:`sim_hil.models.multimachine_cases`.
+
+Limits: ``name`` is 1-64 characters of ``A-Z a-z 0-9 . _ -``, starting with a letter or
+digit and without ``..`` (it names files under ``--plot`` and ``--workdir``);
+``duration_s`` at most :data:`MAX_DURATION_S`; at most :data:`MAX_EVENTS` events; booleans
+must be YAML booleans (``leading: "no"`` is an error, not true). Every error names the
+field, e.g. ``events[1].kind``.
 """
 
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,8 +53,20 @@ from typing import Any
 
 from firmware_py.config import load_yaml
 from firmware_py.errors import ConfigError, ScenarioError
+from sim_hil.models.network.five_machine import line_index
+from sim_hil.models.operating_point import OperatingPoint, tie_network
 
 SYSTEMS = ("smib", "five-machine")
+
+MAX_DURATION_S = 3600.0
+"""Longest scenario, s (a lock-step run of that length takes about a minute)."""
+MAX_EVENTS = 1000
+"""Most events in one scenario."""
+NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
+"""A scenario name: safe as a file name (no path separator, no leading dot)."""
+SMIB_OP_FIELDS = ("P", "pf", "Q", "leading", "Vt", "V_inf", "x_E", "r_E", "tie", "governor")
+MM_OP_FIELDS = ("case", "load_scale", "line_out")
+LOAD_SCALE_RANGE = (0.5, 1.5)
 
 UNITS = ("G1", "G2", "G3", "G4", "G5")
 
@@ -106,6 +135,85 @@ def _num(value: Any, where: str) -> float:
     return float(value)
 
 
+def _bool(value: Any, where: str) -> bool:
+    if not isinstance(value, bool):
+        raise ScenarioError(f"{where}: must be true or false, got {value!r}")
+    return value
+
+
+def smib_operating_point(op: Mapping[str, Any], where: str = "operating_point") -> OperatingPoint:
+    """The single-machine operating point of a scenario's ``operating_point`` mapping.
+
+    Fields as in the module docstring; every error is a ScenarioError naming the field
+    (``where`` is its prefix, e.g. ``my.yaml: operating_point``).
+    """
+    for key in op:
+        if key not in SMIB_OP_FIELDS:
+            raise ScenarioError(
+                f"{where}.{key}: unknown field (known: {', '.join(SMIB_OP_FIELDS)})"
+            )
+    if "P" not in op:
+        raise ScenarioError(f"{where}.P: missing")
+    P = _num(op["P"], f"{where}.P")
+    if "Q" in op:
+        for key in ("pf", "leading"):
+            if key in op:
+                raise ScenarioError(f"{where}.{key}: give either Q or pf/leading, not both")
+        Q = _num(op["Q"], f"{where}.Q")
+        pf = P / math.hypot(P, Q) if P > 0.0 else 1.0
+        leading = Q < 0.0
+    else:
+        if "pf" not in op:
+            raise ScenarioError(f"{where}.pf: missing (or give Q instead of pf and leading)")
+        pf = _num(op["pf"], f"{where}.pf")
+        leading = _bool(op.get("leading", False), f"{where}.leading")
+    governor = _bool(op.get("governor", True), f"{where}.governor")
+    v_inf = _num(op["V_inf"], f"{where}.V_inf") if "V_inf" in op else None
+    vt = _num(op["Vt"], f"{where}.Vt") if "Vt" in op else (None if v_inf is not None else 1.0)
+    given = [k for k in ("x_E", "r_E", "tie") if k in op]
+    tie = None
+    try:
+        if given:
+            missing = [k for k in ("x_E", "r_E", "tie") if k not in op]
+            if missing:
+                raise ScenarioError(
+                    f"{where}.{missing[0]}: missing (x_E, r_E and tie go together; tie says"
+                    " whether x_E and r_E are per_circuit or total)"
+                )
+            x_e = _num(op["x_E"], f"{where}.x_E")
+            r_e = _num(op["r_E"], f"{where}.r_E")
+            tie = tie_network(x_e, r_e, op["tie"])
+        return OperatingPoint(
+            P=P, pf=pf, leading=leading, Vt=vt, V_inf=v_inf, tie=tie, governor=governor
+        )
+    except ConfigError as exc:
+        field_name = exc.field.removeprefix("operating_point.")
+        raise ScenarioError(f"{where}.{field_name}: {exc.message}") from None
+
+
+def check_five_machine_operating_point(op: Mapping[str, Any], where: str) -> None:
+    """Validate a five-machine ``operating_point`` (module docstring); ScenarioError if bad."""
+    for key in op:
+        if key not in MM_OP_FIELDS:
+            raise ScenarioError(f"{where}.{key}: unknown field (known: {', '.join(MM_OP_FIELDS)})")
+    case = op.get("case", 1)
+    if isinstance(case, bool) or case != 1:
+        raise ScenarioError(f"{where}.case: only case 1 (Appendix C.6) is available, got {case!r}")
+    if "load_scale" in op:
+        s = _num(op["load_scale"], f"{where}.load_scale")
+        lo, hi = LOAD_SCALE_RANGE
+        if not lo <= s <= hi:
+            raise ScenarioError(f"{where}.load_scale: must be in [{lo}, {hi}], got {s}")
+    line = op.get("line_out")
+    if line is not None:
+        if not isinstance(line, str):
+            raise ScenarioError(f"{where}.line_out: must be a line name like '3-6', got {line!r}")
+        try:
+            line_index(line)
+        except ConfigError as exc:
+            raise ScenarioError(f"{where}.line_out: {exc.message}") from None
+
+
 def scenario_from_mapping(data: Mapping[str, Any], source: str = "scenario") -> Scenario:
     """Validate and build a :class:`Scenario`; errors name the field."""
     known = {
@@ -128,23 +236,36 @@ def scenario_from_mapping(data: Mapping[str, Any], source: str = "scenario") -> 
         if key not in data:
             raise ScenarioError(f"{source}: {key}: missing")
     name = data["name"]
-    if not isinstance(name, str) or not name:
-        raise ScenarioError(f"{source}: name: must be a non-empty string")
+    if not isinstance(name, str) or not NAME_PATTERN.fullmatch(name) or ".." in name:
+        raise ScenarioError(
+            f"{source}: name: must be 1-64 characters of A-Z a-z 0-9 . _ -, starting with a"
+            f" letter or digit, without '..' (it names output files), got {name!r}"
+        )
     system = data["system"]
     if system not in SYSTEMS:
         raise ScenarioError(f"{source}: system: must be one of {list(SYSTEMS)}, got {system!r}")
     op = data["operating_point"]
     if not isinstance(op, Mapping):
         raise ScenarioError(f"{source}: operating_point: must be a mapping")
+    if system == "smib":
+        smib_operating_point(op, f"{source}: operating_point")
+    else:
+        check_five_machine_operating_point(op, f"{source}: operating_point")
     duration = _num(data["duration_s"], f"{source}: duration_s")
-    if duration <= 0.0:
-        raise ScenarioError(f"{source}: duration_s: must be > 0, got {duration}")
+    if not 0.0 < duration <= MAX_DURATION_S:
+        raise ScenarioError(
+            f"{source}: duration_s: must be in (0, {MAX_DURATION_S:g}] s, got {duration}"
+        )
     seed = data.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int):
         raise ScenarioError(f"{source}: seed: must be an integer, got {seed!r}")
     raw_events = data["events"]
     if not isinstance(raw_events, list):
         raise ScenarioError(f"{source}: events: must be a list")
+    if len(raw_events) > MAX_EVENTS:
+        raise ScenarioError(
+            f"{source}: events: at most {MAX_EVENTS} events, got {len(raw_events)}"
+        )
     events: list[Event] = []
     for i, ev in enumerate(raw_events):
         where = f"{source}: events[{i}]"
@@ -205,6 +326,9 @@ def scenario_from_mapping(data: Mapping[str, Any], source: str = "scenario") -> 
         unit_lists[key] = tuple(value)
     if set(unit_lists["pss_units"]) & set(unit_lists["fixed_cpss_units"]):
         raise ScenarioError(f"{source}: fixed_cpss_units: overlaps pss_units")
+    description = data.get("description", "")
+    if not isinstance(description, str):
+        raise ScenarioError(f"{source}: description: must be a string")
     return Scenario(
         name,
         system,
@@ -212,7 +336,7 @@ def scenario_from_mapping(data: Mapping[str, Any], source: str = "scenario") -> 
         duration,
         tuple(events),
         seed,
-        str(data.get("description", "")),
+        description,
         unit_lists["pss_units"],
         unit_lists["fixed_cpss_units"],
     )
@@ -297,6 +421,47 @@ NAMED: dict[str, Scenario] = {
         ),
     )
 }
+
+
+WEAK_TIE: dict[str, Any] = {"x_E": 0.6, "r_E": 0.025, "tie": "total", "governor": False}
+"""The weak system of the weak-tie cases: x_E = 0.6 pu with both circuits in service (20
+times the thesis's 0.03), the thesis's resistance (0.025 pu total), constant mechanical
+torque (``docs/envelope.md`` says why the governor is out)."""
+
+for _s in (
+    _smib(
+        "smib-weak-tie",
+        {"P": 1.0, "pf": 0.95, **WEAK_TIE},
+        12.0,
+        [
+            {"t": 1.0, "kind": "torque_step", "delta": 0.05},
+            {"t": RETURN_S, "kind": "torque_step", "delta": -0.05},
+        ],
+        "weak tie, heavy load: 1.0 pu at 0.95 pf lag, x_E 0.6 pu total, no governor; "
+        "+0.05 pu torque at 1 s, back at 6 s (open loop ζ < 0)",
+    ),
+    _smib(
+        "smib-weak-light",
+        {"P": 0.5, "pf": 0.95, **WEAK_TIE},
+        12.0,
+        [
+            {"t": 1.0, "kind": "torque_step", "delta": 0.15},
+            {"t": RETURN_S, "kind": "torque_step", "delta": -0.15},
+        ],
+        "weak tie, light load: 0.5 pu at 0.95 pf lag, x_E 0.6 pu total, no governor; "
+        "+0.15 pu torque at 1 s, back at 6 s",
+    ),
+    _smib(
+        "smib-weak-fault",
+        {"P": 0.7, "pf": 0.95, **WEAK_TIE, "x_E": 0.4},
+        12.0,
+        [{"t": 1.0, "kind": "fault", "location": 0.5}, {"t": 1.05, "kind": "open_line"}],
+        "weak tie, fault: 0.7 pu at 0.95 pf lag, x_E 0.4 pu total (0.8 per circuit), no "
+        "governor; three-phase fault mid line 1 at 1 s, cleared after 50 ms by opening it "
+        "(the post-fault tie is x_E 0.8 pu)",
+    ),
+):
+    NAMED[_s.name] = _s
 
 
 def _mm(

@@ -18,11 +18,17 @@ from typing import Protocol
 
 from firmware_py.errors import ScenarioError
 from sim_hil.models.multimachine import MultiMachinePlant
-from sim_hil.models.multimachine_params import THESIS_CPSS, THESIS_MULTIMACHINE
+from sim_hil.models.multimachine_cases import five_machine_params
+from sim_hil.models.multimachine_params import THESIS_CPSS, MultiMachineParams
 from sim_hil.models.operating_point import OperatingPoint
-from sim_hil.models.pss.pss1a import THESIS_PSS1A
+from sim_hil.models.pss.pss1a import THESIS_PSS1A, PSS1AParams
 from sim_hil.models.smib import SmibParams, SmibPlant
-from sim_hil.scenarios import Event, Scenario
+from sim_hil.scenarios import (
+    Event,
+    Scenario,
+    check_five_machine_operating_point,
+    smib_operating_point,
+)
 
 
 class UnitSignals(Protocol):
@@ -80,18 +86,9 @@ class PlantAdapter(Protocol):
 
 
 def operating_point(scenario: Scenario) -> OperatingPoint:
-    """The scenario's single-machine operating point; bad fields raise ScenarioError."""
-    op = dict(scenario.operating_point)
-    known = {"P", "pf", "leading", "Vt", "V_inf"}
-    for key in op:
-        if key not in known:
-            raise ScenarioError(f"{scenario.name}: operating_point.{key}: unknown field")
-    if "V_inf" in op and "Vt" not in op:
-        op["Vt"] = None
-    try:
-        return OperatingPoint(**op)
-    except TypeError as exc:
-        raise ScenarioError(f"{scenario.name}: operating_point: {exc}") from None
+    """The scenario's single-machine operating point, tie and governor included
+    (:func:`sim_hil.scenarios.smib_operating_point`); bad fields raise ScenarioError."""
+    return smib_operating_point(scenario.operating_point, f"{scenario.name}: operating_point")
 
 
 def apply_smib_event(plant: SmibPlant, ev: Event) -> None:
@@ -114,17 +111,26 @@ def multimachine_plant(scenario: Scenario, pss: str) -> MultiMachinePlant:
     """The five machines of ``scenario`` with the CPSS units of stabiliser choice ``pss``.
 
     ``none``: no CPSS; ``cpss``: CPSS on ``pss_units`` and ``fixed_cpss_units``; ``apss``:
-    CPSS on ``fixed_cpss_units`` only. Operating points other than case 1 raise ScenarioError.
+    CPSS on ``fixed_cpss_units`` only. The operating point is case 1 of C.6 with the
+    scenario's ``load_scale`` and ``line_out`` (:mod:`sim_hil.models.multimachine_cases`);
+    bad fields raise ScenarioError, a case without a power-flow solution ConfigError.
     """
-    if dict(scenario.operating_point) not in ({}, {"case": 1}):
-        raise ScenarioError(
-            f"{scenario.name}: operating_point: only {{case: 1}} (Appendix C.6) is available"
-        )
+    return MultiMachinePlant(five_machine_case(scenario).with_cpss(**cpss_of(scenario, pss)))
+
+
+def five_machine_case(scenario: Scenario) -> MultiMachineParams:
+    """The five-machine plant data (no CPSS) of the scenario's operating point."""
+    op = scenario.operating_point
+    check_five_machine_operating_point(op, f"{scenario.name}: operating_point")
+    return five_machine_params(float(op.get("load_scale", 1.0)), op.get("line_out"))
+
+
+def cpss_of(scenario: Scenario, pss: str) -> dict[str, PSS1AParams | None]:
+    """The CPSS per unit of stabiliser choice ``pss`` (see :func:`multimachine_plant`)."""
     cpss_units = () if pss == "none" else tuple(scenario.fixed_cpss_units)
     if pss == "cpss":
         cpss_units += tuple(scenario.pss_units)
-    params = THESIS_MULTIMACHINE.with_cpss(**{u: THESIS_CPSS[u] for u in cpss_units})
-    return MultiMachinePlant(params)
+    return {u: THESIS_CPSS[u] for u in cpss_units}
 
 
 def apply_multimachine_event(plant: MultiMachinePlant, ev: Event) -> None:

@@ -32,7 +32,7 @@ naming the simulated time and the state.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
 import numpy as np
@@ -61,6 +61,9 @@ from sim_hil.models.network.two_line import (
 from sim_hil.models.operating_point import OperatingPoint, solve_power_flow
 from sim_hil.models.pss.pss1a import PSS1A, PSS1AParams
 from sim_hil.models.small_signal import numerical_jacobian
+
+CONSTANT_TORQUE = ThesisGovernorParams(a=0.0, b=0.0)
+"""Governor data of an operating point with ``governor: false``: no governor torque."""
 
 MAX_STEP_LIMIT = 0.005
 """Upper bound on :attr:`SmibParams.max_step`, s (RK4 is unstable above 5.4 ms on B.5 data)."""
@@ -183,7 +186,9 @@ class SmibPlant:
     params:
         Plant data.
     operating_point:
-        Initial steady state; all derivatives are zero at ``t = 0``.
+        Initial steady state; all derivatives are zero at ``t = 0``. Its ``tie`` (when
+        given) replaces ``params.network`` and ``governor=False`` replaces
+        ``params.governor`` by :data:`CONSTANT_TORQUE`; :attr:`params` is the data simulated.
 
     Raises
     ------
@@ -212,6 +217,10 @@ class SmibPlant:
     """
 
     def __init__(self, params: SmibParams, operating_point: OperatingPoint) -> None:
+        if operating_point.tie is not None:
+            params = replace(params, network=operating_point.tie)
+        if not operating_point.governor:
+            params = replace(params, governor=CONSTANT_TORQUE)
         self.params = params
         self.operating_point = operating_point
         self.machine = SeventhOrderMachine(params.machine)
@@ -248,15 +257,20 @@ class SmibPlant:
         self._check_step_stability()
 
     def _check_step_stability(self) -> None:
-        """Raise if RK4 with ``max_step`` is unstable for the linearised plant in any topology."""
+        """Raise if RK4 with ``max_step`` is unstable for the linearised plant in any topology.
+
+        Only decaying eigenvalues are checked: a growing one (a weak tie at heavy load,
+        linearised in the faulted topology, has a real one) grows in the exact solution too.
+        """
         h = self.params.max_step
         saved = self.network.topology
         try:
             for topo in LineTopology:
                 self.network.topology = topo
                 lam = np.linalg.eigvals(self.linearise()[0]) * h
+                lam = lam[lam.real < 0.0]  # growth of an unstable mode is physics, not RK4
                 gain = np.abs(1.0 + lam * (1.0 + lam * (0.5 + lam * (1.0 / 6.0 + lam / 24.0))))
-                worst = float(gain.max())
+                worst = float(gain.max()) if gain.size else 0.0
                 if worst > 1.0:
                     raise ConfigError(
                         "plant.max_step",

@@ -39,9 +39,9 @@ import numpy as np
 
 from firmware_py.config import ControllerConfig, InputSignal
 from firmware_py.controller import Controller
-from sim_hil.hil.plant_adapter import MultiMachineAdapter, multimachine_plant
+from sim_hil.hil.plant_adapter import MultiMachineAdapter, five_machine_case
 from sim_hil.models.multimachine import MultiMachinePlant
-from sim_hil.models.multimachine_params import THESIS_MULTIMACHINE
+from sim_hil.models.multimachine_params import MultiMachineParams
 from sim_hil.scenarios import Scenario
 from sim_hil.studies.modal_fit import FittedMode, ReferenceMode, fit_modes, match_modes
 from sim_hil.studies.runner import (
@@ -115,8 +115,8 @@ def _mode_name(freq_hz: float, kind: str, participation: dict[str, float]) -> st
 
 
 @functools.cache
-def _reference_modes_case1() -> tuple[LinearMode, ...]:
-    plant = MultiMachinePlant(THESIS_MULTIMACHINE)
+def _reference_modes_of(params: MultiMachineParams) -> tuple[LinearMode, ...]:
+    plant = MultiMachinePlant(params)
     H = np.array([u.machine.H for u in plant.params.units])
     out = []
     for m in plant.electromechanical_modes():
@@ -132,8 +132,7 @@ def _reference_modes_case1() -> tuple[LinearMode, ...]:
 
 def reference_modes(scenario: Scenario) -> tuple[LinearMode, ...]:
     """Electromechanical modes of the scenario's plant with no stabiliser, slowest first."""
-    multimachine_plant(scenario, "none")  # validates the operating point (only case 1 exists)
-    return _reference_modes_case1()
+    return _reference_modes_of(five_machine_case(scenario))
 
 
 def disturbance_groups(scenario: Scenario) -> list[list[float]]:

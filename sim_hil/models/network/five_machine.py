@@ -53,6 +53,7 @@ from enum import IntEnum
 import numpy as np
 
 from firmware_py.errors import ConfigError
+from sim_hil.blocks import FloatArray
 from sim_hil.models.machine.fifth_order import ComplexArray
 
 
@@ -433,3 +434,137 @@ def fit_load_admittances(
         V_load=V[ng:],
         residuals={n: float(v) for n, v in zip(names, r, strict=True)},
     )
+
+
+def line_name(line: LineData) -> str:
+    """``"a-b"``: the buses a line joins (1-based, as in C.5)."""
+    return f"{line.from_bus}-{line.to_bus}"
+
+
+def line_index(name: str, lines: tuple[LineData, ...] = THESIS_LINES) -> int:
+    """Index into ``lines`` of the first line named ``"a-b"`` (or ``"b-a"``).
+
+    Raises
+    ------
+    ConfigError
+        ``network.line_out`` if no line joins those buses.
+    """
+    parts = name.split("-") if isinstance(name, str) else []
+    for k, ln in enumerate(lines):
+        if len(parts) == 2 and {parts[0].strip(), parts[1].strip()} == {
+            str(ln.from_bus),
+            str(ln.to_bus),
+        }:
+            return k
+    known = sorted({line_name(ln) for ln in lines})
+    raise ConfigError("network.line_out", f"no line {name!r} (lines: {', '.join(known)})")
+
+
+def _islanded_buses(n_buses: int, lines: tuple[LineData, ...]) -> list[int]:
+    """Buses (1-based) not connected to bus 1 through ``lines``."""
+    reached = {1}
+    frontier = [1]
+    while frontier:
+        b = frontier.pop()
+        for ln in lines:
+            for a, c in ((ln.from_bus, ln.to_bus), (ln.to_bus, ln.from_bus)):
+                if a == b and c not in reached:
+                    reached.add(c)
+                    frontier.append(c)
+    return [b for b in range(1, n_buses + 1) if b not in reached]
+
+
+def without_line(params: FiveMachineNetworkParams, name: str) -> FiveMachineNetworkParams:
+    """``params`` with line ``name`` (one circuit of a double line) out of service.
+
+    The switched circuit of the fault events stays the same line if it is still in
+    service; if it is the one taken out, its parallel circuit (same buses) takes its place.
+
+    Raises
+    ------
+    ConfigError
+        ``network.line_out`` if there is no such line or its loss islands a bus (with the
+        C.5 lines only a 3-6 circuit can go: every other line is radial).
+    """
+    k = line_index(name, params.lines)
+    lines = params.lines[:k] + params.lines[k + 1 :]
+    cut = _islanded_buses(params.n_buses, lines)
+    if cut:
+        raise ConfigError(
+            "network.line_out",
+            f"taking out {name} islands bus(es) {', '.join(map(str, cut))}; only a circuit of"
+            " a double line can go out",
+        )
+    sw = params.switched_line
+    if sw == k:
+        gone = params.lines[k]
+        sw = next(
+            j
+            for j, ln in enumerate(lines)
+            if {ln.from_bus, ln.to_bus} == {gone.from_bus, gone.to_bus}
+        )
+    elif sw > k:
+        sw -= 1
+    return FiveMachineNetworkParams(lines, params.loads, params.n_buses, params.n_generators, sw)
+
+
+def scaled_loads(params: FiveMachineNetworkParams, scale: float) -> FiveMachineNetworkParams:
+    """``params`` with every load admittance times ``scale`` (``0 < scale``)."""
+    if not (math.isfinite(scale) and scale > 0.0):
+        raise ConfigError("network.load_scale", f"must be finite and > 0, got {scale}")
+    loads = tuple((bus, y * scale) for bus, y in params.loads)
+    return FiveMachineNetworkParams(
+        params.lines, loads, params.n_buses, params.n_generators, params.switched_line
+    )
+
+
+def solve_generator_angles(
+    params: FiveMachineNetworkParams,
+    V_mag: tuple[float, ...],
+    P_target: tuple[float, ...],
+    tol: float = 1e-10,
+    iterations: int = 30,
+) -> PowerFlowSolution:
+    """Power flow with every generator a PV bus and generator 1 the slack (angle 0).
+
+    The loads are admittances, so the network reduces exactly to the generator buses
+    (:func:`kron_reduce`); Newton's method on the angles of generators 2..N makes their
+    active power ``P_target[1:]`` (pu) within ``tol``; ``P_target[0]`` is not used (the
+    slack takes the losses and the rest of the load).
+
+    Raises
+    ------
+    ConfigError
+        ``operating_point.load_scale`` if Newton's method does not converge (no solution
+        near the flat start: beyond the network's transfer limit).
+    """
+    ng = params.n_generators
+    Y = kron_reduce(bus_admittance(params), ng)
+    V = np.array(V_mag, dtype=float)
+    target = np.array(P_target[1:], dtype=float)
+
+    def mismatch(theta: FloatArray) -> FloatArray:
+        Vg = V * np.exp(1j * np.concatenate([[0.0], theta]))
+        S = Vg * np.conj(Y @ Vg)
+        return np.asarray(S.real[1:] - target, dtype=float)
+
+    theta = np.zeros(ng - 1)
+    for _ in range(iterations):
+        r = mismatch(theta)
+        if float(np.max(np.abs(r))) < tol:
+            break
+        J = np.empty((ng - 1, ng - 1))
+        for j in range(ng - 1):
+            d = np.zeros(ng - 1)
+            d[j] = 1e-7
+            J[:, j] = (mismatch(theta + d) - mismatch(theta - d)) / 2e-7
+        theta = theta - np.linalg.solve(J, r)
+    r = mismatch(theta)
+    if not (np.all(np.isfinite(r)) and float(np.max(np.abs(r))) < tol):
+        raise ConfigError(
+            "operating_point.load_scale",
+            f"no power-flow solution: generation mismatch {float(np.max(np.abs(r))):.2e} pu"
+            f" after {iterations} Newton iterations",
+        )
+    Vg = V * np.exp(1j * np.concatenate([[0.0], theta]))
+    return solve_with_generator_voltages(params, Vg)
