@@ -110,6 +110,14 @@ def _add_study_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser])
     modes.add_argument("scenario", metavar="SCENARIO")
     modes.add_argument("--pss", default="none", choices=("none", "cpss"))
     modes.add_argument("--json", metavar="PATH")
+    _add_envelope_parser(ssub)
+
+
+def _add_envelope_parser(ssub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """``pss study envelope`` (its options live with the sweep, in sim_hil.studies)."""
+    from sim_hil.studies.envelope_cli import add_envelope_parser
+
+    add_envelope_parser(ssub)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -233,11 +241,19 @@ def _scenario_modes(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _run_envelope(args: argparse.Namespace) -> int:
+    from sim_hil.studies.envelope_cli import run_envelope
+
+    return run_envelope(args)
+
+
 def _run_study(args: argparse.Namespace) -> int:
     if args.study == "run":
         return _run_scenarios(args)
     if args.study == "modes":
         return _scenario_modes(args)
+    if args.study == "envelope":
+        return _run_envelope(args)
     from sim_hil.models.arma import LINEAR_EXAMPLE_A, LINEAR_EXAMPLE_B
     from sim_hil.studies.arma import Reference, run_arma_study, write_json
     from sim_hil.studies.report import print_arma_metrics

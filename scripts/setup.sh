@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Create .venv (if missing) and install the project with its test and lint extras.
+# Create .venv (if missing) and install the project with its studies, test and lint extras
+# (a board installs the core only: pip install .).
 # Idempotent; needs only python3 (3.11+) with venv and pip.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -8,4 +9,4 @@ if [ ! -x .venv/bin/python ]; then
     "$PY" -m venv .venv
 fi
 .venv/bin/python -m pip install --quiet --upgrade pip
-.venv/bin/python -m pip install --quiet -e '.[test,lint]'
+.venv/bin/python -m pip install --quiet -e '.[studies,test,lint]'

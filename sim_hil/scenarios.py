@@ -342,6 +342,21 @@ def scenario_from_mapping(data: Mapping[str, Any], source: str = "scenario") -> 
     )
 
 
+def scenario_to_mapping(scenario: Scenario) -> dict[str, Any]:
+    """The fields of ``scenario`` as :func:`scenario_from_mapping` reads them (JSON-able)."""
+    return {
+        "name": scenario.name,
+        "system": scenario.system,
+        "operating_point": dict(scenario.operating_point),
+        "duration_s": scenario.duration_s,
+        "events": [{"t": e.t, "kind": e.kind, **dict(e.params)} for e in scenario.events],
+        "seed": scenario.seed,
+        "description": scenario.description,
+        "pss_units": list(scenario.pss_units),
+        "fixed_cpss_units": list(scenario.fixed_cpss_units),
+    }
+
+
 def load_scenario_file(path: str | Path) -> Scenario:
     """Read a scenario from YAML."""
     try:
@@ -471,12 +486,13 @@ def _mm(
     description: str,
     fixed: list[str] | None = None,
     duration: float = 20.0,
+    operating_point: dict[str, Any] | None = None,
 ) -> Scenario:
     return scenario_from_mapping(
         {
             "name": name,
             "system": "five-machine",
-            "operating_point": {"case": 1},
+            "operating_point": operating_point or {"case": 1},
             "duration_s": duration,
             "events": events,
             "pss_units": pss_units,
@@ -522,6 +538,20 @@ for _s in (
         ["G1", "G2", "G3"],
         "§4.4.2.4: fault mid one 3-6 circuit at 1 s, removed after 50 ms, restored at 11 s; "
         "stabilisers on G1, G2, G3",
+    ),
+    _mm(
+        "mm-g3-step-heavy",
+        _G3_STEP,
+        ["G3"],
+        "mm-g3-step at 120 % load (every load and the G2-G5 schedule × 1.2, G1 the slack)",
+        operating_point={"case": 1, "load_scale": 1.2},
+    ),
+    _mm(
+        "mm-g3-step-n1",
+        _G3_STEP,
+        ["G3"],
+        "mm-g3-step with one 3-6 circuit out of service from the start (N-1)",
+        operating_point={"case": 1, "line_out": "3-6"},
     ),
 ):
     NAMED[_s.name] = _s

@@ -6,6 +6,10 @@ derivative function). A mode is *electromechanical* when it is oscillatory betwe
 A machine's participation in a mode is the sum of its rotor states' participation factors,
 normalised over the machines.
 
+Single machine: each mode also has ``rotor_participation`` (its δ + ω share), and the
+operating point the infinite-bus voltage, E_FD, the tie (``r_E_total``, ``x_E_total``: both
+circuits in parallel, pu) and whether the governor acts.
+
 Operating point: P, Q, V at the machine terminals (pu on the data's base); ``delta_rad`` is
 the rotor (q-axis) angle — against the infinite bus for the single machine, against G1's
 terminal-voltage angle for the five machines, which also report the terminal-voltage angle
@@ -22,9 +26,10 @@ from rich.table import Table
 
 from firmware_py.errors import ScenarioError
 from sim_hil.hil.plant_adapter import multimachine_plant
+from sim_hil.models.operating_point import tie_total
 from sim_hil.models.pss.pss1a import THESIS_PSS1A
 from sim_hil.models.small_signal import modes
-from sim_hil.models.smib import SmibParams, SmibPlant
+from sim_hil.models.smib import CONSTANT_TORQUE, SmibParams, SmibPlant
 from sim_hil.scenarios import Scenario
 from sim_hil.studies.report import make_console
 from sim_hil.studies.runner import operating_point
@@ -47,12 +52,21 @@ def _smib_report(scenario: Scenario, pss: str) -> dict[str, Any]:
         if rotor < MIN_ROTOR_PARTICIPATION:
             continue
         out_modes.append(
-            {"freq_hz": m.freq_hz, "damping_ratio": m.damping_ratio, "participation": {"G1": 1.0}}
+            {
+                "freq_hz": m.freq_hz,
+                "damping_ratio": m.damping_ratio,
+                "participation": {"G1": 1.0},
+                "rotor_participation": rotor,
+            }
         )
+    r_e, x_e = tie_total(plant.params.network)
     return {
         "operating_point": {
             "machines": [{"name": "G1", "P": eq.Pe, "Q": eq.Qe, "V": eq.Vt, "delta_rad": eq.delta}],
             "infinite_bus_V": eq.V_inf,
+            "Efd": eq.Efd,
+            "tie": {"r_E_total": r_e, "x_E_total": x_e},
+            "governor": plant.params.governor != CONSTANT_TORQUE,
         },
         "modes": out_modes,
     }
@@ -81,7 +95,9 @@ def _mm_report(scenario: Scenario, pss: str) -> dict[str, Any]:
         for m in plant.electromechanical_modes()
         if BAND_HZ[0] <= m.freq_hz <= BAND_HZ[1]
     ]
-    return {"operating_point": {"machines": machines}, "modes": out_modes}
+    op = scenario.operating_point
+    case = {"load_scale": float(op.get("load_scale", 1.0)), "line_out": op.get("line_out")}
+    return {"operating_point": {"machines": machines, "case": case}, "modes": out_modes}
 
 
 def modes_report(scenario: Scenario, pss: str = "none") -> dict[str, Any]:
