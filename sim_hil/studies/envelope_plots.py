@@ -87,17 +87,18 @@ def _draw(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(1.0 + 0.9 * len(xs), 1.2 + 0.6 * len(ys)))
+    fig, ax = plt.subplots(figsize=(max(5.5, 1.6 + 0.8 * len(xs)), max(4.0, 1.4 + 0.55 * len(ys))))
     if diverging:
         lim = float(np.nanmax(np.abs(Z))) if np.isfinite(Z).any() else 1.0
-        im = ax.imshow(Z, origin="lower", cmap="RdBu", vmin=-lim, vmax=lim, aspect="auto")
+        cmap = matplotlib.colormaps["RdBu"].with_extremes(bad="0.8")
+        im = ax.imshow(Z, origin="lower", cmap=cmap, vmin=-lim, vmax=lim, aspect="auto")
     else:
-        im = ax.imshow(Z, origin="lower", cmap="RdYlGn", vmin=-0.1, vmax=0.4, aspect="auto")
+        cmap = matplotlib.colormaps["RdYlGn"].with_extremes(bad="0.8")
+        im = ax.imshow(Z, origin="lower", cmap=cmap, vmin=-0.1, vmax=0.4, aspect="auto")
         if np.isfinite(Z).sum() >= 4 and min(len(xs), len(ys)) >= 2:
             Zc = np.where(np.isfinite(Z), Z, np.nanmax(Z) if np.isfinite(Z).any() else 0.0)
             cs = ax.contour(Zc, levels=list(THRESHOLDS), colors="k", linewidths=1.0)
             ax.clabel(cs, fmt="ζ=%.2f", fontsize=7)
-    im.cmap.set_bad("0.8")
     for i in range(len(ys)):
         for j in range(len(xs)):
             ax.text(j, i, text[i][j], ha="center", va="center", fontsize=6.5)

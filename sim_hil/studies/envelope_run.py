@@ -217,6 +217,9 @@ def dask_client(
         host="127.0.0.1",
         dashboard_address="127.0.0.1:0" if dashboard else None,
         worker_dashboard_address=None,
+        # without a dashboard the scheduler still serves /health on its HTTP port (default
+        # 8787, on `host`): a free port instead, so two sweeps do not meet there
+        scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
         silence_logs=logging.ERROR,
         env=dict(BLAS_ENV),
         local_directory=str(log_dir / "dask-scratch"),
@@ -236,17 +239,19 @@ def execute(
     tasks: list[PointTask],
     journal: Journal,
     on_result: ProgressHook | None = None,
+    func: Callable[[PointTask], dict[str, Any]] | None = None,
 ) -> float:
     """Submit ``tasks`` to ``client``, journal each result as it arrives; returns the wall
-    time from the first submission to the last result, s."""
+    time from the first submission to the last result, s. ``func`` replaces
+    :func:`~sim_hil.studies.envelope_point.evaluate_point` (tests)."""
     from dask.distributed import as_completed
 
-    t0 = time.perf_counter()
     from sim_hil.studies.envelope_point import evaluate_point
 
+    t0 = time.perf_counter()
     tag = f"{os.getpid()}-{time.time_ns()}"
     futures = client.map(
-        evaluate_point, tasks, key=[f"envelope-{tag}-{t.index}" for t in tasks], pure=False
+        func or evaluate_point, tasks, key=[f"envelope-{tag}-{t.index}" for t in tasks], pure=False
     )
     by_key = {f.key: t for f, t in zip(futures, tasks, strict=True)}
     for done, fut in enumerate(as_completed(futures), start=1):  # type: ignore[no-untyped-call]
