@@ -198,6 +198,7 @@ def run_envelope(args: argparse.Namespace) -> int:
         "workers": timing.workers,
         "cluster_start_s": timing.cluster_start_s,
         "compute_wall_s": timing.compute_wall_s,
+        "sessions": Journal(out / "journal.jsonl").sessions(),
     }
     write_json(out / "summary.json", summary)
     title = f"Envelope of {spec.base.name}"

@@ -68,7 +68,7 @@ def _grid(
 
 
 def _tick(v: Any) -> str:
-    return f"{v:g}" if isinstance(v, float) else str(v)
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
 
 
 def _draw(
@@ -96,8 +96,9 @@ def _draw(
         cmap = matplotlib.colormaps["RdYlGn"].with_extremes(bad="0.8")
         im = ax.imshow(Z, origin="lower", cmap=cmap, vmin=-0.1, vmax=0.4, aspect="auto")
         if np.isfinite(Z).sum() >= 4 and min(len(xs), len(ys)) >= 2:
-            Zc = np.where(np.isfinite(Z), Z, np.nanmax(Z) if np.isfinite(Z).any() else 0.0)
-            cs = ax.contour(Zc, levels=list(THRESHOLDS), colors="k", linewidths=1.0)
+            cs = ax.contour(
+                np.ma.masked_invalid(Z), levels=list(THRESHOLDS), colors="k", linewidths=1.0
+            )
             ax.clabel(cs, fmt="ζ=%.2f", fontsize=7)
     for i in range(len(ys)):
         for j in range(len(xs)):

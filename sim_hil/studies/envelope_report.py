@@ -206,7 +206,7 @@ def _label(row: dict[str, Any], axes: Sequence[str]) -> str:
     parts = []
     for a in axes:
         v = row.get(a)
-        parts.append(f"{a} {v:g}" if isinstance(v, float) else f"{a} {v}")
+        parts.append(f"{a} {v:.4g}" if isinstance(v, float) else f"{a} {v}")
     return ", ".join(parts)
 
 
@@ -276,8 +276,10 @@ def _region(rows: Sequence[dict[str, Any]], idx: list[int], axes: Sequence[str])
         groups.setdefault(first[i][b], []).append(first[i][a])
     lines = []
     for key in sorted(groups, key=lambda v: (v is None, str(v) if not isinstance(v, float) else v)):
-        vals = ", ".join(f"{v:g}" if isinstance(v, float) else str(v) for v in sorted(groups[key]))
-        kb = f"{key:g}" if isinstance(key, float) else str(key)
+        vals = ", ".join(
+            f"{v:.4g}" if isinstance(v, float) else str(v) for v in sorted(groups[key])
+        )
+        kb = f"{key:.4g}" if isinstance(key, float) else str(key)
         lines.append(f"{b} {kb}: {a} {vals}")
     return lines
 
@@ -293,6 +295,13 @@ def summary_markdown(
     lines = [f"# {title}", "", f"Made by `{command}`.", ""]
     st = ", ".join(f"{k}: {v}" for k, v in sorted(summary["point_status"].items()))
     lines += [f"{summary['points']} operating points ({st}).", ""]
+    for sess in summary.get("timing", {}).get("sessions", []):
+        lines += [
+            f"Computed {sess['utc']}: {sess['points']} points in {sess['compute_wall_s']:.0f} s"
+            f" on {sess['workers']} worker(s) ({sess['scheduler']}; cluster start"
+            f" {sess['cluster_start_s']:.1f} s).",
+            "",
+        ]
     lines += [
         "ζ is the least damped mode the runs show (energy ≥ 5 % of a window, every window "
         "after a disturbance); APSS: median [min, max] over the commissioning seeds.",

@@ -11,7 +11,8 @@ with ``dask worker ADDRESS --nthreads 1``, from an environment with this project
 installed).
 
 Journal (``<out>/journal.jsonl``): the first line is the sweep's spec and its digest; then
-one line per finished point, appended, flushed and fsynced as each result arrives. A
+one line per finished point, appended, flushed and fsynced as each result arrives, and one
+``session`` line at the end of each call that computed points (when, where, how long). A
 killed sweep therefore loses at most the points in flight; ``resume=True`` reads the
 journal, drops a torn last line, and submits only the points it does not hold, so no
 point is recorded twice. A journal of another spec (other points, stabilisers, seeds, or
@@ -31,6 +32,7 @@ import json
 import logging
 import os
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -85,6 +87,20 @@ class Journal:
         if not records or records[0].get("kind") != "sweep":
             raise JournalError(f"{self.path}: not a sweep journal (no header line)")
         return records[0], [r for r in records[1:] if r.get("kind") == "point"]
+
+    def sessions(self) -> list[dict[str, Any]]:
+        """The ``session`` records: one per :func:`run_sweep` call that computed points."""
+        if not self.path.exists():
+            return []
+        out = []
+        for raw in self.path.read_bytes().splitlines():
+            try:
+                rec = json.loads(raw)
+            except json.JSONDecodeError:
+                continue
+            if rec.get("kind") == "session":
+                out.append(rec)
+        return out
 
     def append(self, record: dict[str, Any]) -> None:
         """Append one record as a JSON line, flushed and fsynced."""
@@ -198,7 +214,7 @@ def _warm_up() -> int:
 
 @contextlib.contextmanager
 def dask_client(
-    workers: int | None, scheduler: str | None, log_dir: Path, dashboard: bool = False
+    workers: int | None, scheduler: str | None, dashboard: bool = False
 ) -> Iterator[Any]:
     """A ``distributed.Client`` on the embedded cluster or on ``scheduler`` (module doc)."""
     from dask.distributed import Client, LocalCluster
@@ -210,6 +226,7 @@ def dask_client(
     n = workers if workers is not None else (os.cpu_count() or 1)
     if n < 1:
         raise ConfigError("--workers", f"must be >= 1, got {n}")
+    scratch = tempfile.TemporaryDirectory(prefix="pss-envelope-dask-")
     cluster = LocalCluster(  # type: ignore[no-untyped-call]
         n_workers=n,
         threads_per_worker=1,
@@ -222,13 +239,14 @@ def dask_client(
         scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
         silence_logs=logging.ERROR,
         env=dict(BLAS_ENV),
-        local_directory=str(log_dir / "dask-scratch"),
+        local_directory=scratch.name,
     )
     try:
         with Client(cluster) as client:  # type: ignore[no-untyped-call]
             yield client
     finally:
         cluster.close()
+        scratch.cleanup()
 
 
 ProgressHook = Callable[[int, int, dict[str, Any]], None]
@@ -300,12 +318,23 @@ def run_sweep(
     redirect = _fds_to(log_dir / "dask.log") if scheduler is None else contextlib.nullcontext(None)
     with redirect as terminal, _dask_logs_to(log_dir / "dask.log"):
         t0 = time.perf_counter()
-        with dask_client(workers, scheduler, log_dir, dashboard) as client:
+        with dask_client(workers, scheduler, dashboard) as client:
             client.run(_warm_up)
             timing.workers = sum(client.nthreads().values())
             timing.cluster_start_s = time.perf_counter() - t0
             with _progress(terminal, len(spec.points), len(done), progress) as hook:
                 timing.compute_wall_s = execute(client, tasks, journal, hook)
+    journal.append(
+        {
+            "kind": "session",
+            "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "points": timing.points,
+            "workers": timing.workers,
+            "scheduler": scheduler or "embedded",
+            "cluster_start_s": timing.cluster_start_s,
+            "compute_wall_s": timing.compute_wall_s,
+        }
+    )
     return timing
 
 

@@ -259,7 +259,7 @@ def test_a_failing_task_is_recorded_and_the_others_go_on(tmp_path: Path) -> None
         scenario_from_mapping(SCENARIO), [{"P": p} for p in (0.5, 0.6, 0.7, 0.8)], ["none"], 1
     )
     journal, _ = open_journal(spec, tmp_path, resume=False, overwrite=False)
-    with dask_client(1, None, tmp_path) as client:
+    with dask_client(1, None) as client:
         env = client.run(
             lambda: {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
         )
