@@ -175,16 +175,24 @@ def run_envelope(args: argparse.Namespace) -> int:
         f"envelope {spec.base.name}: {len(spec.points)} points x {n_runs} runs "
         f"({', '.join(spec.pss)}; APSS seeds {args.seeds}) -> {out}"
     )
-    timing = run_sweep(
-        spec,
-        out,
-        workers=args.workers,
-        scheduler=args.scheduler,
-        resume=args.resume,
-        overwrite=args.overwrite,
-        dashboard=args.dashboard,
-        progress=not args.no_progress,
-    )
+    try:
+        timing = run_sweep(
+            spec,
+            out,
+            workers=args.workers,
+            scheduler=args.scheduler,
+            resume=args.resume,
+            overwrite=args.overwrite,
+            dashboard=args.dashboard,
+            progress=not args.no_progress,
+        )
+    except KeyboardInterrupt:
+        _, held = Journal(out / "journal.jsonl").read()
+        console.print(
+            f"interrupted: {len(held)} of {len(spec.points)} points are in {out / 'journal.jsonl'};"
+            " the same command with --resume continues"
+        )
+        raise
     _, records = Journal(out / "journal.jsonl").read()
     wanted = {t.index for t in spec.tasks()}
     records = [r for r in records if r["index"] in wanted]

@@ -68,7 +68,7 @@ def _grid(
 
 
 def _tick(v: Any) -> str:
-    return f"{v:.4g}" if isinstance(v, float) else str(v)
+    return f"{v:.4g}" if isinstance(v, float) else "none" if v is None else str(v)
 
 
 def _draw(

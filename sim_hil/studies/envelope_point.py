@@ -57,7 +57,7 @@ from typing import Any
 import numpy as np
 
 from firmware_py.controller import ControllerState
-from firmware_py.errors import ConfigError, PssError, ScenarioError, SimulationError
+from firmware_py.errors import ConfigError, ScenarioError, SimulationError
 from sim_hil.scenarios import Scenario
 from sim_hil.studies.chatter import second_difference
 from sim_hil.studies.envelope import PointTask, point_scenario
@@ -74,8 +74,14 @@ STATES = tuple(s.value for s in ControllerState)
 """The firmware controller's states; each gets a ``share_<state>`` column."""
 
 
-class PointTimeout(PssError, TimeoutError):
-    """The point's wall-time budget ran out."""
+class PointTimeout(BaseException):
+    """The point's wall-time budget ran out.
+
+    A ``BaseException`` for the reason ``KeyboardInterrupt`` is one: it is raised
+    asynchronously wherever the task's thread happens to be, and the code it interrupts
+    (the controller's step, say) may hold an ``except Exception`` that must not swallow it.
+    :func:`evaluate_point` turns it into ``timeout`` records; it never leaves the task.
+    """
 
 
 @contextmanager
@@ -236,8 +242,6 @@ def _one_run(scenario: Scenario, pss: str, seed: int, commission_s: float) -> di
         rec.update(status="ok", error=None, **run_fields(res, sc.system))
     except SimulationError as exc:
         rec.update(status="diverged", error=_error_text(exc), lost_sync=True)
-    except PointTimeout:
-        raise
     except Exception as exc:  # a bug or an unforeseen case: recorded, the sweep goes on
         rec.update(status="error", error=_error_text(exc))
     rec["wall_s"] = time.perf_counter() - t0

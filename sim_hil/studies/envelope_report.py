@@ -202,11 +202,15 @@ def _fmt(e: dict[str, Any], spec: str = ".3f") -> str:
     return f"{e['median']:{spec}}"
 
 
+def _text(v: Any) -> str:
+    return "none" if v is None else str(v)
+
+
 def _label(row: dict[str, Any], axes: Sequence[str]) -> str:
     parts = []
     for a in axes:
         v = row.get(a)
-        parts.append(f"{a} {v:.4g}" if isinstance(v, float) else f"{a} {v}")
+        parts.append(f"{a} {v:.4g}" if isinstance(v, float) else f"{a} {_text(v)}")
     return ", ".join(parts)
 
 

@@ -28,6 +28,7 @@ in this process are routed to the same file. Nothing a worker prints reaches the
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import json
 import logging
 import os
@@ -308,6 +309,35 @@ def run_sweep(
 ) -> SweepTiming:
     """Run the sweep into ``out`` (journal and logs; see :mod:`.envelope_report` for the
     table); returns the timing. Points already in the journal (``resume``) are skipped."""
+    out.mkdir(parents=True, exist_ok=True)
+    with _exclusive(out):
+        return _run_locked(spec, out, workers, scheduler, resume, overwrite, dashboard, progress)
+
+
+@contextlib.contextmanager
+def _exclusive(out: Path) -> Iterator[None]:
+    """Hold ``<out>/.lock`` (flock): one sweep at a time writes a journal."""
+    fd = os.open(out / ".lock", os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise JournalError(f"another sweep is running in {out}") from None
+        yield
+    finally:
+        os.close(fd)
+
+
+def _run_locked(
+    spec: SweepSpec,
+    out: Path,
+    workers: int | None,
+    scheduler: str | None,
+    resume: bool,
+    overwrite: bool,
+    dashboard: bool,
+    progress: bool,
+) -> SweepTiming:
     journal, done = open_journal(spec, out, resume, overwrite)
     tasks = [t for t in spec.tasks() if t.index not in done]
     timing = SweepTiming(points=len(tasks))

@@ -255,3 +255,12 @@ def test_table_summary_round_trip(tmp_path: Path) -> None:
     assert weak in s["stabilisers"]["none"]["below_0.05"]
     md = summary_markdown(s, rows, spec.axes, "pss study envelope short", "t")
     assert "x_E 0.6: P 0.9" in md
+
+
+def test_one_sweep_at_a_time_per_directory(tmp_path: Path) -> None:
+    from sim_hil.studies.envelope_run import _exclusive, run_sweep
+
+    spec = SweepSpec.build(SHORT, [{"P": 0.5}], ["none"], 1)
+    with _exclusive(tmp_path), pytest.raises(JournalError, match="another sweep"):
+        run_sweep(spec, tmp_path, workers=1, progress=False)
+    assert not (tmp_path / "journal.jsonl").exists()
