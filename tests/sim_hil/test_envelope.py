@@ -264,3 +264,38 @@ def test_one_sweep_at_a_time_per_directory(tmp_path: Path) -> None:
     with _exclusive(tmp_path), pytest.raises(JournalError, match="another sweep"):
         run_sweep(spec, tmp_path, workers=1, progress=False)
     assert not (tmp_path / "journal.jsonl").exists()
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["--grid", "speed=1,2"], "unknown axis"),
+        (["--grid", "P=0.5", "--points", "x.yaml"], "--points and --grid"),
+        (["--grid", "P=-1,0.5"], "operating_point.P"),
+        (["--grid", "P=0.5", "--pss", "none,fancy"], "--pss"),
+        (["--grid", "P=0.5", "--axes", "P,Q"], "--axes"),
+    ],
+)
+def test_envelope_cli_bad_input_exits_2(
+    args: list[str], needle: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from firmware_py.cli import main
+
+    rc = main(["study", "envelope", "smib-weak-tie", *args, "--out", str(tmp_path / "o")])
+    assert rc == 2
+    assert needle in capsys.readouterr().err
+    assert not (tmp_path / "o" / "journal.jsonl").exists()
+
+
+def test_envelope_cli_refuses_to_mix_sweeps(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from firmware_py.cli import main
+
+    spec = SweepSpec.build(SHORT, [{"P": 0.5}], ["none"], 1)
+    open_journal(spec, tmp_path, resume=False, overwrite=False)
+    base = ["study", "envelope", "smib-weak-tie", "--grid", "P=0.5", "--out", str(tmp_path)]
+    assert main(base) == 2
+    assert "--resume" in capsys.readouterr().err
+    assert main([*base, "--resume"]) == 2
+    assert "another sweep" in capsys.readouterr().err
