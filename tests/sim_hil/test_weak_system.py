@@ -139,3 +139,11 @@ def test_scaled_case_modes_are_its_own() -> None:
     rep = modes_report(NAMED["mm-g3-step-n1"], "none")
     assert rep["operating_point"]["case"] == {"load_scale": 1.0, "line_out": "3-6"}
     assert len(rep["modes"]) == 4
+
+
+def test_an_open_loop_unstable_plant_can_be_built() -> None:
+    """The RK4 step check skips growing eigenvalues: before, smib-weak-tie (ζ < 0) was
+    refused as 'RK4 ... unstable in topology NORMAL (amplification 1.000 > 1)'."""
+    plant = SmibAdapter(operating_point(NAMED["smib-weak-tie"])).plant
+    lam = np.linalg.eigvals(plant.linearise()[0])
+    assert np.any((lam.real > 0.0) & (np.abs(lam.imag) > 1.0))  # the growing local mode
