@@ -203,7 +203,7 @@ def _fmt(e: dict[str, Any], spec: str = ".3f") -> str:
 
 
 def _text(v: Any) -> str:
-    return "none" if v is None else str(v)
+    return "none" if v is None else str(v).lower() if isinstance(v, bool) else str(v)
 
 
 def _label(row: dict[str, Any], axes: Sequence[str]) -> str:

@@ -316,8 +316,9 @@ def run_sweep(
 
 @contextlib.contextmanager
 def _exclusive(out: Path) -> Iterator[None]:
-    """Hold ``<out>/.lock`` (flock): one sweep at a time writes a journal."""
-    fd = os.open(out / ".lock", os.O_RDWR | os.O_CREAT, 0o644)
+    """Hold ``<out>/logs/sweep.lock`` (flock): one sweep at a time writes a journal."""
+    (out / LOG_DIR).mkdir(parents=True, exist_ok=True)
+    fd = os.open(out / LOG_DIR / "sweep.lock", os.O_RDWR | os.O_CREAT, 0o644)
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
