@@ -16,8 +16,10 @@ then 2 worker processes (one thread each), each from an empty journal. Measured 
     other's last point), given apart as ``tail``.
 
 Targets (issue 9): 2 workers ≥ 1.7× faster than 1; the overhead ≤ 5 % of the compute time.
-The machine is shared: the load average before and after each run is printed; a ratio hurt
-by other load should be re-run when the machine is quieter.
+The machine is shared: the load average before and after each run is printed, and the
+compute time per point with 2 workers against 1 (1.0 when each worker has a core; about 2
+when other jobs leave them one between them); a ratio hurt by other load should be re-run
+when the machine is quieter.
 
 Usage::
 
@@ -97,12 +99,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         ]
     )
     spec = SweepSpec.build(NAMED["smib-weak-tie"], points, ["none", "cpss", "apss"], 1)
-    print(f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {cpu_model()}, "
-          f"{os.cpu_count()} CPUs; {len(points)} points x none, cpss, apss (1 seed)")
+    print(
+        f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {cpu_model()}, "
+        f"{os.cpu_count()} CPUs; {len(points)} points x none, cpss, apss (1 seed)"
+    )
     results = [measure(spec, w) for w in (1, 2)]
     one, two = results
-    print("| workers | wall (s) | Σ compute in tasks (s) | overhead | of which idle tail "
-          "| cluster start (s) | load avg before → after |")
+    print(
+        "| workers | wall (s) | Σ compute in tasks (s) | overhead | of which idle tail "
+        "| cluster start (s) | load avg before → after |"
+    )
     print("|---|---|---|---|---|---|---|")
     for r in results:
         print(
@@ -111,12 +117,19 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"{r['cluster_start_s']:.1f} | {r['load_before'][0]:.2f} → {r['load_after'][0]:.2f} |"
         )
     speedup = one["wall_s"] / two["wall_s"]
-    print(f"speed-up 2 vs 1 workers: {speedup:.2f}x (target >= 1.7); overhead with 1 worker "
-          f"{100 * one['overhead']:.1f} %, with 2 {100 * two['overhead']:.1f} % "
-          f"(tail {100 * two['tail']:.1f} %) (target <= 5 %)")
+    # 1.0 when each worker has a core of its own; 2.0 when the two share one (other load)
+    contention = two["compute_s"] / one["compute_s"]
+    print(f"compute per point, 2 workers / 1 worker: {contention:.2f} (1.0: a core each)")
+    print(
+        f"speed-up 2 vs 1 workers: {speedup:.2f}x (target >= 1.7); overhead with 1 worker "
+        f"{100 * one['overhead']:.1f} %, with 2 {100 * two['overhead']:.1f} % "
+        f"(tail {100 * two['tail']:.1f} %) (target <= 5 %)"
+    )
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"runs": results, "speedup": speedup}, indent=1))
+        args.json.write_text(
+            json.dumps({"runs": results, "speedup": speedup, "contention": contention}, indent=1)
+        )
     return 0
 
 
