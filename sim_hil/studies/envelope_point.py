@@ -145,9 +145,12 @@ def _least_damped(
     return {"freq_hz": m["freq_hz"], "damping_ratio": m["damping_ratio"]}
 
 
-def linear_fields(scenario: Scenario, pss: str) -> dict[str, Any]:
-    """Modes of the plant linearised at the point (``pss``: none or cpss), see module doc."""
-    rep = modes_report(scenario, pss)
+def linear_fields(
+    scenario: Scenario, pss: str, report: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    """Modes of the plant linearised at the point (``pss``: none or cpss), see module doc;
+    ``report``: its :func:`modes_report`, if already made."""
+    rep = report if report is not None else modes_report(scenario, pss)
     modes = rep["modes"]
     out: dict[str, Any] = {"modes": modes, "least_damped": _least_damped(modes)}
     if scenario.system == "five-machine":
@@ -156,9 +159,11 @@ def linear_fields(scenario: Scenario, pss: str) -> dict[str, Any]:
     return out
 
 
-def power_flow_fields(scenario: Scenario) -> dict[str, Any]:
-    """The solved operating point (:func:`modes_report`'s, without the modes)."""
-    return dict(modes_report(scenario, "none")["operating_point"])
+def power_flow_fields(scenario: Scenario) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The solved operating point (:func:`modes_report`'s, without the modes), and the
+    no-PSS report it came from."""
+    rep = modes_report(scenario, "none")
+    return dict(rep["operating_point"]), rep
 
 
 def _fitted(res: RunResult) -> dict[str, float]:
@@ -271,12 +276,12 @@ def evaluate_point(task: PointTask) -> dict[str, Any]:
             with deadline(task.timeout_s):
                 sc = point_scenario(task.base, task.point, task.index)
                 try:
-                    record["power_flow"] = power_flow_fields(sc)
+                    record["power_flow"], report_none = power_flow_fields(sc)
                 except (ConfigError, SimulationError) as exc:  # no solution, E_FD beyond limits
                     record.update(status="no_solution", error=str(exc))
                     todo = []
                 for p in ("none", "cpss") if todo else ():
-                    record["linear"][p] = linear_fields(sc, p)
+                    record["linear"][p] = linear_fields(sc, p, report_none if p == "none" else None)
                 while todo:
                     p, seed = todo[0]
                     record["runs"].append(_one_run(sc, p, seed, task.commission_s))
