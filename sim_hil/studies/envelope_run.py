@@ -353,6 +353,8 @@ def _run_locked(
             client.run(_warm_up)
             timing.workers = sum(client.nthreads().values())
             timing.cluster_start_s = time.perf_counter() - t0
+            if dashboard and terminal is not None:
+                terminal.write(f"dashboard: {client.dashboard_link}\n")
             with _progress(terminal, len(spec.points), len(done), progress) as hook:
                 timing.compute_wall_s = execute(client, tasks, journal, hook)
     journal.append(
