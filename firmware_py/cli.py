@@ -94,9 +94,9 @@ def _add_study_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser])
     run.add_argument(
         "--commission",
         type=float,
-        default=30.0,
+        default=60.0,
         metavar="SECONDS",
-        help="identifier commissioning before each APSS run (default 30 s; 0: none)",
+        help="identifier commissioning before each APSS run (default 60 s; 0: none)",
     )
     run.add_argument("--json", metavar="PATH")
     run.add_argument("--plot", metavar="DIR")
@@ -155,9 +155,9 @@ def build_parser() -> argparse.ArgumentParser:
     hil.add_argument(
         "--commission",
         type=float,
-        default=30.0,
+        default=60.0,
         metavar="SECONDS",
-        help="identifier commissioning, as in pss study run (default 30 s)",
+        help="identifier commissioning, as in pss study run (default 60 s)",
     )
     hil.add_argument("--json", metavar="PATH", help="write {'runs': [...]} like pss study run")
     hil.add_argument("--plot", metavar="DIR", help="write a PNG: HIL vs lock-step")

@@ -92,7 +92,7 @@ class IdentifierConfig:
         0.1, "Σ0 of eq. 2.30, in (units of y)²: error energy that drives λ down", 0, None, True
     )
     lambda_min: float = _f(0.98, "λ_min of eq. 2.31", 0, 1, True)
-    lambda_max: float = _f(0.995, "λ_max of eq. 2.31", 0, 1, True)
+    lambda_max: float = _f(0.999, "λ_max of eq. 2.31", 0, 1, True)
     p0: float = _f(1e3, "initial covariance P(0) = p0·Π", 0, None, True)
     p_max: float = _f(
         1e5,
@@ -113,6 +113,20 @@ class IdentifierConfig:
     )
     a0: tuple[float, ...] = _f((), "initial a1 … a_n (n = order; empty: zeros)")
     b0: tuple[float, ...] = _f((), "initial b1 … b_n (n = order; empty: zeros)")
+    innovation_gate: float = _f(
+        1.0,
+        "γ of the innovation gate: an update whose a-priori error e has e² > γ·m² (m² the "
+        "running mean of y² over innovation_window samples) is skipped as an outlier, at most "
+        "innovation_gate_max times in a row (0: no gate, the thesis)",
+        0,
+        1e6,
+    )
+    innovation_window: int = _f(
+        20, "samples of the running mean m² of the innovation gate", 1, 10**5
+    )
+    innovation_gate_max: int = _f(
+        5, "longest run of skipped updates: after it the change is taken as real", 0, 10**5
+    )
     order: int = _f(
         3,
         "ARMA order n of the model (thesis: 3); the FLN has 4n − 2 enhanced inputs. Order 3 runs "
@@ -130,6 +144,14 @@ class IdentifierConfig:
                     f"must have order = {self.order} values (or none), got "
                     f"{len(getattr(self, name))}",
                 )
+
+    @classmethod
+    def thesis(cls, **changes: Any) -> IdentifierConfig:
+        """The thesis's identifier (eqs. 2.25-2.31, no innovation gate) with the settings this
+        project used before the product defaults (λ_max 0.995), with ``changes`` applied."""
+        base: dict[str, Any] = {"innovation_gate": 0.0, "lambda_max": 0.995}
+        base.update(changes)
+        return cls(**base)
 
     @property
     def a_init(self) -> tuple[float, ...]:

@@ -88,6 +88,8 @@ class Status(enum.IntFlag):
     """No admissible α gave a stable controller polynomial F (guard); CPSS output."""
     PS_NO_MODE = 1 << 20
     """Modal shift: the model has no oscillatory pole in the band to move; u is 0."""
+    IDENT_GATED = 1 << 21
+    """No identifier update: the a-priori error was an outlier (innovation gate)."""
 
 
 # Plain ints for the hot path: IntFlag arithmetic costs about a microsecond per operation.
@@ -120,6 +122,7 @@ _PS_UNUSABLE = _PS_ILL | _PS_NONFINITE | _PS_NO_STABLE_F
 _DITHER = int(Status.DITHER)
 _NO_STABLE_F = int(Status.PS_NO_STABLE_F)
 _NO_MODE = int(Status.PS_NO_MODE)
+_IDENT_GATED = int(Status.IDENT_GATED)
 
 _STATUS: dict[int, Status] = {}
 """Status(flags) by flags value (at most 2¹⁸ entries: the bits of :class:`Status`)."""
@@ -358,7 +361,7 @@ class Controller:
                 yh[1], yh[2], yh[3], uh[0], uh[1], uh[2], y
             )
             if frozen:
-                flags |= _IDENT_LOW_EXCITATION
+                flags |= _IDENT_GATED if ident.last_gated else _IDENT_LOW_EXCITATION
             if diverged:
                 flags |= _IDENT_DIVERGED
                 self.counters["ident_diverged"] += 1

@@ -46,6 +46,19 @@ sees, and along every direction during quiet operation (covariance wind-up). Mea
    all: during long quiet periods the data identify only noise, and a model that drifted
    there answers the next real disturbance badly (the "bursting" of adaptive control).
 
+Innovation gate (not in the thesis)
+-----------------------------------
+An update whose a-priori error is an outlier, e² > γ·m² + ε (m² the running mean of y² over
+``innovation_window`` samples, before this one; ε = ``excitation_min``), is skipped, at most
+``innovation_gate_max`` times in a row. A fault, a line switching or a torque step is a jump
+the model cannot predict: the first samples after it carry an error as large as y itself
+and, with the variable forgetting factor driven to λ_min by that error (eq. 2.30), they
+rewrite θ within a few updates. On the five-machine fault study that destroyed the
+commissioned model of every unit (b1 changed sign) and made the APSS worse than no PSS
+(speed IAE 1.21 [1.02, 1.37] × no PSS over seeds 0-4); with the gate (γ = 1, 20 samples)
+0.56 [0.48, 0.68] (README, "APSS control law"). A persistent change is learnt after the
+longest run of skips.
+
 The forgetting factor follows eqs. 2.28-2.31: λ(t) = min{λ0 λ(t−1) + (1 − λ0), 1 − e²/Σ0},
 clamped to [λ_min, λ_max].
 
@@ -210,6 +223,14 @@ class FlnIdentifier:
         self._beta = config.beta
         self._p_trace_max = config.p_trace_limit
         self._theta_sq_max = config.theta_limit**2
+        self._gamma = config.innovation_gate
+        self._gate_a = 1.0 / config.innovation_window
+        self._gate_floor = config.excitation_min
+        self._gate_max = config.innovation_gate_max
+        self.gated = 0
+        """Updates skipped by the innovation gate since construction."""
+        self.last_gated = False
+        """Whether the last update was skipped by the innovation gate."""
         self.reset()
 
     # -- state -----------------------------------------------------------------------------
@@ -225,6 +246,8 @@ class FlnIdentifier:
         )  # fmt: skip
         self.lam: float = cfg.lambda_max
         self.updates: int = 0
+        self._ms = 0.0  # running mean of y² (innovation gate)
+        self._skips = 0  # consecutive gated updates
 
     def _set_theta(self, theta: FloatArray) -> None:
         c = BASIS.T @ theta  # θ's component in range(T); θ = W c when θ lies there
@@ -302,6 +325,21 @@ class FlnIdentifier:
         cfg = self.config
         c1, c2, c3, c4, c5, c6 = self._c
         e = y - (c1 * z1 + c2 * z2 + c3 * z3 + c4 * z4 + c5 * z5 + c6 * z6)
+        ms = self._ms
+        yy = y * y
+        if yy < 1e300:  # an absurd sample does not poison the running mean (NaN fails too)
+            self._ms = ms + self._gate_a * (yy - ms)
+        if (
+            self._gamma > 0.0
+            and e * e > self._gamma * ms + self._gate_floor
+            and self._skips < self._gate_max
+        ):
+            self._skips += 1
+            self.gated += 1
+            self.last_gated = True
+            return e, self.lam, False, True
+        self._skips = 0
+        self.last_gated = False
         if excitation < cfg.excitation_min:
             return e, self.lam, False, True
         lam = min(cfg.lambda0 * self.lam + (1.0 - cfg.lambda0), 1.0 - e * e / cfg.sigma0)

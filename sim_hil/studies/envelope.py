@@ -284,7 +284,7 @@ class SweepSpec:
         points: Sequence[Mapping[str, PointValue]],
         pss: Sequence[str],
         seeds: int,
-        commission_s: float = 30.0,
+        commission_s: float = 60.0,
         timeout_s: float = 600.0,
     ) -> SweepSpec:
         """A spec from point mappings; ``axes`` in order of first appearance."""

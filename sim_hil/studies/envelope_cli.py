@@ -69,9 +69,9 @@ def add_envelope_parser(ssub: argparse._SubParsersAction[argparse.ArgumentParser
     env.add_argument(
         "--commission",
         type=float,
-        default=30.0,
+        default=60.0,
         metavar="SECONDS",
-        help="APSS identifier commissioning before each run (default 30 s)",
+        help="APSS identifier commissioning before each run (default 60 s)",
     )
     env.add_argument("--out", metavar="DIR", help="output directory (default out/envelope/NAME)")
     where = env.add_mutually_exclusive_group()

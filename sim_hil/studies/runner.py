@@ -72,6 +72,8 @@ PSS_KINDS = ("none", "cpss", "apss")
 INPUT_SIGNALS = ("speed", "dp")
 OMEGA0 = 2.0 * math.pi * 60.0
 COMMISSION_NOISE_PU = 0.002
+COMMISSION_S = 60.0
+"""Commissioning time of the studies, s (the identifier's memory at λ_max = 0.999 is 50 s)."""
 
 
 @dataclass
@@ -252,7 +254,7 @@ def run_smib(
     pss: str,
     config: ControllerConfig | None = None,
     input_signal: str = "speed",
-    commission_s: float = 30.0,
+    commission_s: float = COMMISSION_S,
 ) -> RunResult:
     """Run one single-machine scenario with stabiliser ``pss`` (none, cpss, apss)."""
     check_run_args(pss, input_signal)

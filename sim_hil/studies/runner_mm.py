@@ -45,6 +45,7 @@ from sim_hil.models.multimachine_params import MultiMachineParams
 from sim_hil.scenarios import Scenario
 from sim_hil.studies.modal_fit import FittedMode, ReferenceMode, fit_modes, match_modes
 from sim_hil.studies.runner import (
+    COMMISSION_S,
     FloatArray,
     RunResult,
     apss_config,
@@ -240,7 +241,7 @@ def run_multimachine(
     pss: str,
     config: ControllerConfig | None = None,
     input_signal: str = "speed",
-    commission_s: float = 30.0,
+    commission_s: float = COMMISSION_S,
 ) -> MultiMachineRunResult:
     """Run one five-machine scenario with stabiliser ``pss`` (none, cpss, apss)."""
     check_run_args(pss, input_signal)

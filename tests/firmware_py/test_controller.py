@@ -16,10 +16,12 @@ from sim_hil.models.arma import ArmaPlant
 from tests.firmware_py.test_identifier import PSS_A, PSS_B
 
 
-def _warm_controller(steps: int = 400, **overrides: object) -> tuple[Controller, ArmaPlant]:
+def _warm_controller(
+    steps: int = 400, gate: float = 1.0, **overrides: object
+) -> tuple[Controller, ArmaPlant]:
     cfg = ControllerConfig(
         washout_s=0.0,
-        identifier=IdentifierConfig(b0=(0.05, 0.0, 0.0), sigma0=0.1),
+        identifier=IdentifierConfig(b0=(0.05, 0.0, 0.0), sigma0=0.1, innovation_gate=gate),
         **overrides,  # type: ignore[arg-type]
     )
     ctl = Controller(cfg)
@@ -171,8 +173,18 @@ def test_snapshot_restore_skips_warmup() -> None:
         fresh.restore({"format": "nope"})
 
 
-def test_identifier_divergence_goes_failsafe_then_recovers() -> None:
+def test_innovation_gate_skips_a_single_outlier() -> None:
+    """A single absurd sample is an outlier to the innovation gate: skipped, model kept."""
     ctl, _ = _warm_controller(steps=100, input_limit=1e300)
+    before = ctl.identifier.arma()
+    r = ctl.step(1e200)
+    assert r.flags & Status.IDENT_GATED and not r.flags & Status.IDENT_DIVERGED
+    assert ctl.identifier.arma() == before and r.state is not ControllerState.FAILSAFE
+    assert math.isfinite(r.u)
+
+
+def test_identifier_divergence_goes_failsafe_then_recovers() -> None:
+    ctl, _ = _warm_controller(steps=100, gate=0.0, input_limit=1e300)
     with np.errstate(all="ignore"):
         r = ctl.step(1e200)
     assert r.flags & Status.IDENT_DIVERGED and r.state is ControllerState.FAILSAFE

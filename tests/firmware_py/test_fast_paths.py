@@ -84,7 +84,7 @@ def _rel(a: np.ndarray, b: np.ndarray) -> float:
 def test_rank6_rls_matches_10_weight_rls(use_signals: bool) -> None:
     """Random ±0.1 input for 2000 samples, then 1000 of noise 1e-7 only (the δP² bound at
     work, P's eigenvalues rising towards p_max, some frozen steps)."""
-    cfg = IdentifierConfig(b0=(0.05, 0.0, 0.0), sigma0=1e-3, p_max=1e4, excitation_min=1e-13)
+    cfg = IdentifierConfig.thesis(b0=(0.05, 0.0, 0.0), sigma0=1e-3, p_max=1e4, excitation_min=1e-13)
     ident, ref = FlnIdentifier(cfg), _Rls10(cfg)
     plant = ArmaPlant(PSS_A, PSS_B, noise=1e-3, seed=1)
     rng = np.random.default_rng(2)
@@ -121,11 +121,11 @@ def test_basis_is_orthonormal_and_spans_range_t() -> None:
 
 
 def test_snapshot_round_trip_keeps_state() -> None:
-    ident = FlnIdentifier(IdentifierConfig())
+    ident = FlnIdentifier(IdentifierConfig.thesis())
     rng = np.random.default_rng(0)
     for _ in range(50):
         ident.update_signals(*rng.normal(0, 0.1, 6), float(rng.normal()))
-    other = FlnIdentifier(IdentifierConfig())
+    other = FlnIdentifier(IdentifierConfig.thesis())
     other.restore(ident.snapshot())
     assert _rel(other.theta, ident.theta) <= 1e-14
     assert _rel(other.P, ident.P) <= 1e-13

@@ -56,7 +56,7 @@ def test_recovers_known_plant_within_5_percent(seed: int) -> None:
     value after 5000 samples (measured worst 3.4 % over 8 seeds, on b3 = 0.01)."""
     rng = np.random.default_rng(seed)
     plant = ArmaPlant(PSS_A, PSS_B, noise=0.001, seed=seed + 10)
-    ident = FlnIdentifier(IdentifierConfig(sigma0=0.1, lambda_min=0.98, lambda_max=0.999))
+    ident = FlnIdentifier(IdentifierConfig.thesis(sigma0=0.1, lambda_min=0.98, lambda_max=0.999))
     ys, us = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
     for _ in range(5000):
         u = 0.1 if rng.random() < 0.5 else -0.1
@@ -70,7 +70,7 @@ def test_recovers_known_plant_within_5_percent(seed: int) -> None:
 
 
 def test_low_excitation_freezes_the_update() -> None:
-    ident = FlnIdentifier(IdentifierConfig(excitation_min=1e-8))
+    ident = FlnIdentifier(IdentifierConfig.thesis(excitation_min=1e-8))
     theta, P = ident.theta.copy(), ident.P.copy()
     r = ident.update(enhanced_inputs(1e-5, 0, 0, 1e-5, 0, 0), 1e-5)
     assert r.frozen and not r.diverged
@@ -82,7 +82,7 @@ def test_low_excitation_freezes_the_update() -> None:
 def test_quiet_operation_keeps_covariance_bounded() -> None:
     """No excitation at all for 20 000 steps, freeze disabled: the bound alone holds P's
     eigenvalues at ≈ p_max (±20 %)."""
-    cfg = IdentifierConfig(p_max=1e4, p0=1e2, excitation_min=0.0)
+    cfg = IdentifierConfig.thesis(p_max=1e4, p0=1e2, excitation_min=0.0)
     ident = FlnIdentifier(cfg)
     zero = enhanced_inputs(0, 0, 0, 0, 0, 0)
     for _ in range(20_000):
@@ -97,7 +97,7 @@ def test_quiet_operation_keeps_covariance_bounded() -> None:
 
 @pytest.mark.filterwarnings("ignore:overflow:RuntimeWarning")
 def test_invalid_update_is_rejected_and_state_kept() -> None:
-    ident = FlnIdentifier(IdentifierConfig())
+    ident = FlnIdentifier(IdentifierConfig.thesis())
     theta, P = ident.theta.copy(), ident.P.copy()
     r = ident.update(enhanced_inputs(1e200, 1e200, 0, 0, 0, 0), 1e200)
     assert r.diverged
@@ -105,10 +105,10 @@ def test_invalid_update_is_rejected_and_state_kept() -> None:
 
 
 def test_snapshot_round_trip_and_rejections() -> None:
-    ident = FlnIdentifier(IdentifierConfig())
+    ident = FlnIdentifier(IdentifierConfig.thesis())
     ident.update(enhanced_inputs(0.1, 0.2, 0.0, 0.01, 0.0, 0.0), 0.05)
     snap = ident.snapshot()
-    other = FlnIdentifier(IdentifierConfig())
+    other = FlnIdentifier(IdentifierConfig.thesis())
     other.restore(snap)
     assert np.allclose(other.theta, ident.theta) and np.allclose(other.P, ident.P)
     assert other.lam == ident.lam

@@ -110,7 +110,7 @@ def scenarios() -> dict[str, Iterator[tuple[float, float, float, float, int, str
     pss = ControllerConfig(
         washout_s=0.0,
         warmup_output=WarmupOutput.ZERO,
-        identifier=IdentifierConfig(b0=(0.05, 0.0, 0.0), sigma0=1e-3),
+        identifier=IdentifierConfig.thesis(b0=(0.05, 0.0, 0.0), sigma0=1e-3),
         pole_shift=thesis,
     )
     linear = ControllerConfig(
@@ -123,13 +123,13 @@ def scenarios() -> dict[str, Iterator[tuple[float, float, float, float, int, str
         input_limit=1e3,
         warmup_samples=0,
         warmup_output=WarmupOutput.ZERO,
-        identifier=IdentifierConfig(
+        identifier=IdentifierConfig.thesis(
             b0=(0.1, 0.0, 0.0), sigma0=1.0, lambda_min=0.98, lambda_max=0.999, p0=10.0
         ),
         pole_shift=PoleShiftConfig.thesis(),
     )
     faults = ControllerConfig(
-        identifier=IdentifierConfig(b0=(0.05, 0.0, 0.0), sigma0=1e-3), pole_shift=thesis
+        identifier=IdentifierConfig.thesis(b0=(0.05, 0.0, 0.0), sigma0=1e-3), pole_shift=thesis
     )
 
     def square(t: int) -> float:
