@@ -98,6 +98,14 @@ def _add_study_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser])
         metavar="SECONDS",
         help="identifier commissioning before each APSS run (default 60 s; 0: none)",
     )
+    run.add_argument(
+        "--seeds",
+        type=int,
+        default=1,
+        metavar="N",
+        help="APSS runs with commissioning seeds seed+0 … seed+N−1; prints median [min, max] "
+        "of IAE vs none and vs CPSS and of the chatter ratio (default 1)",
+    )
     run.add_argument("--json", metavar="PATH")
     run.add_argument("--plot", metavar="DIR")
 
@@ -203,26 +211,47 @@ def _run_scenarios(args: argparse.Namespace) -> int:
         )
     if args.commission < 0:
         raise PssError("--commission must be ≥ 0")
+    if not 1 <= args.seeds <= 1000:
+        raise PssError(f"--seeds must be in 1 … 1000, got {args.seeds}")
+    import dataclasses
+
+    from sim_hil.studies.seeds import print_seed_table, seed_summary
+
     scenarios = [s for name in args.scenarios for s in resolve(name)]
     results = []
+    seed_runs = []
     from rich.progress import Progress
 
+    n_apss = args.seeds if "apss" in kinds else 0
     with Progress(transient=True) as progress:
-        task = progress.add_task("simulating", total=len(scenarios) * len(kinds))
+        total = len(scenarios) * (len(kinds) + max(0, n_apss - 1))
+        task = progress.add_task("simulating", total=total)
         for sc in scenarios:
             run = runner_for(sc)
             per = []
             for k in kinds:
-                progress.update(task, description=f"{sc.name} / {k}")
-                per.append(run(sc, k, input_signal=args.input, commission_s=args.commission))
-                progress.advance(task)
+                for j in range(args.seeds if k == "apss" else 1):
+                    sj = dataclasses.replace(sc, seed=sc.seed + j)
+                    label = f"{sc.name} / {k}" + (f" / seed {sj.seed}" if k == "apss" else "")
+                    progress.update(task, description=label)
+                    r = run(sj, k, input_signal=args.input, commission_s=args.commission)
+                    if j == 0:
+                        per.append(r)
+                    seed_runs.append(r)
+                    progress.advance(task)
             results.extend(per)
             if args.plot:
                 plot_scenario(per, args.plot)
     print_run_table(results)
     print_mode_table(results)
+    summary = seed_summary(seed_runs) if args.seeds > 1 else []
+    print_seed_table(summary)
     if args.json:
-        write_json(args.json, study_json(results))
+        doc = study_json(results)
+        if summary:
+            doc["seed_summary"] = summary
+            doc["seed_runs"] = [r.as_json() for r in seed_runs if r.pss == "apss"]
+        write_json(args.json, doc)
     if args.plot:
         print(f"wrote {len(scenarios)} figure(s) to {args.plot}")
     return EXIT_OK

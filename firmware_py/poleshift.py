@@ -408,15 +408,11 @@ class PoleShiftController:
         rho_u, rho_d = cfg.effort_weight, cfg.increment_weight
         # the criterion's target u_t and curvature D (J = D (u − u_t)² + const)
         if self._predictive:
-            fs = self._horizon(a1, a2, a3, b1, b2, b3, y0, y1, y2, u1, u2)
-            s2 = sum(s * s for _, s in fs)
-            small = s2 < cfg.b1_min * cfg.b1_min
+            s_ff, s_sf, s_ss = self._horizon(a1, a2, a3, b1, b2, b3, y0, y1, y2, u1, u2, y_ref)
+            small = s_ss < cfg.b1_min * cfg.b1_min
             if not small:
-                target = (sum(s * (y_ref - f) for f, s in fs) + rho_d * u1) / (
-                    s2 + rho_u + rho_d
-                )
+                target = (rho_d * u1 - s_sf) / (s_ss + rho_u + rho_d)
         else:
-            fs = []
             small = abs(b1) < cfg.b1_min
             if not small:
                 bb = b1 * b1
@@ -450,10 +446,7 @@ class PoleShiftController:
             flags |= f
 
         if self._predictive:
-            J = 0.0
-            for f_j, s_j in fs:
-                d = f_j + s_j * u - y_ref
-                J += d * d
+            J = s_ff + (2.0 * s_sf + s_ss * u) * u  # Σ (f_j + s_j u − y_r)²
         else:
             d = c + b1 * u - y_ref
             J = d * d  # a product, not **: an overflow gives inf instead of raising
@@ -476,30 +469,30 @@ class PoleShiftController:
         y2: float,
         u1: float,
         u2: float,
-    ) -> list[tuple[float, float]]:
-        """(f_j, s_j) for j = N1 … N2: the free response ŷ(t+j) with u(t+i) = 0 for i ≥ 0,
-        and the response s_j to a unit u(t) = u(t+1) = … held (module docstring)."""
+        y_ref: float,
+    ) -> tuple[float, float, float]:
+        """Σ (f_j − y_r)², Σ s_j (f_j − y_r) and Σ s_j² over j = N1 … N2 (module docstring):
+        f_j the free response ŷ(t+j) with u(t+i) = 0 for i ≥ 0, s_j the response to a unit
+        u(t) = u(t+1) = … held, both by running the model forward."""
         n1, n2 = self.config.horizon_start, self.config.horizon
         bsum = b1 + b2 + b3
-        # free response: the model run forward from the measured past with u = 0 from t on
-        f1 = b2 * u1 + b3 * u2 - a1 * y0 - a2 * y1 - a3 * y2
-        f2 = b3 * u1 - a1 * f1 - a2 * y0 - a3 * y1
-        f3 = -a1 * f2 - a2 * f1 - a3 * y0
-        # step response: s1 = b1, s2 = −a1 s1 + b1 + b2, s3 = −a1 s2 − a2 s1 + B(1)
-        s1 = b1
-        s2 = -a1 * s1 + b1 + b2
-        s3 = -a1 * s2 - a2 * s1 + bsum
-        out = [(f1, s1), (f2, s2), (f3, s3)][n1 - 1 : n2]
-        fa, fb, fc = f1, f2, f3  # f_{j−3}, f_{j−2}, f_{j−1}
-        sa, sb, sc = s1, s2, s3
-        for j in range(4, n2 + 1):
-            fn = -a1 * fc - a2 * fb - a3 * fa
-            sn = -a1 * sc - a2 * sb - a3 * sa + bsum
+        s_ff = s_sf = s_ss = 0.0
+        fa, fb, fc = y2, y1, y0  # f_{j−3}, f_{j−2}, f_{j−1} (the measured past at j = 1)
+        sa = sb = sc = 0.0
+        ua, ub = u2, u1  # past u entering the free response at j = 1, 2
+        for j in range(1, n2 + 1):
+            fn = -a1 * fc - a2 * fb - a3 * fa + b2 * ub + b3 * ua
+            ua, ub = ub, 0.0
+            # s_j = −a1 s_{j−1} − a2 s_{j−2} − a3 s_{j−3} + (b1 + … + b_min(j,3))
+            sn = -a1 * sc - a2 * sb - a3 * sa + (b1 if j == 1 else b1 + b2 if j == 2 else bsum)
             fa, fb, fc = fb, fc, fn
             sa, sb, sc = sb, sc, sn
             if j >= n1:
-                out.append((fn, sn))
-        return out
+                d = fn - y_ref
+                s_ff += d * d
+                s_sf += sn * d
+                s_ss += sn * sn
+        return s_ff, s_sf, s_ss
 
     def _guard_polys(self, inv: Inverse25, L: Shift12) -> list[list[float]]:
         """g1..g3 > 0 ⇔ both roots of F = 1 + f1 z⁻¹ + f2 z⁻² lie within radius ρ_F:
@@ -517,12 +510,13 @@ class PoleShiftController:
     def _f_stable(self, inv: Inverse25, L: Shift12, alpha: float) -> bool:
         """Whether F(α) has both roots strictly within radius ``f_root_max`` (Jury's test)."""
         rf = self.config.f_root_max
-        f1 = f2 = 0.0
-        x = 1.0
-        for d in range(4):
-            f1 += (inv[0] * L[d] + inv[1] * L[4 + d] + inv[2] * L[8 + d]) * x
-            f2 += (inv[5] * L[d] + inv[6] * L[4 + d] + inv[7] * L[8 + d]) * x
-            x *= alpha
+        x2 = alpha * alpha
+        x3 = x2 * alpha
+        lv1 = L[0] + L[1] * alpha + L[2] * x2 + L[3] * x3
+        lv2 = L[4] + L[5] * alpha + L[6] * x2 + L[7] * x3
+        lv3 = L[8] + L[9] * alpha + L[10] * x2 + L[11] * x3
+        f1 = inv[0] * lv1 + inv[1] * lv2 + inv[2] * lv3
+        f2 = inv[5] * lv1 + inv[6] * lv2 + inv[7] * lv3
         return rf * rf - f2 > 0.0 and rf + f2 / rf - abs(f1) > 0.0
 
     @property

@@ -85,64 +85,77 @@ def shift_polys3(
     """L(α) of the shift for A = 1 + a1 z⁻¹ + a2 z⁻² + a3 z⁻³, in plain floats.
 
     Returns (L, λ, moved): L as a flat 12-tuple (module docstring), λ the largest modulus of
-    the poles that move (eq. 4.21; 0 when none moves) and whether any pole moves. With
-    ``modal`` false this is the thesis's L(α) exactly and λ the largest pole modulus.
+    the poles that move (eq. 4.21; every pole's when none moves) and whether any pole moves.
+    With ``modal`` false this is the thesis's L(α) exactly and λ the largest pole modulus.
+
+    With one real root r and a pair z, z̄ (A = (1 + p1 z⁻¹ + p2 z⁻²)(1 − r z⁻¹), p1 = −2 Re z,
+    p2 = |z|²), the cases in closed form: the pair moves, r stays::
+
+        L1 = p1 (α − 1),   L2 = p2 (α² − 1) − r p1 (α − 1),   L3 = −r p2 (α² − 1)
+
+    r moves, the pair stays: L_k = r c_k (1 − α) with c = (1, p1, p2); both: the thesis's
+    L(α). Three real roots go through the general product (:func:`_product3`).
     """
     if not modal:
         lam = max_root_modulus(a1, a2, a3)
         return (-a1, a1, 0.0, 0.0, -a2, 0.0, a2, 0.0, -a3, 0.0, 0.0, a3), lam, True
-    r0, r1, r2 = monic_cubic_roots(a1, a2, a3)
-    if r1.imag != 0.0 and r1.imag == -r2.imag:
-        # one real root r0 and the pair r1, r2: A = (1 − r0 z⁻¹)(1 + p1 z⁻¹ + p2 z⁻²)
-        pair: complex | None = r1
-        real: tuple[float, ...] = (r0.real,)
-    else:
-        pair = None
-        real = (r0.real, r1.real, r2.real)
+    r0, z, z2 = monic_cubic_roots(a1, a2, a3)
+    if z.imag == 0.0 or z.imag != -z2.imag:
+        return _product3((r0.real, z.real, z2.real), a1, a2, a3, band, h)
+    r = r0.real
+    x, yi = z.real, z.imag
+    p2 = x * x + yi * yi
+    p1 = -2.0 * x
+    zmod = math.sqrt(p2)
+    f = abs(math.atan2(yi, x)) / (_TWO_PI * h)
+    pair_moves = zmod >= 1.0 or band[0] <= f <= band[1]
+    real_moves = abs(r) >= 1.0
+    if pair_moves and real_moves:
+        lam = max(zmod, abs(r))
+        return (-a1, a1, 0.0, 0.0, -a2, 0.0, a2, 0.0, -a3, 0.0, 0.0, a3), lam, True
+    if pair_moves:
+        rp1 = r * p1
+        rp2 = r * p2
+        return (
+            -p1, p1, 0.0, 0.0,
+            rp1 - p2, -rp1, p2, 0.0,
+            rp2, 0.0, -rp2, 0.0,
+        ), zmod, True  # fmt: skip
+    if real_moves:
+        rp1 = r * p1
+        rp2 = r * p2
+        return (r, -r, 0.0, 0.0, rp1, -rp1, 0.0, 0.0, rp2, -rp2, 0.0, 0.0), abs(r), True
+    return _ZERO12, max(zmod, abs(r)), False
+
+
+def _product3(
+    real: tuple[float, float, float],
+    a1: float,
+    a2: float,
+    a3: float,
+    band: tuple[float, float],
+    h: float,
+) -> tuple[Shift12, float, bool]:
+    """:func:`shift_polys3` for three real roots: T = Π (1 − c_i z⁻¹), c_i = α r_i if r_i
+    moves (|r_i| ≥ 1) else r_i."""
     lam = 0.0
-    # T = product of the factors, as [1, t1, t2, t3] with α-polynomial coefficients
-    t1: Poly4 = (0.0, 0.0, 0.0, 0.0)
-    t2: Poly4 = (0.0, 0.0, 0.0, 0.0)
-    t3: Poly4 = (0.0, 0.0, 0.0, 0.0)
-    if pair is not None:
-        moves = pole_moves(pair, True, band, h)
-        if moves:
-            lam = abs(pair)
-        p1 = _term(-2.0 * pair.real, moves, 1)
-        p2 = _term(pair.real * pair.real + pair.imag * pair.imag, moves, 2)
-        r = real[0]
+    c: list[Poly4] = []
+    for r in real:
         rm = pole_moves(complex(r), True, band, h)
         if rm:
             lam = max(lam, abs(r))
-        q1 = _term(-r, rm, 1)
-        # (1 + p1 z⁻¹ + p2 z⁻²)(1 + q1 z⁻¹)
-        t1 = (p1[0] + q1[0], p1[1] + q1[1], p1[2] + q1[2], p1[3] + q1[3])
-        pq = _mul4(p1, q1)
-        t2 = (p2[0] + pq[0], p2[1] + pq[1], p2[2] + pq[2], p2[3] + pq[3])
-        t3 = _mul4(p2, q1)
-    else:
-        c: list[Poly4] = []
-        for r in real:
-            rm = pole_moves(complex(r), True, band, h)
-            if rm:
-                lam = max(lam, abs(r))
-            c.append(_term(r, rm, 1))
-        ca, cb, cc = c
-        s1 = tuple(x + y + z for x, y, z in zip(ca, cb, cc, strict=True))
-        ab, ac, bc = _mul4(ca, cb), _mul4(ca, cc), _mul4(cb, cc)
-        s2 = tuple(x + y + z for x, y, z in zip(ab, ac, bc, strict=True))
-        s3 = _mul4(ab, cc)
-        t1 = (-s1[0], -s1[1], -s1[2], -s1[3])
-        t2 = (s2[0], s2[1], s2[2], s2[3])
-        t3 = (-s3[0], -s3[1], -s3[2], -s3[3])
-    moved = lam > 0.0
-    if not moved:
-        lam = max_root_modulus(a1, a2, a3)
-        return _ZERO12, lam, False
+        c.append(_term(r, rm, 1))
+    if lam == 0.0:
+        return _ZERO12, max(abs(r) for r in real), False
+    ca, cb, cc = c
+    s1 = tuple(x + y + z for x, y, z in zip(ca, cb, cc, strict=True))
+    ab, ac, bc = _mul4(ca, cb), _mul4(ca, cc), _mul4(cb, cc)
+    s2 = tuple(x + y + z for x, y, z in zip(ab, ac, bc, strict=True))
+    s3 = _mul4(ab, cc)
     return (
-        t1[0] - a1, t1[1], t1[2], t1[3],
-        t2[0] - a2, t2[1], t2[2], t2[3],
-        t3[0] - a3, t3[1], t3[2], t3[3],
+        -s1[0] - a1, -s1[1], -s1[2], -s1[3],
+        s2[0] - a2, s2[1], s2[2], s2[3],
+        -s3[0] - a3, -s3[1], -s3[2], -s3[3],
     ), lam, True  # fmt: skip
 
 

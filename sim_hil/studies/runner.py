@@ -66,6 +66,7 @@ from sim_hil.hil.plant_adapter import PlantAdapter, SmibAdapter
 from sim_hil.hil.plant_adapter import operating_point as operating_point  # the studies' name
 from sim_hil.models.operating_point import OperatingPoint
 from sim_hil.scenarios import Event, Scenario
+from sim_hil.studies.chatter import second_difference
 
 FloatArray = npt.NDArray[np.float64]
 PSS_KINDS = ("none", "cpss", "apss")
@@ -96,10 +97,26 @@ class RunResult:
     """The machine whose signals are recorded (five machines: the largest relative swing)."""
     all_domega: dict[str, FloatArray] = field(default_factory=dict)
     """Five machines: every unit's speed deviation relative to the centre of inertia."""
+    unit_vs: dict[str, FloatArray] = field(default_factory=dict)
+    """Vs at the AVR summing junction of each unit under study (``pss_units``), pu."""
+    seed: int = 0
+    """The scenario's (commissioning) seed of this run."""
 
     def as_json(self) -> dict[str, Any]:
         """The JSON record of ``pss study run``."""
-        return {"scenario": self.scenario, "pss": self.pss, "metrics": dict(self.metrics)}
+        return {
+            "scenario": self.scenario,
+            "pss": self.pss,
+            "seed": self.seed,
+            "metrics": dict(self.metrics),
+            "chatter_d2_units": unit_chatter(self.unit_vs),
+        }
+
+
+def unit_chatter(unit_vs: Mapping[str, FloatArray]) -> dict[str, float]:
+    """``d2`` (:func:`sim_hil.studies.chatter.second_difference`) of each unit's Vs, pu: on the
+    outputs held over each period (the record from the first period's end on)."""
+    return {u: second_difference(v[1:]) for u, v in unit_vs.items()}
 
 
 SIGNALS = ("domega", "delta", "pe", "vt", "efd", "vs")
@@ -289,6 +306,9 @@ def run_smib(
         rec.wall_s,
     )
     res.metrics = compute_metrics(rec.t, logs["domega"], logs["vs"], scenario)
+    res.unit_vs = {"G1": logs["vs"]}
+    res.seed = scenario.seed
+    res.metrics["chatter_d2"] = max(unit_chatter(res.unit_vs).values())
     return add_modes(res, scenario)
 
 

@@ -53,6 +53,7 @@ from sim_hil.studies.runner import (
     commission_lockstep,
     compute_metrics,
     run_lockstep,
+    unit_chatter,
 )
 
 
@@ -281,6 +282,9 @@ def run_multimachine(
     result.metrics = metrics
     result.unit = names[worst]
     result.all_domega = {name: rel[:, j] for j, name in enumerate(names)}
+    result.unit_vs = {u: logs["vs"][:, names.index(u)] for u in scenario.pss_units}
+    result.seed = scenario.seed
+    result.metrics["chatter_d2"] = max(unit_chatter(result.unit_vs).values())
     result.references = reference_modes(scenario)
     result.modal = modal_analysis(t_log, rel, names, scenario)
     return result

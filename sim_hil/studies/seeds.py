@@ -1,0 +1,122 @@
+"""Study results over commissioning seeds: median [min, max] per scenario (``--seeds N``).
+
+An APSS closed loop depends on its commissioned model, hence on the commissioning seed (the
+torque noise and the PRBS dither of :func:`sim_hil.studies.runner.commission_lockstep`).
+``pss study run --seeds N`` runs the APSS with the scenario's seed + 0 … N−1; no PSS and the
+CPSS do not depend on the seed and run once. Per scenario this module reports, over the
+seeds:
+
+``apss_vs_none``, ``apss_vs_cpss``
+    speed IAE (``iae_domega``) of the APSS run divided by that of the no-PSS (CPSS) run.
+``chatter_vs_cpss``
+    per seed the largest, over the units under study, of the APSS's ``d2`` (mean |Δ²Vs|)
+    divided by the CPSS's on the same unit in the CPSS run (``inf`` if the CPSS's is 0).
+``apss_max_abs_u``
+    max |Vs| of the APSS run, pu.
+
+Each as ``{"median", "min", "max", "values"}``.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from collections.abc import Sequence
+from typing import Any
+
+from rich.console import Console
+from rich.table import Table
+
+from sim_hil.studies.report import make_console
+from sim_hil.studies.runner import RunResult, unit_chatter
+
+
+def spread(values: Sequence[float]) -> dict[str, Any]:
+    """``{"median", "min", "max", "values"}`` of ``values`` (non-empty)."""
+    vals = [float(v) for v in values]
+    return {
+        "median": statistics.median(vals),
+        "min": min(vals),
+        "max": max(vals),
+        "values": vals,
+    }
+
+
+def fmt_spread(s: dict[str, Any], spec: str = ".3f") -> str:
+    """``median [min, max]`` (the median alone for one value)."""
+    if len(s["values"]) == 1:
+        return format(s["median"], spec)
+    return f"{s['median']:{spec}} [{s['min']:{spec}}, {s['max']:{spec}}]"
+
+
+def _ratio(num: float, den: float) -> float:
+    return num / den if den > 0 else (math.inf if num > 0 else 1.0)
+
+
+def seed_summary(results: Sequence[RunResult]) -> list[dict[str, Any]]:
+    """One entry per scenario with APSS runs (module docstring); runs of one scenario must
+    include its ``none`` run, and its ``cpss`` run for the CPSS ratios."""
+    out: list[dict[str, Any]] = []
+    names = list(dict.fromkeys(r.scenario for r in results))
+    for name in names:
+        runs = [r for r in results if r.scenario == name]
+        apss = [r for r in runs if r.pss == "apss"]
+        none = next((r for r in runs if r.pss == "none"), None)
+        cpss = next((r for r in runs if r.pss == "cpss"), None)
+        if not apss or none is None:
+            continue
+        entry: dict[str, Any] = {
+            "scenario": name,
+            "seeds": [r.seed for r in apss],
+            "iae_none": none.metrics["iae_domega"],
+            "apss_vs_none": spread(
+                [_ratio(r.metrics["iae_domega"], none.metrics["iae_domega"]) for r in apss]
+            ),
+            "apss_max_abs_u": spread([r.metrics["max_abs_u"] for r in apss]),
+        }
+        if cpss is not None:
+            entry["cpss_vs_none"] = _ratio(cpss.metrics["iae_domega"], none.metrics["iae_domega"])
+            entry["apss_vs_cpss"] = spread(
+                [_ratio(r.metrics["iae_domega"], cpss.metrics["iae_domega"]) for r in apss]
+            )
+            c_d2 = unit_chatter(cpss.unit_vs)
+            ratios = []
+            for r in apss:
+                a_d2 = unit_chatter(r.unit_vs)
+                ratios.append(max(_ratio(a_d2[u], c_d2.get(u, 0.0)) for u in a_d2))
+            entry["chatter_vs_cpss"] = spread(ratios)
+        out.append(entry)
+    return out
+
+
+def print_seed_table(summary: Sequence[dict[str, Any]], console: Console | None = None) -> None:
+    """The seed summary as a table: median [min, max] over the commissioning seeds."""
+    if not summary:
+        return
+    con = console or make_console()
+    n = max(len(e["seeds"]) for e in summary)
+    table = Table(
+        title=f"APSS over {n} commissioning seed(s): median \\[min, max]", header_style="bold"
+    )
+    for col in (
+        "scenario",
+        "CPSS / none",
+        "APSS / none (IAE Δω)",
+        "APSS / CPSS",
+        "chatter APSS / CPSS",
+        "max |Vs| APSS",
+    ):
+        table.add_column(col, justify="left" if col == "scenario" else "right")
+    for e in summary:
+        table.add_row(
+            e["scenario"],
+            f"{e['cpss_vs_none']:.3f}" if "cpss_vs_none" in e else "—",
+            fmt_spread(e["apss_vs_none"]),
+            fmt_spread(e["apss_vs_cpss"]) if "apss_vs_cpss" in e else "—",
+            fmt_spread(e["chatter_vs_cpss"], ".1f") if "chatter_vs_cpss" in e else "—",
+            fmt_spread(e["apss_max_abs_u"]),
+        )
+    con.print(table)
+
+
+__all__ = ["fmt_spread", "print_seed_table", "seed_summary", "spread"]
