@@ -90,8 +90,15 @@ def arma_study_controller_config() -> ControllerConfig:
         input_limit=1e3,
         warmup_samples=0,
         warmup_output=WarmupOutput.ZERO,
+        # no innovation gate: the ARMA plants' noise is the white equation error the thesis's
+        # RLS assumes (no unmeasured jumps), and the gate would slow the first learning
         identifier=IdentifierConfig(
-            b0=(0.1, 0.0, 0.0), sigma0=1.0, lambda_min=0.98, lambda_max=0.999, p0=10.0
+            b0=(0.1, 0.0, 0.0),
+            sigma0=1.0,
+            lambda_min=0.98,
+            lambda_max=0.999,
+            p0=10.0,
+            innovation_gate=0.0,
         ),
         # the thesis's law (one-step criterion, symmetric interval) with the F guard
         pole_shift=PoleShiftConfig.thesis(f_root_max=1.0),
