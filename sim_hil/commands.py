@@ -122,9 +122,17 @@ def _add_study_parsers(sub: Any) -> None:
     run.add_argument(
         "--commission",
         type=float,
-        default=30.0,
+        default=60.0,
         metavar="SECONDS",
-        help="identifier commissioning before each APSS run (default 30 s; 0: none)",
+        help="identifier commissioning before each APSS run (default 60 s; 0: none)",
+    )
+    run.add_argument(
+        "--seeds",
+        type=int,
+        default=1,
+        metavar="N",
+        help="APSS runs with commissioning seeds seed+0 … seed+N−1; prints median [min, max] "
+        "of IAE vs none and vs CPSS and of the chatter ratio (default 1)",
     )
     run.add_argument("--json", metavar="PATH", help="write the runs as JSON")
     run.add_argument("--plot", metavar="DIR", help="write one PNG per scenario into DIR")
@@ -147,6 +155,9 @@ def _add_study_parsers(sub: Any) -> None:
         "--pss", default="none", choices=("none", "cpss"), help="stabiliser (default none)"
     )
     modes.add_argument("--json", metavar="PATH", help="write the report as JSON")
+    from sim_hil.studies.envelope_cli import add_envelope_parser  # pss study envelope
+
+    add_envelope_parser(ssub)
 
 
 def _add_hil_parser(sub: Any) -> None:
@@ -175,9 +186,9 @@ def _add_hil_parser(sub: Any) -> None:
     hil.add_argument(
         "--commission",
         type=float,
-        default=30.0,
+        default=60.0,
         metavar="SECONDS",
-        help="identifier commissioning, as in pss study run (default 30 s)",
+        help="identifier commissioning, as in pss study run (default 60 s)",
     )
     hil.add_argument("--json", metavar="PATH", help="write {'runs': [...]} like pss study run")
     hil.add_argument("--plot", metavar="DIR", help="write a PNG: HIL vs lock-step")
@@ -249,6 +260,10 @@ def _run_study(args: argparse.Namespace) -> int:
         return _run_scenarios(args)
     if args.study == "modes":
         return _scenario_modes(args)
+    if args.study == "envelope":
+        from sim_hil.studies.envelope_cli import run_envelope
+
+        return run_envelope(args)
     from sim_hil.models.arma import LINEAR_EXAMPLE_A, LINEAR_EXAMPLE_B
     from sim_hil.studies.arma import Reference, run_arma_study, write_json
     from sim_hil.studies.report import print_arma_metrics

@@ -12,6 +12,7 @@ windows, :func:`fit_windows`).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -19,6 +20,7 @@ import numpy as np
 import numpy.typing as npt
 
 from sim_hil.scenarios import Scenario
+from sim_hil.studies.chatter import second_difference
 from sim_hil.studies.modal_fit import FittedMode, ReferenceMode
 
 __all__ = [
@@ -34,6 +36,7 @@ __all__ = [
     "disturbance_groups",
     "fit_windows",
     "mode_json",
+    "unit_chatter",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -68,10 +71,26 @@ class RunResult:
     """Five machines: every unit's speed deviation relative to the centre of inertia."""
     all_delta: dict[str, FloatArray] = field(default_factory=dict)
     """Five machines: every unit's rotor angle relative to the centre of inertia, rad."""
+    unit_vs: dict[str, FloatArray] = field(default_factory=dict)
+    """Vs at the AVR summing junction of each unit under study (``pss_units``), pu."""
+    seed: int = 0
+    """The scenario's (commissioning) seed of this run."""
 
     def as_json(self) -> dict[str, Any]:
         """The JSON record of ``pss study run``."""
-        return {"scenario": self.scenario, "pss": self.pss, "metrics": dict(self.metrics)}
+        return {
+            "scenario": self.scenario,
+            "pss": self.pss,
+            "seed": self.seed,
+            "metrics": dict(self.metrics),
+            "chatter_d2_units": unit_chatter(self.unit_vs),
+        }
+
+
+def unit_chatter(unit_vs: Mapping[str, FloatArray]) -> dict[str, float]:
+    """``d2`` (:func:`sim_hil.studies.chatter.second_difference`) of each unit's Vs, pu: on the
+    outputs held over each period (the record from the first period's end on)."""
+    return {u: second_difference(v[1:]) for u, v in unit_vs.items()}
 
 
 DISTURBANCE_GAP_S = 0.2

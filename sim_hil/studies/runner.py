@@ -67,11 +67,14 @@ from sim_hil.models.operating_point import OperatingPoint
 from sim_hil.scenarios import Event, Scenario
 from sim_hil.studies.results import FloatArray as FloatArray
 from sim_hil.studies.results import RunResult as RunResult
+from sim_hil.studies.results import unit_chatter as unit_chatter
 
 PSS_KINDS = ("none", "cpss", "apss")
 INPUT_SIGNALS = ("speed", "dp")
 OMEGA0 = 2.0 * math.pi * 60.0
 COMMISSION_NOISE_PU = 0.002
+COMMISSION_S = 60.0
+"""Commissioning time of the studies, s (the identifier's memory at λ_max = 0.999 is 50 s)."""
 
 
 SIGNALS = ("domega", "delta", "pe", "vt", "efd", "vs")
@@ -226,7 +229,7 @@ def run_smib(
     pss: str,
     config: ControllerConfig | None = None,
     input_signal: str = "speed",
-    commission_s: float = 30.0,
+    commission_s: float = COMMISSION_S,
 ) -> RunResult:
     """Run one single-machine scenario with stabiliser ``pss`` (none, cpss, apss)."""
     check_run_args(pss, input_signal)
@@ -261,6 +264,9 @@ def run_smib(
         rec.wall_s,
     )
     res.metrics = compute_metrics(rec.t, logs["domega"], logs["vs"], scenario)
+    res.unit_vs = {"G1": logs["vs"]}
+    res.seed = scenario.seed
+    res.metrics["chatter_d2"] = max(unit_chatter(res.unit_vs).values())
     return add_modes(res, scenario)
 
 

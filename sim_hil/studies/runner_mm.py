@@ -38,9 +38,9 @@ import numpy as np
 
 from firmware_py.config import ControllerConfig
 from firmware_py.controller import Controller
-from sim_hil.hil.plant_adapter import MultiMachineAdapter, multimachine_plant
+from sim_hil.hil.plant_adapter import MultiMachineAdapter, five_machine_case
 from sim_hil.models.multimachine import MultiMachinePlant
-from sim_hil.models.multimachine_params import THESIS_MULTIMACHINE
+from sim_hil.models.multimachine_params import MultiMachineParams
 from sim_hil.scenarios import Scenario
 from sim_hil.studies.modal_fit import ReferenceMode, fit_modes, match_modes
 from sim_hil.studies.results import (  # moved there (import circle); re-exported here
@@ -58,11 +58,13 @@ from sim_hil.studies.results import disturbance_groups as disturbance_groups
 from sim_hil.studies.results import fit_windows as fit_windows
 from sim_hil.studies.results import mode_json as mode_json
 from sim_hil.studies.runner import (
+    COMMISSION_S,
     apss_config,
     check_run_args,
     commission_lockstep,
     compute_metrics,
     run_lockstep,
+    unit_chatter,
 )
 
 
@@ -88,8 +90,8 @@ def _mode_name(freq_hz: float, kind: str, participation: dict[str, float]) -> st
 
 
 @functools.cache
-def _reference_modes_case1() -> tuple[LinearMode, ...]:
-    plant = MultiMachinePlant(THESIS_MULTIMACHINE)
+def _reference_modes_of(params: MultiMachineParams) -> tuple[LinearMode, ...]:
+    plant = MultiMachinePlant(params)
     H = np.array([u.machine.H for u in plant.params.units])
     out = []
     for m in plant.electromechanical_modes():
@@ -105,8 +107,7 @@ def _reference_modes_case1() -> tuple[LinearMode, ...]:
 
 def reference_modes(scenario: Scenario) -> tuple[LinearMode, ...]:
     """Electromechanical modes of the scenario's plant with no stabiliser, slowest first."""
-    multimachine_plant(scenario, "none")  # validates the operating point (only case 1 exists)
-    return _reference_modes_case1()
+    return _reference_modes_of(five_machine_case(scenario))
 
 
 def modal_analysis(
@@ -148,7 +149,7 @@ def run_multimachine(
     pss: str,
     config: ControllerConfig | None = None,
     input_signal: str = "speed",
-    commission_s: float = 30.0,
+    commission_s: float = COMMISSION_S,
 ) -> MultiMachineRunResult:
     """Run one five-machine scenario with stabiliser ``pss`` (none, cpss, apss)."""
     check_run_args(pss, input_signal)
@@ -189,6 +190,9 @@ def run_multimachine(
     result.unit = names[worst]
     result.all_domega = {name: rel[:, j] for j, name in enumerate(names)}
     result.all_delta = coi_relative(logs["delta"], H, names)
+    result.unit_vs = {u: logs["vs"][:, names.index(u)] for u in scenario.pss_units}
+    result.seed = scenario.seed
+    result.metrics["chatter_d2"] = max(unit_chatter(result.unit_vs).values())
     result.references = reference_modes(scenario)
     result.modal = modal_analysis(t_log, rel, names, scenario)
     return result
