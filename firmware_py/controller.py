@@ -32,12 +32,16 @@ import numbers
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from firmware_py.config import ControllerConfig, OutputMode, WarmupOutput, to_mapping
 from firmware_py.cpss import DigitalPSS1A
 from firmware_py.dsp import washout
 from firmware_py.errors import SnapshotError
 from firmware_py.identifier import FlnIdentifier
+from firmware_py.identifier_n import FlnIdentifierN
 from firmware_py.poleshift import PoleShiftController, PsFlag
+from firmware_py.poleshift_n import PoleShiftControllerN
 
 
 class ControllerState(enum.Enum):
@@ -153,7 +157,7 @@ class StepResult:
     error:
         A-priori prediction error of the identifier (NaN without update), pu.
     arma:
-        Identified (a1, a2, a3, b1, b2, b3).
+        Identified (a1 … a_n, b1 … b_n) (n = 3: (a1, a2, a3, b1, b2, b3)).
     u_cpss:
         What the CPSS would output, pu.
     """
@@ -167,7 +171,7 @@ class StepResult:
     alpha: float
     lam: float
     error: float
-    arma: tuple[float, float, float, float, float, float]
+    arma: tuple[float, ...]
     u_cpss: float
 
 
@@ -214,8 +218,22 @@ class Controller:
     def __init__(self, config: ControllerConfig) -> None:
         self.config = config
         h = config.period_s
-        self.identifier = FlnIdentifier(config.identifier)
-        self.pole_shift = PoleShiftController(config.pole_shift, config.u_min, config.u_max, h)
+        n = config.identifier.order
+        self._n3 = n == 3
+        self.order = n
+        """ARMA order n of the model (3: the plain-float hot path; 4-6: numpy)."""
+        self.identifier: FlnIdentifier | FlnIdentifierN
+        self.pole_shift: PoleShiftController | PoleShiftControllerN
+        if self._n3:
+            self.identifier = self._ident3 = FlnIdentifier(config.identifier)
+            self.pole_shift = self._ps3 = PoleShiftController(
+                config.pole_shift, config.u_min, config.u_max, h
+            )
+        else:
+            self.identifier = self._identn = FlnIdentifierN(config.identifier)
+            self.pole_shift = self._psn = PoleShiftControllerN(
+                config.pole_shift, config.u_min, config.u_max, h, n
+            )
         self.cpss = DigitalPSS1A(config.cpss, h)
         self._washout = washout(config.washout_s, h)
         self._du_max = config.rate_limit * h
@@ -224,9 +242,9 @@ class Controller:
         self.cycle = 0
         self._primed = False
         self._raw = 0.0
-        self._y = [0.0, 0.0, 0.0, 0.0]  # y(t), y(t−1), y(t−2), y(t−3)
-        self._u = [0.0, 0.0, 0.0]  # u(t−1), u(t−2), u(t−3)
-        self._clean = 0  # consecutive valid samples (identifier needs 4)
+        self._y = [0.0] * (n + 1)  # y(t), y(t−1), …, y(t−n)
+        self._u = [0.0] * n  # u(t−1), …, u(t−n)
+        self._clean = 0  # consecutive valid samples (the identifier needs n + 1)
         self._n_invalid = 0
         self._n_valid = 0
         self._failsafe = 0  # Status bits of the active FAILSAFE reasons
@@ -351,15 +369,25 @@ class Controller:
         y = self._washout.step(raw) if self._washout is not None else raw
         u_cpss = self.cpss.step(raw)
         yh, uh = self._y, self._u
-        yh[3], yh[2], yh[1], yh[0] = yh[2], yh[1], yh[0], y
+        n3 = self._n3
+        if n3:
+            yh[3], yh[2], yh[1], yh[0] = yh[2], yh[1], yh[0], y
+        else:
+            yh.insert(0, y)
+            yh.pop()
 
         ident = self.identifier
         error = math.nan
-        if self._clean >= 4 and not self._failsafe:
-            # update() with φ = enhanced_inputs(y(t−1) … u(t−3)), in plain floats
-            error, _, diverged, frozen = ident.update_signals(
-                yh[1], yh[2], yh[3], uh[0], uh[1], uh[2], y
-            )
+        if self._clean > self.order and not self._failsafe:
+            if n3:
+                # update() with φ = enhanced_inputs(y(t−1) … u(t−3)), in plain floats
+                error, _, diverged, frozen = self._ident3.update_signals(
+                    yh[1], yh[2], yh[3], uh[0], uh[1], uh[2], y
+                )
+            else:
+                error, _, diverged, frozen = self._identn.update_vec(
+                    np.array(yh[1:]), np.array(uh), y
+                )
             if frozen:
                 flags |= _IDENT_GATED if ident.last_gated else _IDENT_LOW_EXCITATION
             if diverged:
@@ -392,16 +420,22 @@ class Controller:
             elif self._external_degrade:
                 target, flags = u_cpss, flags | _FALLBACK_CPSS
             else:
-                ps_u, alpha, _, _, _, _, pf = self.pole_shift.compute_values(
-                    (arma[0], arma[1], arma[2]),
-                    (arma[3], arma[4], arma[5]),
-                    yh[0],
-                    yh[1],
-                    yh[2],
-                    uh[0],
-                    uh[1],
-                    y_ref,
-                )
+                if n3:
+                    ps_u, alpha, _, _, _, _, pf = self._ps3.compute_values(
+                        (arma[0], arma[1], arma[2]),
+                        (arma[3], arma[4], arma[5]),
+                        yh[0],
+                        yh[1],
+                        yh[2],
+                        uh[0],
+                        uh[1],
+                        y_ref,
+                    )
+                else:
+                    n = self.order
+                    ps_u, alpha, _, _, _, _, pf = self._psn.compute_values(
+                        arma[:n], arma[n:], yh, uh, y_ref
+                    )
                 if pf & _PS_B1:
                     flags |= _PS_B1_SMALL
                 if pf & _PS_NO_MODE:
@@ -446,7 +480,11 @@ class Controller:
             u, flags = u_prev - du_max, flags | _RATE_LIMITED
         if not math.isfinite(u):  # unreachable while u_prev is finite; kept as the last guard
             u, flags = 0.0, flags | _OUTPUT_NONFINITE
-        uh[2], uh[1], uh[0] = uh[1], uh[0], u
+        if n3:
+            uh[2], uh[1], uh[0] = uh[1], uh[0], u
+        else:
+            uh.insert(0, u)
+            uh.pop()
         status = _STATUS.get(flags)
         if status is None:  # IntFlag(...) costs ~0.3 µs; a dozen combinations occur in practice
             status = _STATUS[flags] = Status(flags)

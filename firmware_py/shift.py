@@ -160,7 +160,7 @@ def _product3(
 
 
 def shift_polys(
-    a: Sequence[float], modal: bool, band: tuple[float, float], h: float
+    a: Sequence[float] | np.ndarray, modal: bool, band: tuple[float, float], h: float
 ) -> tuple[np.ndarray, float, bool]:
     """L(α) for any order n: an (n, n + 1) array, row k−1 the ascending α-coefficients of L_k.
 
