@@ -116,7 +116,7 @@ def test_crc_burst_is_counted_and_recovered(tmp_path: Path) -> None:
     assert abs(counters["crc_errors"] - corrupted) <= 2  # every bad CRC seen and counted
     assert counters["e2e_invalid_entries"] >= 1  # the burst drove E2E to INVALID
     assert counters["exceptions"] == 0
-    assert run.controller_reports["G1"]["state"] != "failsafe"
+    assert run.controller_reports["G1"]["state"] != "failsafe", run.controller_reports["G1"]
     assert run.controller_exit_codes == {"G1": 0}
 
 

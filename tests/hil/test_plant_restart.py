@@ -123,4 +123,4 @@ def test_plant_restart_is_survived(tmp_path: Path) -> None:
     with np.load(tmp_path / "plant2.npz") as z:
         valid, mode = z["G1.e2e_valid"], z["G1.cmd_mode"]
     assert valid[-1] == 1.0  # the restarted plant gets VALID commands again
-    assert mode[-1] != 3.0  # and the controller is no longer in FAILSAFE
+    assert mode[-1] != 3.0, report  # and the controller is no longer in FAILSAFE
