@@ -101,7 +101,12 @@ def exact_on(
         return u_star, pts[j], flags, miss
     pa, pb = pts[best_i], pts[best_i + 1]
     fa, fb = vals[best_i] - aim, vals[best_i + 1] - aim
-    if fa == 0.0:
+    flat = 1e-12 * max(1.0, abs(aim))
+    if abs(fa) <= flat and abs(fb) <= flat:
+        # u does not depend on α over this (monotone) piece, to rounding: the α nearest the
+        # previous one, so a tie is broken the same way on every path (hot and order-n)
+        alpha = min(pb, max(pa, ref))
+    elif fa == 0.0:
         alpha = pa
     elif fb == 0.0:
         alpha = pb

@@ -172,6 +172,7 @@ def shift_polys(
     T = np.zeros((n + 1, n + 1))  # T[k, d]: coefficient of z⁻ᵏ α^d
     T[0, 0] = 1.0
     lam = 0.0
+    any_moved = False  # not lam > 0: with shift 'all' poles at the origin move too (λ = 0)
     done = np.zeros(n, dtype=bool)
     for i, z in enumerate(roots):
         if done[i]:
@@ -194,6 +195,7 @@ def shift_polys(
             fac[0, 0] = 1.0
             fac[1, 1 if moves else 0] = -z.real
         if moves:
+            any_moved = True
             lam = max(lam, float(abs(z)))
         new = np.zeros_like(T)
         for k in range(fac.shape[0]):
@@ -201,7 +203,7 @@ def shift_polys(
                 if fac[k, d] != 0.0:
                     new[k:, d:] += fac[k, d] * T[: n + 1 - k, : n + 1 - d]
         T = new
-    if lam == 0.0:
+    if not any_moved:
         return np.zeros((n, n + 1)), float(np.max(np.abs(roots))), False
     L = T[1:].copy()
     L[:, 0] -= av

@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from firmware_py.config import ControllerConfig, IdentifierConfig, PoleShiftConfig
@@ -61,21 +61,31 @@ def test_identifier_n_of_order_three_matches_the_hot_path(gate: float) -> None:
     assert fast.updates == gen.updates and fast.gated == gen.gated
 
 
-par = st.floats(-2.0, 2.0, allow_nan=False)
+def _signed(lo: float, hi: float, zero: bool) -> st.SearchStrategy[float]:
+    # magnitudes drawn in [lo, hi] with either sign (and exact zeros if asked): generating
+    # valid coefficients directly instead of filtering keeps Hypothesis's filter health check
+    # quiet (CI saw 50 of 57 draws rejected when |b1| > 1e-3 and |a_i| > 1e-9 were assume()s)
+    mag = st.floats(lo, hi, allow_nan=False)
+    signed = st.tuples(mag, st.booleans()).map(lambda t: -t[0] if t[1] else t[0])
+    return st.one_of(st.just(0.0), signed) if zero else signed
+
+
+# denormal-scale coefficients put the poles at ~1e-100, where the two root finders may
+# disagree on whether a pair is complex: |a_i| is 0 or at least 1e-9
+par = _signed(1e-9, 2.0, zero=True)
+b_lead = _signed(1e-3, 1.0, zero=False)
 sig = st.floats(-1.0, 1.0, allow_nan=False)
 signals = st.lists(st.floats(-1.0, 1.0, allow_nan=False), min_size=5, max_size=5)
 
 
-@settings(max_examples=200, deadline=None)
-@given(par, par, par, sig, sig, sig, signals, st.sampled_from(["modal", "all"]))
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
+@given(par, par, par, b_lead, sig, sig, signals, st.sampled_from(["modal", "all"]))
 def test_pole_shift_n_of_order_three_matches_the_hot_path(
     a1: float, a2: float, a3: float, b1: float, b2: float, b3: float, s5: list[float], shift: str
 ) -> None:
     a, b = (a1, a2, a3), (b1, b2, b3)
-    assume(np.linalg.cond(sylvester_matrix(a, b)) < 1e4 and abs(b1) > 1e-3)
-    # denormal-scale coefficients put the poles at ~1e-100, where the two root finders may
-    # disagree on whether a pair is complex
-    assume(all(x == 0.0 or abs(x) > 1e-9 for x in a))
+    # near-common roots of A and B (an ill-conditioned eq. 4.11 system) are the only filter
+    assume(np.linalg.cond(sylvester_matrix(a, b)) < 1e4)
     cfg = PoleShiftConfig(shift=shift, alpha_slew=math.inf)
     ps3 = PoleShiftController(cfg, -0.5, 0.5, 0.05)
     psn = PoleShiftControllerN(cfg, -0.5, 0.5, 0.05, 3)
