@@ -21,8 +21,10 @@ Stabilisers compared (``pss``):
     for both systems). Its input is ``input_signal``: ``speed`` (default, ω0·Δω in rad/s) or
     ``dp`` (ΔP_e in pu, the thesis's choice). Before the scenario the identifier is
     commissioned (:func:`commission_lockstep`): the controller runs for ``commission_s`` on
-    a copy of the plant at the same operating point in OFF mode with the commissioning
-    dither on (a PRBS of ±``commissioning.dither_amplitude``, each unit its own sequence),
+    a copy of the plant at the same operating point in CPSS mode with the commissioning
+    dither on (CPSS, not OFF: at a weak-tie operating point without a stabiliser the local
+    mode is unstable and the unit would swing out during commissioning; the dither is the
+    excitation that keeps the closed-loop model identifiable) (a PRBS of ±``commissioning.dither_amplitude``, each unit its own sequence),
     while the plant is disturbed by seeded random torque noise (σ = 0.002 pu, new value
     every period, the ambient load noise); its identifier snapshot is restored into a fresh
     controller for the scenario, as a restarted controller would be. The commissioning seed
@@ -164,7 +166,7 @@ def commission_lockstep(
 ) -> dict[str, dict[str, Any]]:
     """Identifier snapshots of ``controllers`` after ``n`` periods of ``h`` s of commissioning.
 
-    The controllers are put in OFF mode with the commissioning dither on (unit i's PRBS
+    The controllers are put in CPSS mode with the commissioning dither on (unit i's PRBS
     register seeded from ``seed`` and i). Each period, each controller's unit (in controller
     order) gets a new seeded random torque deviation (σ = :data:`COMMISSION_NOISE_PU`), then
     the controllers sample and the plant integrates as in :func:`run_lockstep` (no events,
@@ -174,7 +176,7 @@ def commission_lockstep(
     applied = dict.fromkeys(controllers, 0.0)
     speed = signal == "speed"
     for i, c in enumerate(controllers.values()):
-        c.set_mode(OutputMode.OFF)
+        c.set_mode(OutputMode.CPSS)
         c.set_commissioning(True, seed=prbs_seed(seed, i))
     for _ in range(n):
         for u in controllers:
