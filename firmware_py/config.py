@@ -181,6 +181,7 @@ class IdentifierConfig:
 
 CRITERIA = ("thesis", "predictive")
 SHIFTS = ("all", "modal")
+NO_STABLE_F_ACTIONS = ("fallback", "unguarded")
 
 
 @dataclass(frozen=True)
@@ -219,6 +220,14 @@ class PoleShiftConfig:
     b1_min: float = _f(1e-6, "|b1| below this: MV criterion undefined, fixed α used", 0, None)
     alpha_fallback: float = _f(0.7, "α used when the criterion is undefined (b1 ≈ 0)", -1, 1)
     reference_feedforward: bool = _f(True, "add H·y_r with H = A(α)|z=1 / B(1)")
+    reference_after: int = _f(
+        0,
+        "identifier updates before the reference y_r is followed (regulation to 0 until "
+        "then; 0: at once, the thesis). A reference step met by the prior model (b1 far from "
+        "the plant's) drives u to its limits and an unstable plant out of reach",
+        0,
+        10**9,
+    )
     effort_weight: float = _f(
         0.0,
         "ρ_u, (units of y / units of u)²: J += ρ_u·u² (generalised minimum variance; "
@@ -256,6 +265,12 @@ class PoleShiftConfig:
         None,
         True,
     )
+    no_stable_f: str = _f(
+        "fallback",
+        "when no admissible α gives F within f_root_max: 'fallback' (unusable result, the "
+        "controller outputs the CPSS: the product) or 'unguarded' (the unguarded optimum is "
+        "used and flagged F_UNGUARDED: for plants without a CPSS, e.g. the ARMA studies)",
+    )
     alpha_slew: float = _f(
         0.01,
         "largest change of α from one period to the next (inf: none, the thesis)",
@@ -273,6 +288,11 @@ class PoleShiftConfig:
         if self.criterion not in CRITERIA:
             raise ConfigError(
                 "pole_shift.criterion", f"must be one of {list(CRITERIA)}, got {self.criterion!r}"
+            )
+        if self.no_stable_f not in NO_STABLE_F_ACTIONS:
+            raise ConfigError(
+                "pole_shift.no_stable_f",
+                f"must be one of {list(NO_STABLE_F_ACTIONS)}, got {self.no_stable_f!r}",
             )
         if self.shift not in SHIFTS:
             raise ConfigError(

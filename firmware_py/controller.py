@@ -94,6 +94,9 @@ class Status(enum.IntFlag):
     """Modal shift: the model has no oscillatory pole in the band to move; u is 0."""
     IDENT_GATED = 1 << 21
     """No identifier update: the a-priori error was an outlier (innovation gate)."""
+    PS_F_UNGUARDED = 1 << 22
+    """No admissible α gave a stable F and ``pole_shift.no_stable_f`` is 'unguarded': the
+    unguarded optimum was used (its F has a root beyond ``f_root_max``)."""
 
 
 # Plain ints for the hot path: IntFlag arithmetic costs about a microsecond per operation.
@@ -127,6 +130,8 @@ _DITHER = int(Status.DITHER)
 _NO_STABLE_F = int(Status.PS_NO_STABLE_F)
 _NO_MODE = int(Status.PS_NO_MODE)
 _IDENT_GATED = int(Status.IDENT_GATED)
+_PS_F_UNGUARDED = int(PsFlag.F_UNGUARDED)
+_F_UNGUARDED = int(Status.PS_F_UNGUARDED)
 
 _STATUS: dict[int, Status] = {}
 """Status(flags) by flags value (at most 2¹⁸ entries: the bits of :class:`Status`)."""
@@ -420,6 +425,8 @@ class Controller:
             elif self._external_degrade:
                 target, flags = u_cpss, flags | _FALLBACK_CPSS
             else:
+                if y_ref != 0.0 and self.identifier.updates < cfg.pole_shift.reference_after:
+                    y_ref = 0.0  # pole_shift.reference_after: the model is too young
                 if n3:
                     ps_u, alpha, _, _, _, _, pf = self._ps3.compute_values(
                         (arma[0], arma[1], arma[2]),
@@ -440,6 +447,8 @@ class Controller:
                     flags |= _PS_B1_SMALL
                 if pf & _PS_NO_MODE:
                     flags |= _NO_MODE
+                if pf & _PS_F_UNGUARDED:
+                    flags |= _F_UNGUARDED
                 if pf & _PS_LIMITED:
                     flags |= _OUTPUT_LIMITED
                 if pf & _PS_UNUSABLE:

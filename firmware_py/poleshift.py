@@ -96,6 +96,9 @@ class PsFlag(enum.IntFlag):
     NO_STABLE_F = 128
     """No admissible α gives a controller polynomial F within the guard radius; the output
     is 0 and the caller falls back (the controller uses the CPSS)."""
+    F_UNGUARDED = 256
+    """As NO_STABLE_F, with ``no_stable_f: unguarded``: the unguarded optimum is the output
+    (its F has a root beyond ``f_root_max``)."""
 
 
 # Plain ints for the hot path (IntFlag arithmetic costs about a microsecond per operation).
@@ -107,6 +110,7 @@ _UNREACHABLE = int(PsFlag.UNREACHABLE)
 _NO_FF = int(PsFlag.NO_FEEDFORWARD)
 _NO_MODE = int(PsFlag.NO_MODE)
 _NO_STABLE_F = int(PsFlag.NO_STABLE_F)
+_F_UNGUARDED = int(PsFlag.F_UNGUARDED)
 
 
 @dataclass(frozen=True, slots=True)
@@ -301,6 +305,7 @@ class PoleShiftController:
         self._modal = config.shift == "modal"
         self._predictive = config.criterion == "predictive"
         self._guard = math.isfinite(config.f_root_max)
+        self._unguarded = config.no_stable_f == "unguarded"
         self._alpha_prev = math.nan
         self._last: tuple[Triple, Triple, float, Shift12] | None = None  # a, b, α, L
 
@@ -428,7 +433,9 @@ class PoleShiftController:
                 u = min(self.u_max, max(self.u_min, u))
                 flags |= _LIMITED
             if self._guard and not self._f_stable(inv, L, alpha):
-                return self._safe(flags | _NO_STABLE_F)
+                if not self._unguarded:
+                    return self._safe(flags | _NO_STABLE_F)
+                flags |= _F_UNGUARDED
         elif cfg.optimizer == "newton":
             u, alpha, f = self._newton(k, b1, c, y_ref, alpha_s, u1)
             flags |= f
@@ -440,9 +447,12 @@ class PoleShiftController:
                 spans = admissible_cubic(g, wlo, whi)
                 if not spans and (wlo, whi) != (lo, alpha_s):
                     spans = admissible_cubic(g, lo, alpha_s)  # stability beats smoothness
-                if not spans:
+                if spans:
+                    u, alpha, f, _ = best_over(spans, k, target, prev, self.u_min, self.u_max)
+                elif self._unguarded:
+                    f |= _F_UNGUARDED  # no_stable_f 'unguarded': keep the unguarded optimum
+                else:
                     return self._safe(flags | _NO_STABLE_F)
-                u, alpha, f, _ = best_over(spans, k, target, prev, self.u_min, self.u_max)
             flags |= f
 
         if self._predictive:

@@ -41,6 +41,7 @@ _LIMITED = int(PsFlag.LIMITED)
 _NO_FF = int(PsFlag.NO_FEEDFORWARD)
 _NO_MODE = int(PsFlag.NO_MODE)
 _NO_STABLE_F = int(PsFlag.NO_STABLE_F)
+_F_UNGUARDED = int(PsFlag.F_UNGUARDED)
 
 
 def sylvester_matrix_n(
@@ -86,6 +87,7 @@ class PoleShiftControllerN:
         self.order = order
         self._modal = config.shift == "modal"
         self._guard = math.isfinite(config.f_root_max)
+        self._unguarded = config.no_stable_f == "unguarded"
         self._alpha_prev = math.nan
         self._last_w: FloatArray | None = None
 
@@ -176,7 +178,9 @@ class PoleShiftControllerN:
                 out = min(self.u_max, max(self.u_min, out))
                 flags |= _LIMITED
             if self._guard and not self._f_stable(Minv, Lp, alpha):
-                return _safe(flags | _NO_STABLE_F)
+                if not self._unguarded:
+                    return _safe(flags | _NO_STABLE_F)
+                flags |= _F_UNGUARDED
         else:
             wlo, whi = alpha_window(lo, alpha_s, prev, cfg.alpha_slew)
             out, alpha, f, _ = exact_on(
@@ -186,11 +190,14 @@ class PoleShiftControllerN:
                 spans = self._admissible(Minv, Lp, wlo, whi)
                 if not spans and (wlo, whi) != (lo, alpha_s):
                     spans = self._admissible(Minv, Lp, lo, alpha_s)
-                if not spans:
+                if spans:
+                    out, alpha, f, _ = best_over(
+                        spans, kl, target, prev, self.u_min, self.u_max, *helpers
+                    )
+                elif self._unguarded:
+                    f |= _F_UNGUARDED
+                else:
                     return _safe(flags | _NO_STABLE_F)
-                out, alpha, f, _ = best_over(
-                    spans, kl, target, prev, self.u_min, self.u_max, *helpers
-                )
             flags |= f
         if cfg.criterion == "predictive":
             J = s_ff + (2.0 * s_sf + s_ss * out) * out

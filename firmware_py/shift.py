@@ -48,9 +48,15 @@ _TWO_PI = 2.0 * math.pi
 _ZERO12: Shift12 = (0.0,) * 12
 
 
+UNIT_EDGE = 1.0 - 1e-9
+"""|p| from which a pole counts as on or outside the unit circle (moves under 'modal'). Not
+1.0: the closed-form roots (order 3) and numpy's eigenvalues (order n) put a pole that lies
+exactly on the circle (e.g. A = 1 + z⁻¹ + z⁻² + z⁻³: −1 and ±j) a few 1e-16 either side."""
+
+
 def pole_moves(z: complex, modal: bool, band: tuple[float, float], h: float) -> bool:
     """Whether pole ``z`` moves under the shift (module docstring); ``h`` the period, s."""
-    if not modal or abs(z) >= 1.0:
+    if not modal or abs(z) >= UNIT_EDGE:
         return True
     if z.imag == 0.0:
         return False
@@ -108,8 +114,8 @@ def shift_polys3(
     p1 = -2.0 * x
     zmod = math.sqrt(p2)
     f = abs(math.atan2(yi, x)) / (_TWO_PI * h)
-    pair_moves = zmod >= 1.0 or band[0] <= f <= band[1]
-    real_moves = abs(r) >= 1.0
+    pair_moves = zmod >= UNIT_EDGE or band[0] <= f <= band[1]
+    real_moves = abs(r) >= UNIT_EDGE
     if pair_moves and real_moves:
         lam = max(zmod, abs(r))
         return (-a1, a1, 0.0, 0.0, -a2, 0.0, a2, 0.0, -a3, 0.0, 0.0, a3), lam, True

@@ -100,8 +100,15 @@ def arma_study_controller_config() -> ControllerConfig:
             p0=10.0,
             innovation_gate=0.0,
         ),
-        # the thesis's law (one-step criterion, symmetric interval) with the F guard
-        pole_shift=PoleShiftConfig.thesis(f_root_max=1.0),
+        # the thesis's law (one-step criterion, symmetric interval) with the F guard, α slewed
+        # by at most 0.05 a period (the free α of eq. 4.21 switching every period drove
+        # stable plants with a zero outside the unit circle into ±limit cycles: 3 of 46 random
+        # plants, 0 with the slew) and the reference followed after 20 identifier updates
+        # (a square wave met by the prior b1 = 0.1 put u at its limits and an unstable plant
+        # out of reach: 12 of 164 random minimum-phase runs diverged, 3 with the delay)
+        pole_shift=PoleShiftConfig.thesis(
+            f_root_max=1.0, no_stable_f="unguarded", alpha_slew=0.05, reference_after=20
+        ),
     )
 
 
@@ -141,19 +148,31 @@ def run_arma_study(
     steps: int = 1000,
     seed: int = 0,
     config: ControllerConfig | None = None,
+    start_at_limit: int = 0,
 ) -> ArmaStudyResult:
-    """Run the controller against ``ArmaPlant(a, b, noise, seed)`` for ``steps`` samples."""
+    """Run the controller against ``ArmaPlant(a, b, noise, seed)`` for ``steps`` samples.
+
+    ``start_at_limit``: before the controller's first sample the plant is driven for this many
+    periods at the controller's upper output limit, as by a wound-up earlier controller; the
+    controller starts from its prior with its own history at zero, so its first outputs are
+    at the limits too.
+    """
     if steps <= TRACKING_START:
         raise ConfigError("steps", f"must be > {TRACKING_START}, got {steps}")
     ref = reference or Reference()
-    ctl = Controller(config or arma_study_controller_config())
+    cfg = config or arma_study_controller_config()
+    ctl = Controller(cfg)
     plant = ArmaPlant(a, b, noise, seed)
+    if start_at_limit < 0:
+        raise ConfigError("start_at_limit", f"must be ≥ 0, got {start_at_limit}")
+    for _ in range(start_at_limit):
+        plant.step(cfg.u_max)
     y_log = np.zeros(steps)
     r_log = np.zeros(steps)
     u_log = np.zeros(steps)
     al_log = np.full(steps, np.nan)
     th_log = np.zeros((steps, 6))
-    y = 0.0
+    y = plant.output
     finite = True
     for t in range(steps):
         res = ctl.step(y, y_ref=ref.at(t + 1))

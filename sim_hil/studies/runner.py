@@ -24,7 +24,8 @@ Stabilisers compared (``pss``):
     a copy of the plant at the same operating point in CPSS mode with the commissioning
     dither on (CPSS, not OFF: at a weak-tie operating point without a stabiliser the local
     mode is unstable and the unit would swing out during commissioning; the dither is the
-    excitation that keeps the closed-loop model identifiable) (a PRBS of ±``commissioning.dither_amplitude``, each unit its own sequence),
+    excitation that keeps the closed-loop model identifiable; a PRBS of
+    ±``commissioning.dither_amplitude``, each unit its own sequence),
     while the plant is disturbed by seeded random torque noise (σ = 0.002 pu, new value
     every period, the ambient load noise); its identifier snapshot is restored into a fresh
     controller for the scenario, as a restarted controller would be. The commissioning seed

@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 
 from firmware_py.config import ControllerConfig, IdentifierConfig, PoleShiftConfig
 from firmware_py.controller import Controller, ControllerState, Status
+from firmware_py.errors import ConfigError
 from firmware_py.poleshift import PoleShiftController, PsFlag, sylvester_matrix
 from firmware_py.shift import shift_polys3
 
@@ -193,3 +194,44 @@ def test_no_stable_controller_falls_back_to_the_cpss() -> None:
         if r.flags & Status.PS_NO_STABLE_F:
             assert r.state is ControllerState.DEGRADED and r.flags & Status.FALLBACK_CPSS
     assert ControllerState.DEGRADED in seen
+
+
+def _run_unstable_no_stable_f(action: str) -> tuple[int, int]:
+    """An unstable plant (a pair at |p| ≈ 1.08) whose pole-shift family has no stable F for
+    some models: the ARMA acceptance found it (square-wave reference, seed 0)."""
+    import dataclasses
+
+    from sim_hil.models.arma import ArmaPlant
+    from sim_hil.studies.arma import Reference, arma_study_controller_config
+
+    base = arma_study_controller_config()
+    cfg = dataclasses.replace(
+        base, pole_shift=dataclasses.replace(base.pole_shift, no_stable_f=action)
+    )
+    ctl = Controller(cfg)
+    plant = ArmaPlant((-0.935, 1.239, -0.681), (0.416, -0.179, -0.055), 0.02, 0)
+    ref = Reference.parse("square:50")
+    fallback = unguarded = 0
+    y = 0.0
+    for t in range(400):
+        r = ctl.step(y, y_ref=ref.at(t + 1))
+        assert math.isfinite(r.u)
+        fallback += bool(r.flags & Status.PS_NO_STABLE_F) and r.state is ControllerState.DEGRADED
+        unguarded += bool(r.flags & Status.PS_F_UNGUARDED) and r.state is ControllerState.ACTIVE
+        y = plant.step(r.u)
+    return fallback, unguarded
+
+
+def test_no_stable_f_fallback_degrades_and_unguarded_keeps_the_apss() -> None:
+    """pole_shift.no_stable_f: 'fallback' (the product) hands the output to the CPSS when no
+    admissible α gives F within f_root_max; 'unguarded' keeps the unguarded optimum, flagged
+    PS_F_UNGUARDED, and never degrades for it."""
+    fallback, unguarded = _run_unstable_no_stable_f("fallback")
+    assert fallback > 0 and unguarded == 0
+    fallback, unguarded = _run_unstable_no_stable_f("unguarded")
+    assert fallback == 0 and unguarded > 0
+
+
+def test_no_stable_f_rejects_an_unknown_action() -> None:
+    with pytest.raises(ConfigError, match="no_stable_f"):
+        PoleShiftConfig(no_stable_f="ignore")
