@@ -22,7 +22,8 @@ KEYS = {
 
 @pytest.mark.parametrize("seed", range(5))
 def test_linear_example_acceptance(seed: int) -> None:
-    """Closed loop stable and RMS tracking error ≤ 0.15 after step 100 (measured ≈ 0.066)."""
+    """Closed loop stable and RMS tracking error ≤ 0.15 after step 100 (measured 0.120-0.123
+    over seeds 0-4 with the ARMA configuration's α slew of 0.05; 0.066 without the slew)."""
     m = run_linear_example(seed=seed).metrics
     assert m["closed_loop_stable"]
     assert m["rms_tracking_error"] <= 0.15
