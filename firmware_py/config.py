@@ -71,7 +71,7 @@ class InputSignal(enum.Enum):
     """Which measured signal the controller regulates (the caller feeds it to ``step``)."""
 
     SPEED = "speed"
-    """ω0·Δω in electrical rad/s (default: see README, the study results)."""
+    """ω0·Δω in electrical rad/s (default: docs/apss.md, "ΔP input")."""
     DP = "dp"
     """ΔP_e in pu, the thesis's choice."""
 
@@ -190,7 +190,7 @@ class PoleShiftConfig:
 
     The thesis law is ``PoleShiftConfig.thesis()``: one-step criterion (eq. 4.20), every pole
     shifted (A(αz⁻¹), eq. 4.10), the symmetric interval of eq. 4.21, no controller-pole guard
-    and no α slew limit. The defaults are the product's law (README, "APSS control law").
+    and no α slew limit. The defaults are the product's law (docs/apss.md).
     """
 
     sigma: float = _f(0.1, "security coefficient σ of eq. 3.27", 0, 1, False, True)
@@ -205,7 +205,7 @@ class PoleShiftConfig:
     alpha_min_ratio: float = _f(
         0.85,
         "lower end of the α interval as a fraction of α_s: −1 is the thesis's (−α_s, α_s); "
-        "0.85 shifts the poles by at most 15 % per period (README, APSS control law)",
+        "0.85 shifts the poles by at most 15 % per period (docs/apss.md)",
         -1,
         1,
         False,
@@ -252,7 +252,7 @@ class PoleShiftConfig:
     shift: str = _f(
         "modal",
         "'all': every pole of A moves to α·p (eq. 4.10, the thesis); 'modal': only the "
-        "oscillatory poles within modal_band_hz and any pole with |p| ≥ 1 (README)",
+        "oscillatory poles within modal_band_hz and any pole with |p| ≥ 1 (docs/apss.md)",
     )
     modal_band_hz: tuple[float, float] = _f(
         (0.1, 4.0), "frequency band (Hz) of the poles that shift: 'modal' moves these", 0, None
@@ -364,7 +364,7 @@ class CommissioningConfig:
     binary sequence (PRBS, ±``dither_amplitude``) is added to the output of the selected mode
     (OFF or CPSS while commissioning) before the limits, so the identifier sees an input it
     can separate from the plant's own noise: with feedback alone u is a function of past y
-    and the model is not identifiable (README, "Commissioning").
+    and the model is not identifiable (docs/apss.md, "Commissioning").
     """
 
     dither_amplitude: float = _f(0.05, "PRBS amplitude while commissioning, pu", 0, 0.5)

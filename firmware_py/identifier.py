@@ -56,7 +56,7 @@ and, with the variable forgetting factor driven to λ_min by that error (eq. 2.3
 rewrite θ within a few updates. On the five-machine fault study that destroyed the
 commissioned model of every unit (b1 changed sign) and made the APSS worse than no PSS
 (speed IAE 1.21 [1.02, 1.37] × no PSS over seeds 0-4); with the gate (γ = 1, 20 samples)
-0.56 [0.48, 0.68] (README, "APSS control law"). A persistent change is learnt after the
+0.56 [0.48, 0.68] (docs/apss.md). A persistent change is learnt after the
 longest run of skips.
 
 The forgetting factor follows eqs. 2.28-2.31: λ(t) = min{λ0 λ(t−1) + (1 − λ0), 1 − e²/Σ0},

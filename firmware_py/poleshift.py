@@ -32,7 +32,29 @@ further capped by ``alpha_cap``; u_min ≤ u ≤ u_max (eq. 4.22). The interval'
 PSS-like plant with |u| ≤ 0.1 the symmetric interval let the exact one-step optimum drive
 the loop into a limit cycle at the output limits (``sim_hil/studies/quiet.py``'s plant,
 kicked by 0.05: y RMS 0.73 against 0.041 open loop); with α ≥ 0.5·α_s the same kick gives
-y RMS 0.020 and IAE 0.099 against the open loop's 0.44, hence the PSS default 0.5.
+y RMS 0.020 and IAE 0.099 against the open loop's 0.44. The product default is 0.85, with
+α moving at most ``alpha_slew`` (0.01) from one period to the next (``alpha_opt.alpha_window``).
+
+Predictive criterion (``criterion: predictive``, the product default; docs/apss.md)
+    J(α) = Σ_{j=N1..N2} (ŷ(t+j) − y_r)² + ρ_u u² + ρ_Δ (u − u(t−1))², with u(t) held over
+    the horizon: ŷ(t+j) = f_j + s_j u, f_j the model's free response (u(t+i) = 0, i ≥ 0) and
+    s_j its response to a held unit step (:meth:`PoleShiftController._horizon`). J is
+    D (u − u_t)² + const with D = Σ s_j² + ρ_u + ρ_Δ and
+    u_t = (ρ_Δ u(t−1) − Σ s_j (f_j − y_r)) / D, so the exact optimiser below works with u_t
+    in place of u_mv. N1 = N2 = 1 is eq. 4.20 (s_1 = b1, f_1 = Xᵀβ). The one-step target
+    inverts B's sampling zero (≈ −1.47 at 20 Hz on the machine models); over 3 steps it
+    does not.
+Which poles move (``shift``; :mod:`firmware_py.shift`)
+    'all' is A(αz⁻¹) of eq. 4.10; 'modal' (default) moves only the oscillatory poles in
+    ``modal_band_hz`` and any pole with |p| ≥ 1, so L(α) is of T(α) = Π_moved (1 − αp z⁻¹)
+    Π_rest (1 − p z⁻¹) − A, still a cubic in α at order 3, and λ of eq. 4.21 is the largest
+    modulus of the moved poles.
+Controller-pole guard (``f_root_max``, default 1.0)
+    An α whose F = 1 + f1 z⁻¹ + f2 z⁻² has a root of modulus ≥ ρ_F is never used: Jury's
+    conditions on F(ρ_F w) are cubics in α (:meth:`PoleShiftController._guard_polys`), their
+    common positive spans within the α window are found exactly (``alpha_opt.admissible_cubic``)
+    and the optimum is taken over them. None: NO_STABLE_F (the controller outputs the CPSS),
+    or with ``no_stable_f: unguarded`` the unguarded optimum, flagged F_UNGUARDED.
 
 Exact optimiser (default)
     u(α) is continuous on [−α_s, α_s], so the reachable controls form an interval

@@ -18,7 +18,7 @@ z = 1 (flux, exciter and governor dynamics; the washout) that a zero near z = 1 
 cancels (Vs has no steady-state effect on speed against an infinite bus). Shifting that pole,
 as A(α z⁻¹) does, needs a large, unstable controller: with the single machine's true
 third-order model at α = 0.9 the controller polynomial F has a root at 2.2 and G gains of 4-6,
-against 0.31 and 0.3 when only the 1.84 Hz pair moves (README, "APSS control law"). The
+against 0.31 and 0.3 when only the 1.84 Hz pair moves (docs/apss.md). The
 closed-loop poles are still α·p for the moved poles and the others are the plant's own, so
 the stability bound of eq. 4.21 applies to the moved poles: λ is their largest modulus.
 

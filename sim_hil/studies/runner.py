@@ -61,7 +61,7 @@ from typing import Any
 
 import numpy as np
 
-from firmware_py.config import ControllerConfig, InputSignal, OutputMode
+from firmware_py.config import ControllerConfig, InputSignal, OutputMode, PoleShiftConfig
 from firmware_py.controller import Controller, StepResult
 from firmware_py.errors import ConfigError, SimulationError
 from sim_hil.hil.plant_adapter import PlantAdapter, SmibAdapter
@@ -216,15 +216,27 @@ def check_run_args(pss: str, input_signal: str) -> None:
 STUDY_WASHOUT_S = {"speed": 3.0, "dp": 0.3}
 """Washout on the APSS input in the studies, s: speed 3 s (the five machines' common
 frequency offset and the single machine's standing output against the AVR); ΔP 0.3 s
-(README, "ΔP input")."""
+(docs/apss.md, "ΔP input")."""
+
+
+DP_ALPHA_MIN_RATIO = 0.95
+"""``pole_shift.alpha_min_ratio`` of the studies' ΔP configuration."""
 
 
 def apss_config(input_signal: str) -> ControllerConfig:
-    """The APSS configuration of the studies, one for all scenarios (README, "Study settings"):
-    the controller defaults with the input's washout (:data:`STUDY_WASHOUT_S`)."""
+    """The APSS configuration of the studies, one per input for all scenarios (docs/apss.md,
+    "Study configuration"): the controller defaults with the input's washout
+    (:data:`STUDY_WASHOUT_S`); on ΔP also α ≥ :data:`DP_ALPHA_MIN_RATIO`·α_s."""
     check_run_args("apss", input_signal)
-    sig = InputSignal.DP if input_signal == "dp" else InputSignal.SPEED
-    return ControllerConfig(input_signal=sig, washout_s=STUDY_WASHOUT_S[input_signal])
+    if input_signal == "dp":
+        # α ≥ 0.95 α_s on ΔP: 3 of the 5 single-machine scenarios ≤ none against 2 with the
+        # default 0.85 (docs/apss.md, "ΔP input")
+        return ControllerConfig(
+            input_signal=InputSignal.DP,
+            washout_s=STUDY_WASHOUT_S["dp"],
+            pole_shift=PoleShiftConfig(alpha_min_ratio=DP_ALPHA_MIN_RATIO),
+        )
+    return ControllerConfig(input_signal=InputSignal.SPEED, washout_s=STUDY_WASHOUT_S["speed"])
 
 
 def run_smib(
