@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import sys
 import threading
@@ -206,12 +207,24 @@ def add_operator_parsers(sub: Any) -> None:
     add_mode_parsers(sub)
 
 
+RECORD_CLOSE_TIMEOUT_S = 5.0
+"""How long ``pss record`` waits for zenoh to undeclare and close after the record is
+complete; beyond it the tool exits anyway (zenoh has had undeclare/close deadlocks with a
+callback in flight, e.g. eclipse-zenoh/zenoh-python#434; CI saw `pss record` not exit within
+60 s of Ctrl-C on a loaded machine)."""
+
+
 def run_record(args: argparse.Namespace) -> int:
-    """``pss record``: every sample, in arrival order, until --duration or Ctrl-C."""
+    """``pss record``: every sample, in arrival order, until --duration or Ctrl-C.
+
+    The file is complete (flushed and closed) before zenoh is shut down; the shutdown gets
+    :data:`RECORD_CLOSE_TIMEOUT_S` and the tool then exits whatever zenoh does.
+    """
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     lock = threading.Lock()
     count = [0]
+    stopping = [False]
     session = client_session(args.connect, args.config)
     subs: list[Any] = []
     try:
@@ -227,6 +240,8 @@ def run_record(args: argparse.Namespace) -> int:
                     }
                 )
                 with lock:
+                    if stopping[0]:  # the file is being closed: samples after the end are not
+                        return  # part of the record
                     fh.write(line + "\n")
                     count[0] += 1
 
@@ -238,17 +253,40 @@ def run_record(args: argparse.Namespace) -> int:
                     time.sleep(0.1)
             except KeyboardInterrupt:
                 pass
-            for s in subs:
-                s.undeclare()
-            subs.clear()
             with lock:
+                stopping[0] = True
                 fh.flush()
-    finally:
-        for s in subs:
-            s.undeclare()
-        session.close()
-    print(f"recorded {count[0]} samples to {out}")
+    except BaseException:
+        _close_zenoh(subs, session)
+        raise
+    print(f"recorded {count[0]} samples to {out}", flush=True)
+    if not _close_zenoh(subs, session):
+        print(
+            f"pss record: zenoh did not close within {RECORD_CLOSE_TIMEOUT_S:g} s; "
+            "exiting anyway (the record is complete)",
+            file=sys.stderr,
+            flush=True,
+        )
+        if getattr(args, "hard_exit", True):
+            # the stuck zenoh thread would hold the interpreter's exit too; the record file
+            # is closed and stdout/stderr flushed, so nothing is lost
+            os._exit(0)
     return 0
+
+
+def _close_zenoh(subs: list[Any], session: Any) -> bool:
+    """Undeclare ``subs`` and close ``session`` in a helper thread; whether it finished
+    within :data:`RECORD_CLOSE_TIMEOUT_S` (if not, the daemon thread is left behind)."""
+
+    def close() -> None:
+        for sub in subs:
+            sub.undeclare()
+        session.close()
+
+    worker = threading.Thread(target=close, name="zenoh-close", daemon=True)
+    worker.start()
+    worker.join(RECORD_CLOSE_TIMEOUT_S)
+    return not worker.is_alive()
 
 
 def run_command(args: argparse.Namespace) -> int:

@@ -104,3 +104,51 @@ def test_record_captures_every_fast_sample(tmp_path: Path) -> None:
     assert fast == list(range(fast[0], fast[0] + len(fast)))  # none lost, in order
     keys = {x["key"] for x in lines}
     assert "pss/lab/3/health" in keys and "pss/lab/3/telemetry/ident" in keys
+
+
+def test_record_exits_with_a_complete_file_when_zenoh_does_not_close(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A session whose undeclare never returns (zenoh has had such deadlocks; CI saw `pss
+    record` hang after Ctrl-C under load): the record is written and closed, and run_record
+    returns after RECORD_CLOSE_TIMEOUT_S instead of hanging."""
+    import argparse
+    import threading
+
+    from firmware_py import operator_tools
+
+    never = threading.Event()
+
+    class Sample:
+        key_expr = "pss/lab/1/health"
+
+        class payload:  # noqa: N801 - zenoh's attribute name
+            @staticmethod
+            def to_bytes() -> bytes:
+                return b'{"ok": true}'
+
+    class Sub:
+        def undeclare(self) -> None:
+            never.wait()  # a deadlock
+
+    class Session:
+        def declare_subscriber(self, sel: str, cb: object) -> Sub:
+            cb(Sample())  # type: ignore[operator]
+            return Sub()
+
+        def close(self) -> None:
+            never.wait()
+
+    monkeypatch.setattr(operator_tools, "client_session", lambda *a: Session())
+    monkeypatch.setattr(operator_tools, "RECORD_CLOSE_TIMEOUT_S", 0.2)
+    out = tmp_path / "rec.jsonl"
+    args = argparse.Namespace(
+        out=str(out), connect=[], config=None, site="lab", unit=["1"], duration=0.1,
+        hard_exit=False,
+    )  # fmt: skip
+    try:
+        assert operator_tools.run_record(args) == 0
+    finally:
+        never.set()  # release the stuck helper thread
+    lines = out.read_text().splitlines()
+    assert lines and all(json.loads(x)["payload"] == {"ok": True} for x in lines)

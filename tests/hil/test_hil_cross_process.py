@@ -6,6 +6,7 @@ Each test is one `run_hil` (≈ 8-20 s of wall time). No test asserts a wall-clo
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -87,7 +88,7 @@ def test_measurement_blackout_fails_safe_and_recovers(tmp_path: Path) -> None:
     in_blackout = (t > 3.0 + 4.5 * 0.05) & (t < 4.0)
     assert np.all(mode[in_blackout] == failsafe), (t[in_blackout], mode[in_blackout])
     assert np.all(vs[in_blackout] == 0.0), vs[in_blackout]
-    assert mode[-1] != failsafe and run.controller_reports["G1"]["state"] != "failsafe"
+    assert mode[-1] != failsafe and run.controller_reports["G1"]["state"] != "failsafe", _why(run)
     assert run.controller_exit_codes == {"G1": 0}
 
 
@@ -116,8 +117,19 @@ def test_crc_burst_is_counted_and_recovered(tmp_path: Path) -> None:
     assert abs(counters["crc_errors"] - corrupted) <= 2  # every bad CRC seen and counted
     assert counters["e2e_invalid_entries"] >= 1  # the burst drove E2E to INVALID
     assert counters["exceptions"] == 0
-    assert run.controller_reports["G1"]["state"] != "failsafe", run.controller_reports["G1"]
+    assert run.controller_reports["G1"]["state"] != "failsafe", _why(run)
     assert run.controller_exit_codes == {"G1": 0}
+
+
+def _why(run: HilRun) -> str:
+    """The controller's end state, last events and guard counters, compact (pytest cuts a
+    long dict short, and which guard held FAILSAFE is the question)."""
+    rep = run.controller_reports["G1"]
+    keys = ("state", "mode", "e2e", "loop_delay", "deadline", "last_event")
+    brief = {k: rep.get(k) for k in keys if k in rep}
+    brief["events"] = (rep.get("events") or [])[-6:]
+    brief["counters"] = {k: v for k, v in rep.get("counters", {}).items() if v}
+    return json.dumps(brief, default=str)[:4000]
 
 
 def test_controller_sigkill_and_restart(tmp_path: Path) -> None:
