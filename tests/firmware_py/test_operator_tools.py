@@ -152,3 +152,38 @@ def test_record_exits_with_a_complete_file_when_zenoh_does_not_close(
         never.set()  # release the stuck helper thread
     lines = out.read_text().splitlines()
     assert lines and all(json.loads(x)["payload"] == {"ok": True} for x in lines)
+
+
+RECORD_WITH_SIGINT_IGNORED = r"""
+import argparse, os, signal, sys, threading
+signal.signal(signal.SIGINT, signal.SIG_IGN)  # as inherited from a background job
+from firmware_py import operator_tools
+
+class Session:
+    def declare_subscriber(self, sel, cb):
+        return type("Sub", (), {"undeclare": lambda self: None})()
+    def close(self):
+        pass
+
+operator_tools.client_session = lambda *a: Session()
+threading.Timer(0.5, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
+args = argparse.Namespace(out=sys.argv[1], connect=[], config=None, site="lab", unit=["1"],
+                          duration=None, hard_exit=False)
+sys.exit(operator_tools.run_record(args))
+"""
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_record_stops_on_a_signal_even_when_sigint_was_ignored_at_start(
+    tmp_path: Path, sig: str
+) -> None:
+    """A process started from a background job inherits SIGINT ignored and Python then has
+    no KeyboardInterrupt: CI run under `nohup … &` saw `pss record` ignore its Ctrl-C for
+    60 s. run_record installs its own SIGINT/SIGTERM handlers."""
+    code = RECORD_WITH_SIGINT_IGNORED.replace("signal.SIGINT)).start()", f"signal.{sig})).start()")
+    res = subprocess.run(
+        [sys.executable, "-c", code, str(tmp_path / "rec.jsonl")],
+        capture_output=True, text=True, timeout=30,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert "recorded 0 samples" in res.stdout

@@ -137,7 +137,10 @@ def test_sigstop_is_a_stall_the_backlog_is_discarded_and_apss_resumes(tmp_path: 
     assert c["stalls"] >= 1 and c["exceptions"] == 0 and c["stale_discarded"] >= 100
     stall = next(e for e in rep["events"] if e["event"] == "stall" and e["stall_ms"] >= 900)
     assert any(e["event"] == "resumed" and e["cycle"] > stall["cycle"] for e in rep["events"])
-    after = [(t, m) for t, m, _ in plant.commands if t > stopped_at]
+    # received after the middle of the stop: a command sent just before SIGSTOP can reach
+    # the plant side after stopped_at on a loaded machine (CI saw it as modes[0] = APSS),
+    # while nothing the stopped controller sends can arrive in the middle of the stop
+    after = [(t, m) for t, m, _ in plant.commands if t > stopped_at + 0.5]
     # no burst: the first command after SIGCONT, then one per period
     assert len([t for t, _ in after if t < resumed_at + 0.2]) <= 6
     modes = [m for _, m in after]
