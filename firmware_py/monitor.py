@@ -19,6 +19,8 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, TextIO
 
+from firmware_py.stop_signals import stop_on_signals
+
 __all__ = ["UnitView", "render", "run_monitor"]
 
 WIDTH = 80
@@ -173,9 +175,10 @@ def run_monitor(args: argparse.Namespace, out: TextIO | None = None) -> int:
                 )
             )
         next_draw = time.monotonic() + every
+        stop = threading.Event()
+        restore = stop_on_signals(stop)  # not KeyboardInterrupt: SIGINT may be inherited ignored
         try:
-            while end is None or time.monotonic() < end:
-                time.sleep(0.05)
+            while not stop.wait(0.05) and (end is None or time.monotonic() < end):
                 if time.monotonic() >= next_draw:
                     next_draw += every
                     with lock:
@@ -184,6 +187,8 @@ def run_monitor(args: argparse.Namespace, out: TextIO | None = None) -> int:
                     stream.flush()
         except KeyboardInterrupt:
             pass
+        finally:
+            restore()
     finally:
         for h in handles:
             h.undeclare()

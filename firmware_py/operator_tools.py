@@ -15,7 +15,6 @@ import argparse
 import json
 import os
 import re
-import signal
 import sys
 import threading
 import time
@@ -25,6 +24,7 @@ from typing import Any, TextIO
 from firmware_py import monitor
 from firmware_py.commands import COMMAND_MODES, COMMAND_WAIT_S
 from firmware_py.errors import PssError
+from firmware_py.stop_signals import stop_on_signals
 from firmware_py.telemetry import zenoh_config
 
 _ENDPOINT = re.compile(r"^[a-z][a-z0-9-]*/[^/\s]+$")
@@ -250,7 +250,7 @@ def run_record(args: argparse.Namespace) -> int:
                 subs.append(session.declare_subscriber(sel, on_sample))
             end = time.monotonic() + args.duration if args.duration else None
             stop = threading.Event()
-            restore = _stop_on_signals(stop)
+            restore = stop_on_signals(stop)
             try:
                 while not stop.wait(0.1) and (end is None or time.monotonic() < end):
                     pass
@@ -277,24 +277,6 @@ def run_record(args: argparse.Namespace) -> int:
             # is closed and stdout/stderr flushed, so nothing is lost
             os._exit(0)
     return 0
-
-
-def _stop_on_signals(stop: threading.Event) -> Any:
-    """Make SIGINT and SIGTERM set ``stop``; returns the function that restores the previous
-    handlers. Explicit, not Python's KeyboardInterrupt: a process started from a background
-    job inherits SIGINT ignored, and Python then installs no KeyboardInterrupt handler (CI
-    under `nohup … &` saw `pss record` ignore the Ctrl-C it was sent)."""
-    if threading.current_thread() is not threading.main_thread():
-        return lambda: None
-    previous = {}
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        previous[sig] = signal.signal(sig, lambda signum, frame: stop.set())
-
-    def restore() -> None:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-
-    return restore
 
 
 def _close_zenoh(subs: list[Any], session: Any) -> bool:

@@ -187,3 +187,37 @@ def test_record_stops_on_a_signal_even_when_sigint_was_ignored_at_start(
     )  # fmt: skip
     assert res.returncode == 0, res.stderr
     assert "recorded 0 samples" in res.stdout
+
+
+MONITOR_WITH_SIGINT_IGNORED = r"""
+import argparse, io, os, signal, sys, threading
+signal.signal(signal.SIGINT, signal.SIG_IGN)  # as inherited from a background job
+from firmware_py import monitor, operator_tools
+
+class Sub:
+    def undeclare(self):
+        pass
+
+class Session:
+    def declare_subscriber(self, sel, cb):
+        return Sub()
+    def liveliness(self):
+        return type("L", (), {"declare_subscriber": lambda self, *a, **k: Sub()})()
+    def close(self):
+        pass
+
+operator_tools.client_session = lambda *a, **k: Session()
+threading.Timer(0.5, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
+args = argparse.Namespace(connect=[], config=None, site="lab", unit=[], duration=None, every=None)
+sys.exit(monitor.run_monitor(args))
+"""
+
+
+def test_monitor_stops_on_sigint_even_when_it_was_ignored_at_start() -> None:
+    """As for `pss record`: `pss monitor` without --duration stops on Ctrl-C although the
+    process inherited SIGINT ignored."""
+    res = subprocess.run(
+        [sys.executable, "-c", MONITOR_WITH_SIGINT_IGNORED],
+        capture_output=True, text=True, timeout=30,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
