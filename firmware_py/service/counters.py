@@ -62,6 +62,9 @@ class ServiceCounters:
     """Times the loop did not run for more than ``stall_periods`` (stopped or starved)."""
     stale_discarded: int = 0
     """Samples of the backlog after a stall that were discarded unused."""
+    stalled_commands: int = 0
+    """Commands not sent because their own cycle was stopped or starved for more than a stall
+    gap between its wake-up and its send (the output would have gone out that late)."""
     tx_frames: int = 0
     tx_errors: int = 0
     bus_reopen_attempts: int = 0

@@ -108,6 +108,11 @@ class ServiceGuards:
         return self.resume_left > 0 or self.discarding
 
     # -- the loop's hooks --------------------------------------------------------------------
+    @property
+    def stall_gap_ns(self) -> int:
+        """A gap longer than this (``stall_periods + 1`` periods) is a stall."""
+        return self._stall_gap_ns
+
     def on_wake(self, wake_ns: int) -> None:
         """At each wake-up: a gap of more than ``stall_periods + 1`` periods since the last
         one is a stall (stopped or starved, in the sleep or inside a cycle)."""

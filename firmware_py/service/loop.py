@@ -469,6 +469,12 @@ class ControllerService:
             ramping=(failsafe or self._fault_hold > 0) and vs != 0.0,
         )
         mode = self._effective_mode(result)
+        if self.clock.now_ns() - wake > self.guards.stall_gap_ns:
+            # stopped or starved inside this cycle (e.g. SIGSTOP after the sample was read):
+            # its output is that of a sample a stall old and would go out as APSS; it is not
+            # sent. The next wake-up sees the gap as a stall (backlog dropped, re-validation).
+            self.counters.stalled_commands += 1
+            return
         self._tx_ok = True
         self._send_command(AvrPssCmd(vs, mode, flags))
         now = self.clock.now_ns()

@@ -85,8 +85,13 @@ def test_a_stall_inside_a_cycle_is_a_stall_too(make_rig: Callable[..., Rig]) -> 
         return orig(*args, **kwargs)
 
     ctl.step = stopped  # type: ignore[method-assign]
+    sent_before = len(rig.received)
     rig.cycle()
     ctl.step = orig  # type: ignore[method-assign]
+    # the stalled cycle's own output (a sample 0.7 s old, as APSS) is not sent at all (CI:
+    # the HIL stall test saw it as the first command after SIGCONT)
+    assert len(rig.received) == sent_before
+    assert rig.service.counters.stalled_commands == 1
     for _ in range(8):
         rig.send_input(PssInput(0.0, STALE_DW, 1.0))
     rig.cycle(send=False)
