@@ -425,7 +425,7 @@ class Controller:
             elif self._external_degrade:
                 target, flags = u_cpss, flags | _FALLBACK_CPSS
             else:
-                if y_ref != 0.0 and self.identifier.updates < cfg.pole_shift.reference_after:
+                if y_ref != 0.0 and ident.updates < cfg.pole_shift.reference_after:
                     y_ref = 0.0  # pole_shift.reference_after: the model is too young
                 if n3:
                     ps_u, alpha, _, _, _, _, pf = self._ps3.compute_values(

@@ -29,6 +29,7 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
+from firmware_py.config import ControllerConfig
 from firmware_py.poleshift import sylvester_matrix
 from sim_hil.models.arma import LINEAR_EXAMPLE_A, LINEAR_EXAMPLE_B
 from sim_hil.studies.arma import (
@@ -98,7 +99,7 @@ def test_plant_set_tracks(name: str, ref: str, start: int) -> None:
             assert np.abs(res.u[:10]).max() >= LIMIT * (1.0 - 1e-9)
 
 
-def _commissioned() -> object:
+def _commissioned() -> ControllerConfig:
     base = arma_study_controller_config()
     ident = dataclasses.replace(
         base.identifier, a0=LINEAR_EXAMPLE_A, b0=LINEAR_EXAMPLE_B, p0=1e-3
@@ -113,7 +114,7 @@ def test_thesis_example_commissioned_recovers_from_a_period_at_the_limit(ref: st
     for seed in range(5):
         res = run_arma_study(
             LINEAR_EXAMPLE_A, LINEAR_EXAMPLE_B, 0.02, Reference.parse(ref), 1000, seed,
-            cfg,  # type: ignore[arg-type]
+            cfg,
             start_at_limit=1,
         )
         assert res.metrics["rms_tracking_error"] <= bound
