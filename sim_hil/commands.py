@@ -134,6 +134,21 @@ def _add_study_parsers(sub: Any) -> None:
         help="APSS runs with commissioning seeds seed+0 … seed+N−1; prints median [min, max] "
         "of IAE vs none and vs CPSS and of the chatter ratio (default 1)",
     )
+    run.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        metavar="N",
+        help="run the runs in parallel on an embedded Dask cluster of N worker processes "
+        "(default: the cores, at most one per run; 0: one after the other in this process, "
+        "no Dask)",
+    )
+    run.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run on an existing Dask cluster instead, e.g. tcp://127.0.0.1:8786 (its "
+        "workers need this project installed)",
+    )
     run.add_argument("--json", metavar="PATH", help="write the runs as JSON")
     run.add_argument("--plot", metavar="DIR", help="write one PNG per scenario into DIR")
     run.add_argument(

@@ -1,20 +1,97 @@
 """``pss study run``: the scenarios × stabilisers, with a progress line per run (on stderr),
-then the tables, the JSON, the figures and the COMTRADE/CSV exports."""
+then the tables, the JSON, the figures and the COMTRADE/CSV exports.
+
+Execution: every run (scenario × stabiliser × APSS seed) is independent. With ``--workers
+N`` (default: the machine's cores) they are Dask tasks on the embedded ``LocalCluster`` of
+``pss study envelope`` (:func:`~sim_hil.studies.envelope_run.dask_client`: one thread and one
+BLAS thread per worker process, bound to 127.0.0.1), or with ``--scheduler ADDRESS`` on an
+existing cluster; ``--workers 0`` runs them one after the other in this process (no Dask).
+Progress lines come as runs finish; the tables, JSON, figures and exports are in the serial
+order whatever the execution, and each run's result does not depend on where it ran (a run
+is a deterministic function of its scenario, stabiliser and seed: tests/sim_hil/
+test_study_parallel.py)."""
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import sys
+import tempfile
 import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
 
 from firmware_py.errors import PssError
 from firmware_py.fileio import write_json
-from sim_hil.scenarios import resolve
+from sim_hil.scenarios import Scenario, resolve
 from sim_hil.studies.dispatch import PSS_KINDS, runner_for
 from sim_hil.studies.results import RunResult
 
-__all__ = ["progress_line", "run_scenarios"]
+__all__ = ["RunTask", "execute_runs", "progress_line", "run_one", "run_scenarios", "worker_count"]
+
+
+@dataclass(frozen=True)
+class RunTask:
+    """One run of ``pss study run``: what :func:`run_one` needs, picklable for a worker."""
+
+    index: int
+    scenario: Scenario
+    pss: str
+    input_signal: str
+    commission_s: float
+
+
+def run_one(task: RunTask) -> RunResult:
+    """Run one task with its scenario's runner (in this process or in a Dask worker)."""
+    run = runner_for(task.scenario)
+    return run(
+        task.scenario, task.pss, input_signal=task.input_signal, commission_s=task.commission_s
+    )
+
+
+def worker_count(workers: int | None, runs: int) -> int:
+    """Embedded workers for ``runs`` runs: ``workers`` as given (0: serial, no Dask), by
+    default the cores but no more than the runs (each worker costs a start-up)."""
+    if workers is None:
+        return max(1, min(runs, os.cpu_count() or 1))
+    if workers < 0:
+        raise PssError(f"--workers must be ≥ 0, got {workers}")
+    return workers
+
+
+def execute_runs(
+    tasks: list[RunTask], workers: int | None, scheduler: str | None
+) -> Iterator[tuple[RunTask, RunResult]]:
+    """Yield (task, result) as runs finish: serially here with ``workers == 0`` and no
+    scheduler, else on Dask (module docstring). A run that raises stops the study: the
+    others are cancelled and its exception propagates (as in the serial loop)."""
+    if scheduler is None and workers == 0:
+        for task in tasks:
+            yield task, run_one(task)
+        return
+    from dask.distributed import as_completed
+
+    from sim_hil.studies.envelope_run import _dask_logs_to, dask_client
+
+    n = worker_count(workers, len(tasks))
+    with (
+        tempfile.TemporaryDirectory(prefix="pss-study-run-") as tmp,
+        _dask_logs_to(Path(tmp) / "dask.log"),
+        dask_client(max(1, n), scheduler) as client,
+    ):
+        tag = f"{os.getpid()}-{time.time_ns()}"
+        futures = client.map(
+            run_one, tasks, key=[f"study-run-{tag}-{t.index}" for t in tasks], pure=False
+        )
+        by_key = {f.key: t for f, t in zip(futures, tasks, strict=True)}
+        try:
+            for fut in as_completed(futures):  # type: ignore[no-untyped-call]
+                yield by_key[fut.key], fut.result()
+                fut.release()
+        finally:
+            client.cancel(futures)
 
 
 def progress_line(k: int, total: int, run: RunResult, elapsed_s: float) -> str:
@@ -57,34 +134,48 @@ def run_scenarios(args: argparse.Namespace) -> int:
         file=sys.stderr,
         flush=True,
     )
-    results: list[RunResult] = []
-    seed_runs: list[RunResult] = []
-    t0 = time.monotonic()
-    exported = 0
     for sc in scenarios:
-        run = runner_for(sc)
-        per = []
+        runner_for(sc)  # an unsupported system fails before anything runs
+    tasks: list[RunTask] = []
+    first: list[tuple[int, bool]] = []  # (scenario number, first seed of its stabiliser)
+    for i, sc in enumerate(scenarios):
         for k in kinds:
             for j in range(seeds if k == "apss" else 1):
                 sj = dataclasses.replace(sc, seed=sc.seed + j)
-                res = run(sj, k, input_signal=args.input, commission_s=args.commission)
-                seed_runs.append(res)
-                print(
-                    progress_line(len(seed_runs), total, res, time.monotonic() - t0)
-                    + (f" (seed {sj.seed})" if k == "apss" and seeds > 1 else ""),
-                    file=sys.stderr,
-                    flush=True,
-                )
-                if j:
-                    continue
-                per.append(res)
-                if getattr(args, "export", None):
-                    from firmware_py.export.cli import write_recording
-                    from sim_hil.export import run_recording
+                tasks.append(RunTask(len(tasks), sj, k, args.input, args.commission))
+                first.append((i, j == 0))
+    done: dict[int, RunResult] = {}
+    t0 = time.monotonic()
+    workers = getattr(args, "workers", 0)
+    scheduler = getattr(args, "scheduler", None)
+    if scheduler is not None:
+        where = f"on the Dask cluster at {scheduler}"
+    elif worker_count(workers, len(tasks)) == 0:
+        where = "one after the other in this process"
+    else:
+        where = f"on {worker_count(workers, len(tasks))} embedded Dask worker process(es)"
+    print(f"running {where}", file=sys.stderr, flush=True)
+    for task, res in execute_runs(tasks, workers, scheduler):
+        done[task.index] = res
+        print(
+            progress_line(len(done), total, res, time.monotonic() - t0)
+            + (f" (seed {task.scenario.seed})" if task.pss == "apss" and seeds > 1 else ""),
+            file=sys.stderr,
+            flush=True,
+        )
+    seed_runs = [done[t.index] for t in tasks]  # the serial order, whatever the execution
+    results: list[RunResult] = []
+    exported = 0
+    for i, sc in enumerate(scenarios):
+        per = [done[t.index] for t, (si, f) in zip(tasks, first, strict=True) if si == i and f]
+        for res in per:
+            if getattr(args, "export", None):
+                from firmware_py.export.cli import write_recording
+                from sim_hil.export import run_recording
 
-                    rec = run_recording(res, sc.first_event_s)
-                    write_recording(rec, args.export, f"{sc.name}-{k}")
-                    exported += 1
+                rec = run_recording(res, sc.first_event_s)
+                write_recording(rec, args.export, f"{sc.name}-{res.pss}")
+                exported += 1
         results.extend(per)
         if args.plot:
             plot_scenario(per, args.plot)

@@ -126,7 +126,7 @@ def test_study_run_exports_comtrade_read_back(tmp_path: Path) -> None:
     js = tmp_path / "runs.json"
     rc = main(
         ["study", "run", "smib-normal-load", "--pss", "none,apss", "--commission", "2",
-         "--export", str(out), "--json", str(js)]
+         "--workers", "0", "--export", str(out), "--json", str(js)]
     )  # fmt: skip
     assert rc == 0
     n = round(NAMED["smib-normal-load"].duration_s * 20) + 1

@@ -102,6 +102,8 @@ def test_study_run_cli_json(tmp_path: Path) -> None:
             "smib-normal-load",
             "--pss",
             "none,cpss",
+            "--workers",
+            "0",
             "--json",
             str(out),
             "--plot",

@@ -1,0 +1,95 @@
+"""``pss study run`` on Dask workers: the same runs, in the same order, with the same
+results as one after the other in this process (sim_hil/studies/study_cli.py).
+
+The Dask runs are in subprocesses: an embedded cluster leaves process-wide threads behind
+(distributed's offload executor) that the suite's thread-leak check would count.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from firmware_py.errors import PssError
+from sim_hil.studies.study_cli import worker_count
+
+ROOT = Path(__file__).resolve().parents[2]
+PSS = [sys.executable, "-c", "import sys; from firmware_py.cli import main; sys.exit(main())"]
+
+
+def _study(tmp_path: Path, workers: str, name: str) -> tuple[dict[str, Any], str]:
+    out = tmp_path / f"{name}.json"
+    p = subprocess.run(
+        [*PSS, "study", "run", "smib-normal-load", "--pss", "none,cpss,apss", "--seeds", "2",
+         "--commission", "3", "--workers", workers, "--json", str(out),
+         "--export", str(tmp_path / f"{name}-exp")],
+        cwd=ROOT, capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    return json.loads(out.read_text()), p.stderr
+
+
+def test_two_workers_give_the_serial_runs_in_the_serial_order(tmp_path: Path) -> None:
+    serial, err0 = _study(tmp_path, "0", "serial")
+    assert "one after the other in this process" in err0
+    parallel, err = _study(tmp_path, "2", "parallel")
+    assert "on 2 embedded Dask worker process(es)" in err
+    assert sum(line.startswith("[") for line in err.splitlines()) == 4  # one per run
+    assert [r["pss"] for r in parallel["runs"]] == ["none", "cpss", "apss"]
+    for key in ("runs", "seed_runs"):
+        assert len(parallel[key]) == len(serial[key])
+        for p, s in zip(parallel[key], serial[key], strict=True):
+            assert (p["pss"], p["seed"]) == (s["pss"], s["seed"])
+            # a run is deterministic in its scenario, stabiliser and seed: equal to the bit
+            assert p["metrics"] == s["metrics"]
+    assert [r["seed"] for r in parallel["seed_runs"]] == [0, 1]
+    assert parallel["seed_summary"] == serial["seed_summary"]
+    exported = sorted(f.name for f in (tmp_path / "parallel-exp").iterdir())
+    assert exported == sorted(f.name for f in (tmp_path / "serial-exp").iterdir())
+    for f in exported:
+        if f.endswith(".csv"):  # the same samples (the utc column is the time of export)
+            assert _without_utc(tmp_path / "parallel-exp" / f) == _without_utc(
+                tmp_path / "serial-exp" / f
+            )
+
+
+def _without_utc(path: Path) -> list[list[str]]:
+    rows = list(csv.reader(path.read_text().splitlines()))
+    k = rows[0].index("utc")
+    return [r[:k] + r[k + 1 :] for r in rows]
+
+
+def test_a_run_that_fails_in_a_worker_fails_the_study() -> None:
+    code = textwrap.dedent(
+        """
+        from firmware_py.errors import ConfigError
+        from sim_hil.scenarios import NAMED
+        from sim_hil.studies.study_cli import RunTask, execute_runs
+        task = RunTask(0, NAMED["smib-normal-load"], "fancy", "speed", 0.0)  # refused there
+        try:
+            list(execute_runs([task], 1, None))
+        except ConfigError as exc:
+            print("raised", exc)
+        """
+    )
+    p = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300
+    )
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.startswith("raised") and "fancy" in p.stdout
+
+
+def test_worker_count() -> None:
+    assert worker_count(0, 10) == 0
+    assert worker_count(3, 1) == 3  # as asked
+    assert worker_count(None, 1) == 1  # default: no more workers than runs
+    assert 1 <= worker_count(None, 100) <= 100
+    with pytest.raises(PssError, match="--workers"):
+        worker_count(-1, 3)
