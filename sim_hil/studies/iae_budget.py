@@ -69,7 +69,7 @@ from typing import Any
 import numpy as np
 
 from sim_hil.scenarios import NAMED, Scenario, resolve
-from sim_hil.studies.modal_fit import FREQ_TOL, fit_modes, matrix_pencil
+from sim_hil.studies.modal_fit import FREQ_TOL, fit_modes, matrix_pencil, pencil_cap
 from sim_hil.studies.runner import FloatArray, RunResult, run_smib
 from sim_hil.studies.runner_mm import disturbance_groups, fit_windows
 from sim_hil.studies.smib_modal import CHANNEL, SmibRunResult
@@ -161,7 +161,7 @@ def no_pss_modes(run: SmibRunResult, scenario: Scenario) -> list[WindowMode]:
         idx = [i for i, p in enumerate(fit.poles) if abs(p.freq_hz - f_ref) <= FREQ_TOL * f_ref]
         if not idx:
             raise ValueError(f"{scenario.name}: no pole near {f_ref:.3f} Hz in window {win}")
-        pf = matrix_pencil(fit.contribution(idx), order=2)
+        pf = matrix_pencil(fit.contribution(idx), order=2, max_l=pencil_cap(fit.dt))
         k = int(np.argmax(pf.z.imag))
         lam = complex(np.log(pf.z[k])) / fit.dt
         c = 2.0 * complex(pf.residues[k, 0]) * complex(np.exp(-lam * (fit.window_s[0] - t_d)))

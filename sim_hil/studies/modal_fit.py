@@ -72,6 +72,17 @@ NOISE_FACTOR = 3.0
 """Order cut-off above the median singular value (the noise floor of a noisy record)."""
 MAX_ORDER = 40
 """Largest model order (number of poles, real or complex) fitted."""
+PENCIL_SPAN_S = 12.0
+"""Longest span of the pencil parameter L (columns of the Hankel matrix − 1), s: L =
+min(N/2, PENCIL_SPAN_S/Δt). Up to 2·12 = 24 s windows this is the usual L = N/2 (every
+study scenario is ≤ 20 s: their fits are unchanged); past it the SVD costs O(N·L²),
+linear in the window's length, instead of O(N³). 12 s holds ≥ 2 periods of the slowest
+mode of the 0.2-2 Hz band."""
+
+
+def pencil_cap(dt: float) -> int:
+    """The largest pencil parameter L for sample spacing ``dt`` (:data:`PENCIL_SPAN_S`)."""
+    return max(4, round(PENCIL_SPAN_S / dt))
 ENERGY_MIN = 0.01
 """Smallest energy share (of the window's signal energy) of a mode reported as present."""
 BAND_HZ = (0.1, 4.0)
@@ -110,6 +121,7 @@ def matrix_pencil(
     sv_rel: float = SV_REL,
     noise_factor: float = NOISE_FACTOR,
     max_order: int = MAX_ORDER,
+    max_l: int | None = None,
 ) -> PencilFit:
     """Multi-channel matrix pencil fit of ``y`` (shape ``(N, C)``, equal sample spacing).
 
@@ -122,6 +134,9 @@ def matrix_pencil(
     sv_rel, noise_factor, max_order:
         Order selection: singular values above ``max(sv_rel·s_1, noise_factor·median(s))``,
         at most ``max_order`` of them.
+    max_l:
+        Largest pencil parameter L (``None``: L = N/2; :func:`pencil_cap` for the span of
+        :data:`PENCIL_SPAN_S`).
 
     Raises
     ------
@@ -134,7 +149,7 @@ def matrix_pencil(
     if y.ndim != 2 or y.shape[0] < 8 or not np.all(np.isfinite(y)):
         raise ValueError(f"y must be (N ≥ 8, C) and finite, got shape {y.shape}")
     n, _ = y.shape
-    L = n // 2
+    L = n // 2 if max_l is None else max(1, min(n // 2, max_l))
     rows = n - L
     # stacked Hankel matrices: block c, row i, column j holds y[i + j, c]
     idx = np.arange(rows)[:, None] + np.arange(L + 1)[None, :]
@@ -306,7 +321,7 @@ class ModalFit:
         if len(indices) == 1:
             return self.poles[indices[0]]
         share = self.share(indices)
-        pf = matrix_pencil(self.contribution(indices), order=2)
+        pf = matrix_pencil(self.contribution(indices), order=2, max_l=pencil_cap(self.dt))
         up = [i for i, zi in enumerate(pf.z) if zi.imag > 0.0]
         if not up:  # the sum looks aperiodic: keep its strongest pole
             best = max(indices, key=lambda i: self.poles[i].energy_share)
@@ -355,7 +370,7 @@ def fit_modes(
         raise ValueError(f"window {window_s} holds fewer than 8 samples")
     tw, yw = t[sel], y[sel]
     dt = float(tw[1] - tw[0])
-    fit = matrix_pencil(yw, order)
+    fit = matrix_pencil(yw, order, max_l=pencil_cap(dt))
     Z = fit.z[None, :] ** np.arange(tw.size)[:, None]
     base = ModalFit((), (0.0, 0.0), 0, 0.0, tuple(channels), dt, yw, Z, fit.residues, ())
     found: list[tuple[complex, int, int]] = []

@@ -30,6 +30,7 @@ from sim_hil.studies.modal_fit import (
     mac,
     match_modes,
     matrix_pencil,
+    pencil_cap,
 )
 
 DT = 0.05
@@ -93,6 +94,42 @@ def test_noisy_sum_of_modes_within_tolerance(seed: int) -> None:
     for m, (f, z) in zip(found, MODES, strict=True):
         assert m.freq_hz == pytest.approx(f, rel=0.01)
         assert m.damping_ratio == pytest.approx(z, abs=0.01)
+
+
+def test_pencil_cap_leaves_windows_up_to_24_s_unchanged() -> None:
+    """L = N/2 up to 2·PENCIL_SPAN_S: every study window (≤ 20 s) is fitted as before."""
+    t = np.arange(0.0, 24.0 + 1e-9, DT)  # 481 samples: N/2 = 240 = the cap at 20 Hz
+    y = np.zeros((t.size, 2))
+    y[:, 0] = damped(0.64, 0.043, t) + 0.5 * damped(1.38, 0.08, t, 1.0)
+    y[:, 1] = 0.3 * damped(0.64, 0.043, t, 0.4) + damped(1.38, 0.08, t)
+    assert pencil_cap(DT) == 240
+    a, b = matrix_pencil(y), matrix_pencil(y, max_l=pencil_cap(DT))
+    assert np.array_equal(a.z, b.z) and np.array_equal(a.singular_values, b.singular_values)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_pencil_cap_on_a_long_noisy_window(seed: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """80 s at 20 Hz (L capped at 240 of 800): the modes within the noisy fit's tolerance
+    (rel 0.01 on f, 0.01 on ζ) and within 2e-3 of the uncapped fit's."""
+    import sim_hil.studies.modal_fit as mf
+
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, 80.0 + 1e-9, DT)
+    modes = ((0.3, 0.01), (1.1, 0.02))
+    y = np.zeros((t.size, 2))
+    for (f, z), amp in zip(modes, ((1.0, 0.4), (0.5, 1.0)), strict=True):
+        for c in range(2):
+            y[:, c] += amp[c] * damped(f, z, t, rng.uniform(-math.pi, math.pi))
+    y += rng.standard_normal(y.shape) * 0.02
+    capped = fit_modes(t, y, ["a", "b"], (0.0, 80.0)).present()
+    monkeypatch.setattr(mf, "PENCIL_SPAN_S", 1e9)  # L = N/2, as before the cap
+    full = fit_modes(t, y, ["a", "b"], (0.0, 80.0)).present()
+    assert len(capped) == len(full) == 2, [(m.freq_hz, m.energy_share) for m in capped]
+    for m, u, (f, z) in zip(capped, full, modes, strict=True):
+        assert m.freq_hz == pytest.approx(f, rel=0.01)
+        assert m.damping_ratio == pytest.approx(z, abs=0.01)
+        assert m.freq_hz == pytest.approx(u.freq_hz, abs=2e-3)
+        assert m.damping_ratio == pytest.approx(u.damping_ratio, abs=2e-3)
 
 
 def test_white_noise_holds_no_mode() -> None:
