@@ -287,17 +287,22 @@ class Controller:
         self._failsafe = (self._failsafe | reason) if active else (self._failsafe & ~reason)
 
     # -- the step ----------------------------------------------------------------------------
-    def step(self, measurement: float, valid: bool = True, y_ref: float = 0.0) -> StepResult:
+    def step(self, measurement: object, valid: object = True, y_ref: object = 0.0) -> StepResult:
         """Advance one sampling period with the newest ΔP sample (pu); never raises.
+
+        The parameters take any object (``object``, not ``float``: a compiled build enforces
+        annotations at the call, and a non-number must give a flagged result, not a
+        ``TypeError``).
 
         Parameters
         ----------
         measurement:
-            Newest measured ΔP, pu (or y of a test plant).
+            Newest measured ΔP, pu (or y of a test plant); a non-number (or a bool) is an
+            invalid sample.
         valid:
             False when the caller knows the sample is bad (E2E error, stale, repeated).
         y_ref:
-            Output reference y_r(t+1); 0 for a PSS.
+            Output reference y_r(t+1); 0 for a PSS; a non-number is replaced by 0 and flagged.
         """
         cfg = self.config
         self.cycle += 1
@@ -314,13 +319,14 @@ class Controller:
             flags |= _NONFINITE_INPUT
         elif abs(x) > cfg.input_limit:
             flags |= _INPUT_OUT_OF_RANGE
-        if type(y_ref) is not float and (
-            not isinstance(y_ref, numbers.Real) or isinstance(y_ref, bool)
-        ):
-            y_ref = math.nan
-        if not math.isfinite(y_ref):
-            y_ref, flags = 0.0, flags | _BAD_REFERENCE
-        y_ref = float(y_ref)
+        if type(y_ref) is float:
+            ref = y_ref
+        elif isinstance(y_ref, numbers.Real) and not isinstance(y_ref, bool):
+            ref = float(y_ref)
+        else:
+            ref = math.nan
+        if not math.isfinite(ref):
+            ref, flags = 0.0, flags | _BAD_REFERENCE
 
         ok = not flags & _INPUT_BAD
         if ok:
@@ -400,7 +406,7 @@ class Controller:
                     yh[2],
                     uh[0],
                     uh[1],
-                    y_ref,
+                    ref,
                 )
                 if pf & _PS_B1:
                     flags |= _PS_B1_SMALL

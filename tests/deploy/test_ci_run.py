@@ -34,6 +34,7 @@ def _tree(tmp_path: Path, failing: set[str]) -> Path:
 
     _script(tree / "scripts" / "setup.sh", "exit 0")
     _script(tree / "scripts" / "vcan-vm.sh", tool("vcan"))
+    _script(tree / "scripts" / "test-compiled.sh", tool("compiled"))
     _script(tree / ".venv" / "bin" / "ruff", tool("ruff"))
     _script(tree / ".venv" / "bin" / "mypy", tool("mypy"))
     # python: `-c ...` is the vcan0 probe (no vcan0 here), `-m pytest` the suite
@@ -45,7 +46,9 @@ def _tree(tmp_path: Path, failing: set[str]) -> Path:
     return tree
 
 
-@pytest.mark.parametrize("failing", [set(), {"ruff"}, {"mypy", "pytest"}, {"vcan"}])
+@pytest.mark.parametrize(
+    "failing", [set(), {"ruff"}, {"mypy", "pytest"}, {"compiled"}, {"vcan"}]
+)
 def test_every_stage_runs_and_failures_are_reported(tmp_path: Path, failing: set[str]) -> None:
     tree = _tree(tmp_path, failing)
     env = {**os.environ, "PATH": f"{tmp_path / 'bin'}:{os.environ['PATH']}"}
@@ -53,13 +56,13 @@ def test_every_stage_runs_and_failures_are_reported(tmp_path: Path, failing: set
         ["bash", str(tree / ".ci" / "run")], capture_output=True, text=True, env=env, timeout=60
     )
     ran = (tmp_path / "ran").read_text().split()
-    assert ran == ["ruff", "mypy", "pytest", "vcan"], res.stdout + res.stderr
+    assert ran == ["ruff", "mypy", "pytest", "compiled", "vcan"], res.stdout + res.stderr
     if failing:
         assert res.returncode != 0
         (line,) = [x for x in res.stdout.splitlines() if x.startswith("== FAILED:")]
         assert set(line.split(":", 1)[1].split()) == failing
     else:
         assert res.returncode == 0 and "== all stages passed" in res.stdout
-    for name in ("ruff", "mypy", "pytest", "vcan"):
+    for name in ("ruff", "mypy", "pytest", "compiled", "vcan"):
         verdict = "FAIL" if name in failing else "pass"
         assert any(x.startswith(f"{verdict}  {name}") for x in res.stdout.splitlines()), res.stdout

@@ -18,6 +18,7 @@ from protocol.frames import AvrPssCmd, FrameKind, PssInput, PssMode, PssState
 from tests.e2e_support import with_crc
 
 from .conftest import PERIOD_NS, T0_NS, Rig, commands, last_cmd, statuses
+from .step_patch import replace_step
 
 VS_LSB = 2e-5
 
@@ -238,12 +239,7 @@ def _slow_step(rig: Rig, ns: int) -> Callable[[], None]:
         rig.clock.advance(ns)
         return orig(*args, **kwargs)
 
-    ctl.step = slow  # type: ignore[method-assign]
-
-    def undo() -> None:
-        ctl.step = orig  # type: ignore[method-assign]
-
-    return undo
+    return replace_step(rig.service, slow)
 
 
 def test_overruns_degrade_after_k_and_release(make_rig: Callable[..., Rig]) -> None:
@@ -320,15 +316,13 @@ def test_an_exception_in_a_tick_is_caught_and_ramps_vs_to_zero(
     rig.cycles(65)
     vs0 = last_cmd(rig.received).vs
     assert abs(vs0) > 0.0
-    ctl = rig.service.controller
-    orig = ctl.step
     calls = {"n": 0}
 
     def broken(*args: Any, **kwargs: Any) -> StepResult:
         calls["n"] += 1
         raise RuntimeError("boom")
 
-    ctl.step = broken  # type: ignore[method-assign]
+    undo = replace_step(rig.service, broken)
     caplog.set_level(logging.ERROR, logger="firmware_py.service")
     vs = [last_cmd(rig.cycle()).vs for _ in range(3)]
     assert calls["n"] == 3 and rig.service.counters.exceptions == 3
@@ -338,7 +332,7 @@ def test_an_exception_in_a_tick_is_caught_and_ramps_vs_to_zero(
     assert vs[-1] == 0.0
     assert last_cmd(rig.received).mode is PssMode.FAILSAFE
     assert not rig.service.healthy
-    ctl.step = orig  # type: ignore[method-assign]
+    undo()
     out = [last_cmd(rig.cycle()) for _ in range(rig.config.recovery_frames)]
     assert all(c.vs == 0.0 and c.mode is PssMode.FAILSAFE for c in out[:-1])
     rig.cycles(15)

@@ -15,6 +15,7 @@ from firmware_py.service.rtsetup import LinuxRealtimeOps, apply_realtime
 from firmware_py.service.sdnotify import SdNotifier
 
 from .conftest import Rig
+from .step_patch import replace_step
 
 
 class RefusingOps:
@@ -210,15 +211,13 @@ def test_loop_sends_ready_watchdog_while_healthy_and_stopping(
     rig = make_rig(notifier=notifier)
     rig.cycles(3)
     assert _read_all(sock) == ["READY=1\nSTATUS=unit 1 at 20 Hz"] + ["WATCHDOG=1"] * 3
-    ctl = rig.service.controller
-    orig = ctl.step
 
     def broken(*args: object, **kwargs: object) -> object:
         raise RuntimeError("boom")
 
-    ctl.step = broken  # type: ignore[assignment,method-assign]
+    undo = replace_step(rig.service, broken)
     rig.cycles(2)
-    ctl.step = orig  # type: ignore[method-assign]
+    undo()
     rig.cycles(3)
     assert _read_all(sock) == []  # unhealthy during the recovery hold
     rig.cycles(20)

@@ -18,6 +18,7 @@ from firmware_py.controller import ControllerState, StepResult
 from protocol.frames import PssInput, PssMode
 
 from .conftest import PERIOD_NS, Rig, last_cmd
+from .step_patch import replace_step
 
 STALE_DW = 0.02  # a value the rig's signal (5e-4 pu) never takes
 Y_STALE = 2 * 3.141592653589793 * 60 * STALE_DW
@@ -84,9 +85,9 @@ def test_a_stall_inside_a_cycle_is_a_stall_too(make_rig: Callable[..., Rig]) -> 
         rig.clock.advance(700_000_000)
         return orig(*args, **kwargs)
 
-    ctl.step = stopped  # type: ignore[method-assign]
+    undo = replace_step(rig.service, stopped)
     rig.cycle()
-    ctl.step = orig  # type: ignore[method-assign]
+    undo()
     for _ in range(8):
         rig.send_input(PssInput(0.0, STALE_DW, 1.0))
     rig.cycle(send=False)
