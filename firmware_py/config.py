@@ -71,7 +71,7 @@ class InputSignal(enum.Enum):
     """Which measured signal the controller regulates (the caller feeds it to ``step``)."""
 
     SPEED = "speed"
-    """ω0·Δω in electrical rad/s (default: see README, the study results)."""
+    """ω0·Δω in electrical rad/s (default: docs/apss.md, "ΔP input")."""
     DP = "dp"
     """ΔP_e in pu, the thesis's choice."""
 
@@ -181,6 +181,7 @@ class IdentifierConfig:
 
 CRITERIA = ("thesis", "predictive")
 SHIFTS = ("all", "modal")
+NO_STABLE_F_ACTIONS = ("fallback", "unguarded")
 
 
 @dataclass(frozen=True)
@@ -189,7 +190,7 @@ class PoleShiftConfig:
 
     The thesis law is ``PoleShiftConfig.thesis()``: one-step criterion (eq. 4.20), every pole
     shifted (A(αz⁻¹), eq. 4.10), the symmetric interval of eq. 4.21, no controller-pole guard
-    and no α slew limit. The defaults are the product's law (README, "APSS control law").
+    and no α slew limit. The defaults are the product's law (docs/apss.md).
     """
 
     sigma: float = _f(0.1, "security coefficient σ of eq. 3.27", 0, 1, False, True)
@@ -204,7 +205,7 @@ class PoleShiftConfig:
     alpha_min_ratio: float = _f(
         0.85,
         "lower end of the α interval as a fraction of α_s: −1 is the thesis's (−α_s, α_s); "
-        "0.85 shifts the poles by at most 15 % per period (README, APSS control law)",
+        "0.85 shifts the poles by at most 15 % per period (docs/apss.md)",
         -1,
         1,
         False,
@@ -219,6 +220,14 @@ class PoleShiftConfig:
     b1_min: float = _f(1e-6, "|b1| below this: MV criterion undefined, fixed α used", 0, None)
     alpha_fallback: float = _f(0.7, "α used when the criterion is undefined (b1 ≈ 0)", -1, 1)
     reference_feedforward: bool = _f(True, "add H·y_r with H = A(α)|z=1 / B(1)")
+    reference_after: int = _f(
+        0,
+        "identifier updates before the reference y_r is followed (regulation to 0 until "
+        "then; 0: at once, the thesis). A reference step met by the prior model (b1 far from "
+        "the plant's) drives u to its limits and an unstable plant out of reach",
+        0,
+        10**9,
+    )
     effort_weight: float = _f(
         0.0,
         "ρ_u, (units of y / units of u)²: J += ρ_u·u² (generalised minimum variance; "
@@ -243,7 +252,7 @@ class PoleShiftConfig:
     shift: str = _f(
         "modal",
         "'all': every pole of A moves to α·p (eq. 4.10, the thesis); 'modal': only the "
-        "oscillatory poles within modal_band_hz and any pole with |p| ≥ 1 (README)",
+        "oscillatory poles within modal_band_hz and any pole with |p| ≥ 1 (docs/apss.md)",
     )
     modal_band_hz: tuple[float, float] = _f(
         (0.1, 4.0), "frequency band (Hz) of the poles that shift: 'modal' moves these", 0, None
@@ -255,6 +264,12 @@ class PoleShiftConfig:
         0,
         None,
         True,
+    )
+    no_stable_f: str = _f(
+        "fallback",
+        "when no admissible α gives F within f_root_max: 'fallback' (unusable result, the "
+        "controller outputs the CPSS: the product) or 'unguarded' (the unguarded optimum is "
+        "used and flagged F_UNGUARDED: for plants without a CPSS, e.g. the ARMA studies)",
     )
     alpha_slew: float = _f(
         0.01,
@@ -273,6 +288,11 @@ class PoleShiftConfig:
         if self.criterion not in CRITERIA:
             raise ConfigError(
                 "pole_shift.criterion", f"must be one of {list(CRITERIA)}, got {self.criterion!r}"
+            )
+        if self.no_stable_f not in NO_STABLE_F_ACTIONS:
+            raise ConfigError(
+                "pole_shift.no_stable_f",
+                f"must be one of {list(NO_STABLE_F_ACTIONS)}, got {self.no_stable_f!r}",
             )
         if self.shift not in SHIFTS:
             raise ConfigError(
@@ -344,7 +364,7 @@ class CommissioningConfig:
     binary sequence (PRBS, ±``dither_amplitude``) is added to the output of the selected mode
     (OFF or CPSS while commissioning) before the limits, so the identifier sees an input it
     can separate from the plant's own noise: with feedback alone u is a function of past y
-    and the model is not identifiable (README, "Commissioning").
+    and the model is not identifiable (docs/apss.md, "Commissioning").
     """
 
     dither_amplitude: float = _f(0.05, "PRBS amplitude while commissioning, pu", 0, 0.5)

@@ -21,8 +21,11 @@ Stabilisers compared (``pss``):
     for both systems). Its input is ``input_signal``: ``speed`` (default, ω0·Δω in rad/s) or
     ``dp`` (ΔP_e in pu, the thesis's choice). Before the scenario the identifier is
     commissioned (:func:`commission_lockstep`): the controller runs for ``commission_s`` on
-    a copy of the plant at the same operating point in OFF mode with the commissioning
-    dither on (a PRBS of ±``commissioning.dither_amplitude``, each unit its own sequence),
+    a copy of the plant at the same operating point in CPSS mode with the commissioning
+    dither on (CPSS, not OFF: at a weak-tie operating point without a stabiliser the local
+    mode is unstable and the unit would swing out during commissioning; the dither is the
+    excitation that keeps the closed-loop model identifiable; a PRBS of
+    ±``commissioning.dither_amplitude``, each unit its own sequence),
     while the plant is disturbed by seeded random torque noise (σ = 0.002 pu, new value
     every period, the ambient load noise); its identifier snapshot is restored into a fresh
     controller for the scenario, as a restarted controller would be. The commissioning seed
@@ -58,7 +61,7 @@ from typing import Any
 
 import numpy as np
 
-from firmware_py.config import ControllerConfig, InputSignal, OutputMode
+from firmware_py.config import ControllerConfig, InputSignal, OutputMode, PoleShiftConfig
 from firmware_py.controller import Controller, StepResult
 from firmware_py.errors import ConfigError, SimulationError
 from sim_hil.hil.plant_adapter import PlantAdapter, SmibAdapter
@@ -164,7 +167,7 @@ def commission_lockstep(
 ) -> dict[str, dict[str, Any]]:
     """Identifier snapshots of ``controllers`` after ``n`` periods of ``h`` s of commissioning.
 
-    The controllers are put in OFF mode with the commissioning dither on (unit i's PRBS
+    The controllers are put in CPSS mode with the commissioning dither on (unit i's PRBS
     register seeded from ``seed`` and i). Each period, each controller's unit (in controller
     order) gets a new seeded random torque deviation (σ = :data:`COMMISSION_NOISE_PU`), then
     the controllers sample and the plant integrates as in :func:`run_lockstep` (no events,
@@ -174,7 +177,7 @@ def commission_lockstep(
     applied = dict.fromkeys(controllers, 0.0)
     speed = signal == "speed"
     for i, c in enumerate(controllers.values()):
-        c.set_mode(OutputMode.OFF)
+        c.set_mode(OutputMode.CPSS)
         c.set_commissioning(True, seed=prbs_seed(seed, i))
     for _ in range(n):
         for u in controllers:
@@ -213,15 +216,27 @@ def check_run_args(pss: str, input_signal: str) -> None:
 STUDY_WASHOUT_S = {"speed": 3.0, "dp": 0.3}
 """Washout on the APSS input in the studies, s: speed 3 s (the five machines' common
 frequency offset and the single machine's standing output against the AVR); ΔP 0.3 s
-(README, "ΔP input")."""
+(docs/apss.md, "ΔP input")."""
+
+
+DP_ALPHA_MIN_RATIO = 0.95
+"""``pole_shift.alpha_min_ratio`` of the studies' ΔP configuration."""
 
 
 def apss_config(input_signal: str) -> ControllerConfig:
-    """The APSS configuration of the studies, one for all scenarios (README, "Study settings"):
-    the controller defaults with the input's washout (:data:`STUDY_WASHOUT_S`)."""
+    """The APSS configuration of the studies, one per input for all scenarios (docs/apss.md,
+    "Study configuration"): the controller defaults with the input's washout
+    (:data:`STUDY_WASHOUT_S`); on ΔP also α ≥ :data:`DP_ALPHA_MIN_RATIO`·α_s."""
     check_run_args("apss", input_signal)
-    sig = InputSignal.DP if input_signal == "dp" else InputSignal.SPEED
-    return ControllerConfig(input_signal=sig, washout_s=STUDY_WASHOUT_S[input_signal])
+    if input_signal == "dp":
+        # α ≥ 0.95 α_s on ΔP: 3 of the 5 single-machine scenarios ≤ none against 2 with the
+        # default 0.85 (docs/apss.md, "ΔP input")
+        return ControllerConfig(
+            input_signal=InputSignal.DP,
+            washout_s=STUDY_WASHOUT_S["dp"],
+            pole_shift=PoleShiftConfig(alpha_min_ratio=DP_ALPHA_MIN_RATIO),
+        )
+    return ControllerConfig(input_signal=InputSignal.SPEED, washout_s=STUDY_WASHOUT_S["speed"])
 
 
 def run_smib(
