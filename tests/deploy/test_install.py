@@ -49,11 +49,20 @@ class Sources:
     """make-certs.sh's output as it is: with the CA's private key."""
 
 
-def _copy_tree(dst: Path, version: str) -> Path:
-    files = subprocess.run(
+def _source_files() -> list[str]:
+    """The checkout's files (``git ls-files``); in the compiled build's test tree, which is not
+    a git checkout, the list scripts/build-compiled.sh copied into it."""
+    listed = ROOT / ".source-files"
+    if listed.is_file():
+        return listed.read_text().split()
+    return subprocess.run(
         ["git", "ls-files", "-co", "--exclude-standard"],
         cwd=ROOT, capture_output=True, text=True, check=True,
     ).stdout.split()  # fmt: skip
+
+
+def _copy_tree(dst: Path, version: str) -> Path:
+    files = _source_files()
     for f in files:
         src = ROOT / f
         if src.is_file():
@@ -87,7 +96,9 @@ def _install(tree: Path, root: Path, *args: str) -> subprocess.CompletedProcess[
     return subprocess.run(
         ["sh", str(tree / "deploy/install.sh"), "--root", str(root), *args],
         capture_output=True, text=True, timeout=600,
-        env={**os.environ, "PIP_NO_INDEX": "1"},  # offline: the wheelhouse only
+        # offline (the wheelhouse only), and no PYTHONPATH: a board has none, and the compiled
+        # build's test tree on it would make pip see this project as installed already
+        env={**{k: v for k, v in os.environ.items() if k != "PYTHONPATH"}, "PIP_NO_INDEX": "1"},
     )  # fmt: skip
 
 
