@@ -310,17 +310,22 @@ class Controller:
         self._failsafe = (self._failsafe | reason) if active else (self._failsafe & ~reason)
 
     # -- the step ----------------------------------------------------------------------------
-    def step(self, measurement: float, valid: bool = True, y_ref: float = 0.0) -> StepResult:
+    def step(self, measurement: object, valid: object = True, y_ref: object = 0.0) -> StepResult:
         """Advance one sampling period with the newest ΔP sample (pu); never raises.
+
+        The parameters take any object (``object``, not ``float``: a compiled build enforces
+        annotations at the call, and a non-number must give a flagged result, not a
+        ``TypeError``).
 
         Parameters
         ----------
         measurement:
-            Newest measured ΔP, pu (or y of a test plant).
+            Newest measured ΔP, pu (or y of a test plant); a non-number (or a bool) is an
+            invalid sample.
         valid:
             False when the caller knows the sample is bad (E2E error, stale, repeated).
         y_ref:
-            Output reference y_r(t+1); 0 for a PSS.
+            Output reference y_r(t+1); 0 for a PSS; a non-number is replaced by 0 and flagged.
         """
         cfg = self.config
         self.cycle += 1
@@ -337,13 +342,14 @@ class Controller:
             flags |= _NONFINITE_INPUT
         elif abs(x) > cfg.input_limit:
             flags |= _INPUT_OUT_OF_RANGE
-        if type(y_ref) is not float and (
-            not isinstance(y_ref, numbers.Real) or isinstance(y_ref, bool)
-        ):
-            y_ref = math.nan
-        if not math.isfinite(y_ref):
-            y_ref, flags = 0.0, flags | _BAD_REFERENCE
-        y_ref = float(y_ref)
+        if type(y_ref) is float:
+            ref = y_ref
+        elif isinstance(y_ref, numbers.Real) and not isinstance(y_ref, bool):
+            ref = float(y_ref)
+        else:
+            ref = math.nan
+        if not math.isfinite(ref):
+            ref, flags = 0.0, flags | _BAD_REFERENCE
 
         ok = not flags & _INPUT_BAD
         if ok:
@@ -425,8 +431,8 @@ class Controller:
             elif self._external_degrade:
                 target, flags = u_cpss, flags | _FALLBACK_CPSS
             else:
-                if y_ref != 0.0 and ident.updates < cfg.pole_shift.reference_after:
-                    y_ref = 0.0  # pole_shift.reference_after: the model is too young
+                if ref != 0.0 and ident.updates < cfg.pole_shift.reference_after:
+                    ref = 0.0  # pole_shift.reference_after: the model is too young
                 if n3:
                     ps_u, alpha, _, _, _, _, pf = self._ps3.compute_values(
                         (arma[0], arma[1], arma[2]),
@@ -436,12 +442,12 @@ class Controller:
                         yh[2],
                         uh[0],
                         uh[1],
-                        y_ref,
+                        ref,
                     )
                 else:
                     n = self.order
                     ps_u, alpha, _, _, _, _, pf = self._psn.compute_values(
-                        arma[:n], arma[n:], yh, uh, y_ref
+                        arma[:n], arma[n:], yh, uh, ref
                     )
                 if pf & _PS_B1:
                     flags |= _PS_B1_SMALL

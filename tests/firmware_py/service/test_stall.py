@@ -18,6 +18,7 @@ from firmware_py.controller import ControllerState, StepResult
 from protocol.frames import PssInput, PssMode
 
 from .conftest import PERIOD_NS, Rig, last_cmd
+from .step_patch import replace_step
 
 STALE_DW = 0.02  # a value the rig's signal (5e-4 pu) never takes
 Y_STALE = 2 * 3.141592653589793 * 60 * STALE_DW
@@ -84,10 +85,10 @@ def test_a_stall_inside_a_cycle_is_a_stall_too(make_rig: Callable[..., Rig]) -> 
         rig.clock.advance(700_000_000)
         return orig(*args, **kwargs)
 
-    ctl.step = stopped  # type: ignore[method-assign]
     sent_before = len(rig.received)
+    undo = replace_step(rig.service, stopped)
     rig.cycle()
-    ctl.step = orig  # type: ignore[method-assign]
+    undo()
     # the stalled cycle's own output (a sample 0.7 s old, as APSS) is not sent at all (CI:
     # the HIL stall test saw it as the first command after SIGCONT)
     assert len(rig.received) == sent_before
