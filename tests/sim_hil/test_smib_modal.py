@@ -61,7 +61,22 @@ def test_reference_is_the_mode_of_pss_study_modes() -> None:
 
 def test_study_run_json_has_the_smib_modes(tmp_path: Path) -> None:
     out = tmp_path / "smib.json"
-    assert main(["study", "run", "smib-normal-load", "--pss", "none,cpss", "--workers", "0", "--json", str(out)]) == 0
+    assert (
+        main(
+            [
+                "study",
+                "run",
+                "smib-normal-load",
+                "--pss",
+                "none,cpss",
+                "--workers",
+                "0",
+                "--json",
+                str(out),
+            ]
+        )
+        == 0
+    )
     data = json.loads(out.read_text())
     assert [r["pss"] for r in data["runs"]] == ["none", "cpss"]
     for run in data["runs"]:

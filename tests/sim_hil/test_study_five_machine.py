@@ -130,7 +130,10 @@ def test_study_json_keeps_the_runs_format_and_adds_the_mode_summary(tmp_path: Pa
     sc = tmp_path / "mm-modal.yaml"
     sc.write_text(json.dumps(MODAL))  # JSON is YAML
     out = tmp_path / "run.json"
-    assert main(["study", "run", str(sc), "--pss", "none,cpss", "--workers", "0", "--json", str(out)]) == 0
+    assert (
+        main(["study", "run", str(sc), "--pss", "none,cpss", "--workers", "0", "--json", str(out)])
+        == 0
+    )
     data = json.loads(out.read_text())
     assert [(r["scenario"], r["pss"]) for r in data["runs"]] == [
         ("mm-modal", "none"),
