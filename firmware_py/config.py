@@ -203,9 +203,9 @@ class PoleShiftConfig:
         True,
     )
     alpha_min_ratio: float = _f(
-        0.85,
+        0.92,
         "lower end of the α interval as a fraction of α_s: −1 is the thesis's (−α_s, α_s); "
-        "0.85 shifts the poles by at most 15 % per period (docs/apss.md)",
+        "0.92 shifts the poles by at most 8 % per period (docs/apss.md)",
         -1,
         1,
         False,

@@ -32,8 +32,9 @@ further capped by ``alpha_cap``; u_min ≤ u ≤ u_max (eq. 4.22). The interval'
 PSS-like plant with |u| ≤ 0.1 the symmetric interval let the exact one-step optimum drive
 the loop into a limit cycle at the output limits (``sim_hil/studies/quiet.py``'s plant,
 kicked by 0.05: y RMS 0.73 against 0.041 open loop); with α ≥ 0.5·α_s the same kick gives
-y RMS 0.020 and IAE 0.099 against the open loop's 0.44. The product default is 0.85, with
-α moving at most ``alpha_slew`` (0.01) from one period to the next (``alpha_opt.alpha_window``).
+y RMS 0.020 and IAE 0.099 against the open loop's 0.44. The product default is 0.92
+(docs/apss.md, "Results"), with α moving at most ``alpha_slew`` (0.01) from one period to
+the next (``alpha_opt.alpha_window``).
 
 Predictive criterion (``criterion: predictive``, the product default; docs/apss.md)
     J(α) = Σ_{j=N1..N2} (ŷ(t+j) − y_r)² + ρ_u u² + ρ_Δ (u − u(t−1))², with u(t) held over

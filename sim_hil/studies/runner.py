@@ -230,7 +230,7 @@ def apss_config(input_signal: str) -> ControllerConfig:
     check_run_args("apss", input_signal)
     if input_signal == "dp":
         # α ≥ 0.95 α_s on ΔP: 3 of the 5 single-machine scenarios ≤ none against 2 with the
-        # default 0.85 (docs/apss.md, "ΔP input")
+        # 0.85 (docs/apss.md, "ΔP input")
         return ControllerConfig(
             input_signal=InputSignal.DP,
             washout_s=STUDY_WASHOUT_S["dp"],
