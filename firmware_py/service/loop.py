@@ -768,6 +768,8 @@ class ControllerService:
             "deadline": self.stats.summary(),
             "e2e_state": self.receiver.state.value,
             "state": None if r is None else r.state.value,
+            # the last step's Status flags by name: which reason holds FAILSAFE or DEGRADED
+            "flags": None if r is None else (r.flags.name or ""),
             "degraded_by_overruns": self.degraded,
             "snapshot_restored": self.restored,
             "commands": self.commands.counters.as_dict(),

@@ -125,10 +125,13 @@ def _why(run: HilRun) -> str:
     """The controller's end state, last events and guard counters, compact (pytest cuts a
     long dict short, and which guard held FAILSAFE is the question)."""
     rep = run.controller_reports["G1"]
-    keys = ("state", "mode", "e2e", "loop_delay", "deadline", "last_event")
+    keys = ("state", "flags", "e2e_state", "bus", "loop_delay", "deadline", "last_event")
     brief = {k: rep.get(k) for k in keys if k in rep}
     brief["events"] = (rep.get("events") or [])[-6:]
     brief["counters"] = {k: v for k, v in rep.get("counters", {}).items() if v}
+    brief["controller_counters"] = {
+        k: v for k, v in rep.get("controller_counters", {}).items() if v
+    }
     return json.dumps(brief, default=str)[:4000]
 
 

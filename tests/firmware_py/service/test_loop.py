@@ -141,6 +141,7 @@ def test_more_than_three_missing_is_failsafe_and_vs_ramps_to_zero(
     cmd = last_cmd(rig.received)
     assert cmd.mode is PssMode.FAILSAFE and cmd.flags.input_lost
     assert rig.service.counters.timeouts == 8
+    assert "INPUT_LOST" in rig.service.report()["flags"]  # the report names the reason
     # Recovery by itself once frames return: E2E VALID after 3, the controller after 10 more.
     recovered_after = None
     for k in range(30):
