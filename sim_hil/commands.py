@@ -139,7 +139,7 @@ def _add_study_parsers(sub: Any) -> None:
         type=int,
         default=None,
         metavar="N",
-        help="run the runs in parallel on an embedded Dask cluster of N worker processes "
+        help="spread the runs over an embedded Dask cluster of N worker processes "
         "(default: the cores, at most one per run; 0: one after the other in this process, "
         "no Dask)",
     )
