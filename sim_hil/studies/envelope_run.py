@@ -164,7 +164,7 @@ class SweepTiming:
 
 
 @contextlib.contextmanager
-def _dask_logs_to(path: Path) -> Iterator[None]:
+def dask_logs_to(path: Path) -> Iterator[None]:
     """Route Dask's loggers in this process to ``path`` while the block runs."""
     handler = logging.FileHandler(path)
     handler.setFormatter(logging.Formatter("%(asctime)s %(name)s %(levelname)s %(message)s"))
@@ -347,7 +347,7 @@ def _run_locked(
     log_dir = out / LOG_DIR
     log_dir.mkdir(exist_ok=True)
     redirect = _fds_to(log_dir / "dask.log") if scheduler is None else contextlib.nullcontext(None)
-    with redirect as terminal, _dask_logs_to(log_dir / "dask.log"):
+    with redirect as terminal, dask_logs_to(log_dir / "dask.log"):
         t0 = time.perf_counter()
         with dask_client(workers, scheduler, dashboard) as client:
             client.run(_warm_up)

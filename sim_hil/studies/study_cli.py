@@ -73,12 +73,12 @@ def execute_runs(
         return
     from dask.distributed import as_completed
 
-    from sim_hil.studies.envelope_run import _dask_logs_to, dask_client
+    from sim_hil.studies.envelope_run import dask_client, dask_logs_to
 
     n = worker_count(workers, len(tasks))
     with (
         tempfile.TemporaryDirectory(prefix="pss-study-run-") as tmp,
-        _dask_logs_to(Path(tmp) / "dask.log"),
+        dask_logs_to(Path(tmp) / "dask.log"),
         dask_client(max(1, n), scheduler) as client,
     ):
         tag = f"{os.getpid()}-{time.time_ns()}"
@@ -125,8 +125,20 @@ def run_scenarios(args: argparse.Namespace) -> int:
     )
     from sim_hil.studies.seeds import print_seed_table, seed_summary
 
-    n_apss = seeds if "apss" in kinds else 0
-    total = len(scenarios) * (len(kinds) + max(0, n_apss - 1))
+    for sc in scenarios:
+        runner_for(sc)  # an unsupported system fails before anything runs
+    tasks: list[RunTask] = []
+    shown: list[list[RunTask]] = []  # per scenario: each stabiliser's first seed (the tables)
+    for sc in scenarios:
+        shown.append([])
+        for k in kinds:
+            for j in range(seeds if k == "apss" else 1):
+                sj = dataclasses.replace(sc, seed=sc.seed + j)
+                task = RunTask(len(tasks), sj, k, args.input, args.commission)
+                tasks.append(task)
+                if j == 0:
+                    shown[-1].append(task)
+    total = len(tasks)
     print(
         f"pss study run: {len(scenarios)} scenario(s) × {len(kinds)} stabiliser(s)"
         + (f", {seeds} APSS seeds" if seeds > 1 else "")
@@ -134,26 +146,17 @@ def run_scenarios(args: argparse.Namespace) -> int:
         file=sys.stderr,
         flush=True,
     )
-    for sc in scenarios:
-        runner_for(sc)  # an unsupported system fails before anything runs
-    tasks: list[RunTask] = []
-    first: list[tuple[int, bool]] = []  # (scenario number, first seed of its stabiliser)
-    for i, sc in enumerate(scenarios):
-        for k in kinds:
-            for j in range(seeds if k == "apss" else 1):
-                sj = dataclasses.replace(sc, seed=sc.seed + j)
-                tasks.append(RunTask(len(tasks), sj, k, args.input, args.commission))
-                first.append((i, j == 0))
     done: dict[int, RunResult] = {}
     t0 = time.monotonic()
     workers = getattr(args, "workers", 0)
     scheduler = getattr(args, "scheduler", None)
+    n_workers = worker_count(workers, total)
     if scheduler is not None:
         where = f"on the Dask cluster at {scheduler}"
-    elif worker_count(workers, len(tasks)) == 0:
+    elif n_workers == 0:
         where = "one after the other in this process"
     else:
-        where = f"on {worker_count(workers, len(tasks))} embedded Dask worker process(es)"
+        where = f"on {n_workers} embedded Dask worker process(es)"
     print(f"running {where}", file=sys.stderr, flush=True)
     for task, res in execute_runs(tasks, workers, scheduler):
         done[task.index] = res
@@ -166,8 +169,8 @@ def run_scenarios(args: argparse.Namespace) -> int:
     seed_runs = [done[t.index] for t in tasks]  # the serial order, whatever the execution
     results: list[RunResult] = []
     exported = 0
-    for i, sc in enumerate(scenarios):
-        per = [done[t.index] for t, (si, f) in zip(tasks, first, strict=True) if si == i and f]
+    for sc, shown_tasks in zip(scenarios, shown, strict=True):
+        per = [done[t.index] for t in shown_tasks]
         for res in per:
             if getattr(args, "export", None):
                 from firmware_py.export.cli import write_recording
