@@ -78,15 +78,15 @@ min(N/2, PENCIL_SPAN_S/Δt). Up to 2·12 = 24 s windows this is the usual L = N/
 study scenario is ≤ 20 s: their fits are unchanged); past it the SVD costs O(N·L²),
 linear in the window's length, instead of O(N³). 12 s holds ≥ 2 periods of the slowest
 mode of the 0.2-2 Hz band."""
+ENERGY_MIN = 0.01
+"""Smallest energy share (of the window's signal energy) of a mode reported as present."""
+BAND_HZ = (0.1, 4.0)
+"""Frequency band of the electromechanical modes reported by :func:`fit_modes`, Hz."""
 
 
 def pencil_cap(dt: float) -> int:
     """The largest pencil parameter L for sample spacing ``dt`` (:data:`PENCIL_SPAN_S`)."""
     return max(4, round(PENCIL_SPAN_S / dt))
-ENERGY_MIN = 0.01
-"""Smallest energy share (of the window's signal energy) of a mode reported as present."""
-BAND_HZ = (0.1, 4.0)
-"""Frequency band of the electromechanical modes reported by :func:`fit_modes`, Hz."""
 
 
 @dataclass(frozen=True)
