@@ -31,29 +31,17 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
-import subprocess
 import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from machine import cpu_model  # benchmarks/machine.py
+
 from sim_hil.scenarios import NAMED
 from sim_hil.studies.envelope import SweepSpec, grid_points
 from sim_hil.studies.envelope_run import Journal, run_sweep
-
-
-def cpu_model() -> str:
-    """The CPU model from ``lscpu`` (or the platform's name)."""
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
-    except (OSError, subprocess.CalledProcessError):
-        return platform.processor() or "unknown"
-    for line in out.splitlines():
-        if line.startswith("Model name"):
-            return line.split(":", 1)[1].strip()
-    return "unknown"
 
 
 def measure(spec: SweepSpec, workers: int) -> dict[str, Any]:

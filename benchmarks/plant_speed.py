@@ -21,13 +21,13 @@ import argparse
 import math
 import os
 import platform
-import subprocess
 import time
 from collections.abc import Callable
 from datetime import UTC, datetime
 from functools import partial
 
 import numpy as np
+from machine import cpu_model  # benchmarks/machine.py
 
 from sim_hil.models.multimachine import (
     CPSS_LARGE,
@@ -89,17 +89,6 @@ def best(fn: Callable[[], None], repeat: int) -> float:
         fn()
         out = min(out, time.perf_counter() - t0)
     return out
-
-
-def cpu_model() -> str:
-    try:
-        text = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=10).stdout
-    except OSError:
-        return platform.processor() or "unknown"
-    for line in text.splitlines():
-        if line.startswith("Model name:"):
-            return line.split(":", 1)[1].strip()
-    return "unknown"
 
 
 def main() -> None:
