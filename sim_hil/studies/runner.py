@@ -35,6 +35,13 @@ Metrics (computed from the Δω samples at the controller rate; Δω in pu):
 
 ``iae_domega``
     ∫|Δω| dt over the whole run, pu·s.
+``iae_swing``
+    The part of ``iae_domega`` that is swing, not the rotor's move to its new angle: the
+    run cut at its events (:func:`swing_iae`), Σ over the pieces of ∫|Δω| dt − |∫Δω dt|,
+    pu·s. |∫Δω dt| over a piece is |Δδ|/ω0, the rotor-angle change over it, which a
+    stabiliser whose output washes out cannot change once the transient has settled; a speed
+    that does not change sign inside a piece (a slow drift to the new angle, as after the
+    voltage-reference step) contributes 0. Damping acts on this part only.
 ``settling_time_s``
     From the last event to the last time |Δω| exceeds 5 % of its peak over the run (0 if it
     never does after the last event).
@@ -53,6 +60,7 @@ electromechanical mode fitted to Δω after each disturbance (:mod:`.smib_modal`
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections.abc import Mapping, Sequence
@@ -293,6 +301,25 @@ def _extrema(x: FloatArray) -> list[int]:
     return idx
 
 
+def swing_iae(t: FloatArray, domega: FloatArray, scenario: Scenario) -> float:
+    """``iae_swing`` (module docstring): Σ over the pieces of the run between its events of
+    ∫|Δω| dt − |∫Δω dt| (rectangle rule at the samples, as ``iae_domega``), pu·s.
+
+    ``domega`` is one speed per sample, or one column per machine (the pieces' terms are
+    summed over the columns). A piece starts at the first sample at or after an event; the
+    result is ≥ 0 and ≤ ``iae_domega`` (each term is, by the triangle inequality).
+    """
+    h = float(t[1] - t[0])
+    dw = domega.reshape(len(t), -1)
+    cuts = sorted({int(np.searchsorted(t, e.t - 1e-9 * h)) for e in scenario.plant_events})
+    edges = [0] + [c for c in cuts if 0 < c < len(t)] + [len(t)]
+    total = 0.0
+    for lo, hi in itertools.pairwise(edges):
+        piece = dw[lo:hi]
+        total += float(np.sum(np.abs(piece)) - np.sum(np.abs(np.sum(piece, axis=0))))
+    return max(0.0, total * h)  # ≥ 0 exactly; max() only absorbs rounding
+
+
 def compute_metrics(
     t: FloatArray, domega: FloatArray, vs: FloatArray, scenario: Scenario
 ) -> dict[str, float]:
@@ -301,6 +328,7 @@ def compute_metrics(
     if not np.all(np.isfinite(domega)):
         raise SimulationError(f"{scenario.name}: non-finite speed deviation in the results")
     iae = float(np.sum(np.abs(domega)) * h)
+    swing = swing_iae(t, domega, scenario)
     peak = float(np.max(np.abs(domega)))
     t_last = scenario.last_event_s
     above = np.nonzero(np.abs(domega) > 0.05 * peak)[0] if peak > 0 else np.array([], int)
@@ -322,6 +350,7 @@ def compute_metrics(
             damping = dec / math.sqrt(4 * math.pi**2 + dec**2)
     return {
         "iae_domega": iae,
+        "iae_swing": swing,
         "settling_time_s": settle,
         "overshoot_pct": overshoot,
         "damping_ratio": damping,

@@ -11,7 +11,8 @@ Which unit gets what (``pss``): ``none``: no stabiliser anywhere; ``cpss``: CPSS
 Metrics: with no infinite bus, a torque step moves the common frequency (the governors'
 droop leaves an offset), which no stabiliser should fight. The speed deviations are
 therefore taken relative to the centre of inertia, Δω_i − Σ H_k Δω_k / Σ H_k:
-``iae_domega`` sums ∫|·| dt over the five machines; the other metrics are those of the
+``iae_domega`` sums ∫|·| dt over the five machines (``iae_swing`` its swing part, summed
+the same way); the other metrics are those of the
 single-machine runner computed on the unit with the largest relative swing; ``max_abs_u``
 is over all units. The APSS input is the unit's ω0·Δω through a 3 s washout (the common
 frequency offset would otherwise be a standing error).
@@ -64,6 +65,7 @@ from sim_hil.studies.runner import (
     commission_lockstep,
     compute_metrics,
     run_lockstep,
+    swing_iae,
     unit_chatter,
 )
 
@@ -81,6 +83,7 @@ def relative_speed_metrics(
     worst = int(np.argmax(np.max(np.abs(rel), axis=0)))
     metrics = compute_metrics(t, rel[:, worst], vs_abs, scenario)
     metrics["iae_domega"] = float(np.sum(np.abs(rel)) * (t[1] - t[0]))
+    metrics["iae_swing"] = swing_iae(t, rel, scenario)
     return metrics, rel, worst
 
 

@@ -8,6 +8,11 @@ seeds:
 
 ``apss_vs_none``, ``apss_vs_cpss``
     speed IAE (``iae_domega``) of the APSS run divided by that of the no-PSS (CPSS) run.
+``swing_vs_none``
+    the same ratio of ``iae_swing``: the part of the IAE that is swing, not the rotor's move
+    to its new angle (:func:`sim_hil.studies.runner.swing_iae`); where the speed drifts
+    without changing sign (the voltage-reference step) it tells damping apart from the
+    angle move that dominates ``iae_domega``. ``cpss_swing_vs_none`` the CPSS's.
 ``chatter_vs_cpss``
     per seed the largest, over the units under study, of the APSS's ``d2`` (mean |Δ²Vs|)
     divided by the CPSS's on the same unit in the CPSS run (``inf`` if the CPSS's is 0).
@@ -74,8 +79,15 @@ def seed_summary(results: Sequence[RunResult]) -> list[dict[str, Any]]:
             ),
             "apss_max_abs_u": spread([r.metrics["max_abs_u"] for r in apss]),
         }
+        if "iae_swing" in none.metrics:
+            sw0 = none.metrics["iae_swing"]
+            entry["swing_vs_none"] = spread([_ratio(r.metrics["iae_swing"], sw0) for r in apss])
         if cpss is not None:
             entry["cpss_vs_none"] = _ratio(cpss.metrics["iae_domega"], none.metrics["iae_domega"])
+            if "swing_vs_none" in entry:
+                entry["cpss_swing_vs_none"] = _ratio(
+                    cpss.metrics["iae_swing"], none.metrics["iae_swing"]
+                )
             entry["apss_vs_cpss"] = spread(
                 [_ratio(r.metrics["iae_domega"], cpss.metrics["iae_domega"]) for r in apss]
             )
@@ -87,6 +99,13 @@ def seed_summary(results: Sequence[RunResult]) -> list[dict[str, Any]]:
             entry["chatter_vs_cpss"] = spread(ratios)
         out.append(entry)
     return out
+
+
+def _swing_cell(e: dict[str, Any]) -> str:
+    if "swing_vs_none" not in e:
+        return "—"
+    cell = fmt_spread(e["swing_vs_none"])
+    return cell + (f" ({e['cpss_swing_vs_none']:.3f})" if "cpss_swing_vs_none" in e else "")
 
 
 def print_seed_table(summary: Sequence[dict[str, Any]], console: Console | None = None) -> None:
@@ -103,6 +122,7 @@ def print_seed_table(summary: Sequence[dict[str, Any]], console: Console | None 
         "CPSS / none",
         "APSS / none (IAE Δω)",
         "APSS / CPSS",
+        "swing IAE APSS / none (CPSS)",
         "chatter APSS / CPSS",
         "max |Vs| APSS",
     ):
@@ -113,6 +133,7 @@ def print_seed_table(summary: Sequence[dict[str, Any]], console: Console | None 
             f"{e['cpss_vs_none']:.3f}" if "cpss_vs_none" in e else "—",
             fmt_spread(e["apss_vs_none"]),
             fmt_spread(e["apss_vs_cpss"]) if "apss_vs_cpss" in e else "—",
+            _swing_cell(e),
             fmt_spread(e["chatter_vs_cpss"], ".1f") if "chatter_vs_cpss" in e else "—",
             fmt_spread(e["apss_max_abs_u"]),
         )

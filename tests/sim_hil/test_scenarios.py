@@ -115,6 +115,7 @@ def test_study_run_cli_json(tmp_path: Path) -> None:
     assert [r["pss"] for r in runs] == ["none", "cpss"]
     assert set(runs[0]["metrics"]) == {
         "iae_domega",
+        "iae_swing",
         "settling_time_s",
         "overshoot_pct",
         "damping_ratio",
