@@ -1,5 +1,11 @@
 """Operator commands: from a zenoh query on ``pss/<site>/<unit>/cmd`` to the control loop.
 
+Two commands exist: ``{"mode": "apss"|"cpss"|"off"}`` (the output mode, persisted in the
+mode file) and ``{"commission": "on"|"off"}`` (the identifier's PRBS commissioning dither,
+:class:`firmware_py.config.CommissioningConfig`; never persisted, accepted only in ``cpss``
+or ``off`` mode, stopped by a change to ``apss`` and after ``commissioning.max_s``), each
+with an optional ``"reason"``.
+
 The path is built so that no operator, however many or however fast, can upset the loop:
 
 - a payload longer than :data:`CMD_MAX_BYTES` is refused before it is read, and one nested
@@ -40,6 +46,7 @@ __all__ = [
     "CMD_MAX_DEPTH",
     "COMMAND_MODES",
     "COMMAND_WAIT_S",
+    "COMMISSION_VALUES",
     "REASON_MAX_CHARS",
     "CommandCounters",
     "CommandError",
@@ -47,12 +54,14 @@ __all__ = [
     "CommandSlot",
     "parse_command",
     "parse_command_fields",
+    "parse_request",
     "utc_now",
 ]
 
 _LOG = logging.getLogger("firmware_py.commands")
 
 COMMAND_MODES = ("apss", "cpss", "off")
+COMMISSION_VALUES = ("on", "off")
 CMD_MAX_BYTES = 1024
 """Longest ``cmd`` payload read, bytes (a valid one is about 20)."""
 CMD_MAX_DEPTH = 2
@@ -109,21 +118,32 @@ def _no_constants(name: str) -> Any:
 
 
 def parse_command(payload: bytes | None) -> str:
-    """Validate a ``cmd`` payload and return its mode (see :func:`parse_command_fields`)."""
+    """Validate a mode command and return its mode (see :func:`parse_command_fields`)."""
     return parse_command_fields(payload)[0]
 
 
 def parse_command_fields(payload: bytes | None) -> tuple[str, str]:
-    """Validate a ``cmd`` payload ``{"mode": "apss"|"cpss"|"off", "reason": TEXT}`` (the
-    reason is optional) and return ``(mode, reason)``.
+    """Validate a mode command ``{"mode": "apss"|"cpss"|"off", "reason": TEXT}`` (the reason
+    is optional) and return ``(mode, reason)``; a commissioning command is an error here
+    (:func:`parse_request` takes both)."""
+    kind, value, reason = parse_request(payload)
+    if kind != "mode":
+        raise CommandError('expected exactly {"mode": ...} and optionally "reason"')
+    return value, reason
+
+
+def parse_request(payload: bytes | None) -> tuple[str, str, str]:
+    """Validate a ``cmd`` payload and return ``(kind, value, reason)``: ``("mode", mode,
+    reason)`` for ``{"mode": "apss"|"cpss"|"off"}``, ``("commission", "on"|"off", reason)``
+    for ``{"commission": "on"|"off"}``, each with an optional ``"reason"``.
 
     Raises
     ------
     CommandError
         Empty, longer than :data:`CMD_MAX_BYTES`, nested deeper than :data:`CMD_MAX_DEPTH`,
-        not UTF-8, not JSON, duplicate keys, other keys than ``mode`` and ``reason``, an
-        unknown mode, or a reason that is not a single line of at most
-        :data:`REASON_MAX_CHARS` characters; the message says which.
+        not UTF-8, not JSON, duplicate keys, not exactly one of ``mode`` and ``commission``
+        (plus ``reason``), an unknown value, or a reason that is not a single line of at
+        most :data:`REASON_MAX_CHARS` characters; the message says which.
     """
     if not payload:
         raise CommandError('empty command; expected {"mode": "apss"|"cpss"|"off"}')
@@ -140,17 +160,22 @@ def parse_command_fields(payload: bytes | None) -> tuple[str, str]:
         raise
     except ValueError as exc:
         raise CommandError(f"command is not JSON: {exc}") from None
-    if not isinstance(obj, dict) or "mode" not in obj or not set(obj) <= {"mode", "reason"}:
-        raise CommandError('expected exactly {"mode": ...} and optionally "reason"')
-    mode = obj["mode"]
-    if not isinstance(mode, str) or mode not in COMMAND_MODES:
-        raise CommandError(f"mode must be one of {list(COMMAND_MODES)}, got {mode!r}")
+    kinds = [k for k in ("mode", "commission") if isinstance(obj, dict) and k in obj]
+    if len(kinds) != 1 or not set(obj) <= {kinds[0], "reason"}:
+        raise CommandError(
+            'expected exactly {"mode": ...} or {"commission": "on"|"off"}, and optionally "reason"'
+        )
+    kind = kinds[0]
+    value = obj[kind]
+    allowed = COMMAND_MODES if kind == "mode" else COMMISSION_VALUES
+    if not isinstance(value, str) or value not in allowed:
+        raise CommandError(f"{kind} must be one of {list(allowed)}, got {value!r}")
     reason = obj.get("reason", "")
     if not isinstance(reason, str):
         raise CommandError(f"reason must be text, got {type(reason).__name__}")
     if len(reason) > REASON_MAX_CHARS or any(c in reason for c in "\r\n\x00"):
         raise CommandError(f"reason must be one line of at most {REASON_MAX_CHARS} characters")
-    return mode, reason
+    return kind, value, reason
 
 
 def utc_now() -> str:
@@ -164,7 +189,7 @@ class CommandRequest:
     Parameters
     ----------
     mode:
-        ``apss``, ``cpss`` or ``off`` (already validated).
+        ``apss``, ``cpss`` or ``off`` (already validated); "" for a commissioning command.
     caller:
         Who sent it: the TLS certificate's name when known (see
         :meth:`firmware_py.telemetry.ZenohSink.caller_of`), else a description.
@@ -172,9 +197,12 @@ class CommandRequest:
         The operator's reason (``pss mode --reason``), "" when none was given.
     deadline_s:
         Time from now (monotonic clock) after which it must not be applied, s.
+    commission:
+        None for a mode command; True/False for ``{"commission": "on"|"off"}`` (the dither).
 
-    The loop takes it with :meth:`claim` and, once the mode is set, calls :meth:`applied`;
-    the replier calls :meth:`cancel` at the deadline. Both try the same non-blocking token,
+    The loop takes it with :meth:`claim` and, once the mode is set, calls :meth:`applied`
+    (or :meth:`refused` when the controller's state forbids it); the replier calls
+    :meth:`cancel` at the deadline. Both try the same non-blocking token,
     so exactly one of them wins; :attr:`outcome` and :attr:`done` tell the result.
     """
 
@@ -185,8 +213,10 @@ class CommandRequest:
         caller: str = "local",
         deadline_s: float = COMMAND_WAIT_S,
         reason: str = "",
+        commission: bool | None = None,
     ):
         self.mode = mode
+        self.commission = commission
         self.caller = caller
         self.reason = reason
         self.received_utc = utc_now()
@@ -194,7 +224,7 @@ class CommandRequest:
         self.done = threading.Event()
         self.result: dict[str, Any] = {}
         self.outcome: str | None = None
-        """None while pending; ``claimed``, then ``applied``; or ``expired``."""
+        """None while pending; ``claimed``, then ``applied`` or ``refused``; or ``expired``."""
         self._token = threading.Lock()
 
     @property
@@ -233,31 +263,60 @@ class CommandRequest:
         }
         self.done.set()
 
-    def applied(self, previous: str, cycle: int) -> dict[str, Any]:
+    @property
+    def what(self) -> str:
+        """``mode`` or ``commission``: the key of the command (and of its result)."""
+        return "mode" if self.commission is None else "commission"
+
+    @property
+    def value(self) -> str:
+        """The commanded value: the mode, or ``on``/``off`` for the dither."""
+        if self.commission is None:
+            return self.mode
+        return "on" if self.commission else "off"
+
+    def applied(self, previous: str, cycle: int, **extra: Any) -> dict[str, Any]:
         """Record that the loop applied the command at ``cycle``; log it and return the
-        ``events`` payload (``event: command``, mode, previous, caller, UTC)."""
+        ``events`` payload (``event: command``, mode or commission, previous, caller, UTC,
+        and ``extra``)."""
         utc = utc_now()
         self.result = {
             "ok": True,
-            "mode": self.mode,
+            self.what: self.value,
             "previous": previous,
             "cycle": cycle,
             "caller": self.caller,
             "reason": self.reason,
             "utc": utc,
+            **extra,
         }
         self.outcome = "applied"
         _LOG.info(
-            "operator command from %s: mode %s -> %s (cycle %d, %s)%s",
+            "operator command from %s: %s %s -> %s (cycle %d, %s)%s",
             self.caller,
+            self.what,
             previous,
-            self.mode,
+            self.value,
             cycle,
             utc,
             f": {self.reason}" if self.reason else "",
         )
         self.done.set()
         return {"event": "command", **{k: v for k, v in self.result.items() if k != "ok"}}
+
+    def refused(self, message: str, cycle: int) -> None:
+        """Record that the loop took the command at ``cycle`` and refused it (the
+        controller's state forbids it: ``message`` says why); logged, nothing changed."""
+        self.result = {"ok": False, "error": message, "caller": self.caller, "cycle": cycle}
+        self.outcome = "refused"
+        _LOG.warning(
+            "operator command from %s refused: %s %s: %s",
+            self.caller,
+            self.what,
+            self.value,
+            message,
+        )
+        self.done.set()
 
 
 @dataclass
@@ -271,6 +330,8 @@ class CommandCounters:
     """Refused because another command was pending."""
     expired: int = 0
     """Accepted but not applied before the deadline: dropped."""
+    refused: int = 0
+    """Taken by the loop and refused (a commissioning dither asked for in ``apss`` mode)."""
     applied: int = 0
 
     def as_dict(self) -> dict[str, int]:

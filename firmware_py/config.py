@@ -370,6 +370,13 @@ class CommissioningConfig:
     dither_amplitude: float = _f(0.05, "PRBS amplitude while commissioning, pu", 0, 0.5)
     dither_bit_periods: int = _f(1, "sampling periods per PRBS bit", 1, 1000)
     dither_seed: int = _f(1, "initial state of the 15-bit PRBS register (non-zero)", 1, 32767)
+    max_s: float = _f(
+        300.0,
+        "longest an operator's commission command keeps the dither on, s; it then stops by "
+        "itself (the studies commission for 60 s)",
+        1,
+        3600,
+    )
 
 
 @dataclass(frozen=True)

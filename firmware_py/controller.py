@@ -269,8 +269,11 @@ class Controller:
 
     # -- operator and supervisor hooks -------------------------------------------------------
     def set_mode(self, mode: OutputMode) -> OutputMode:
-        """Select APSS, CPSS or OFF; the rate limiter makes the transfer bumpless."""
+        """Select APSS, CPSS or OFF; the rate limiter makes the transfer bumpless. APSS ends
+        commissioning (the dither is never added to the APSS's output)."""
         old, self.mode = self.mode, mode
+        if mode is OutputMode.APSS:
+            self._commissioning = False
         return old
 
     def set_external_failsafe(self, active: bool) -> None:
@@ -281,18 +284,21 @@ class Controller:
         """Hold (or release) DEGRADED (CPSS output), e.g. after repeated overruns."""
         self._external_degrade = active
 
-    def set_commissioning(self, active: bool, seed: int | None = None) -> None:
-        """Add (or stop adding) the PRBS dither of ``config.commissioning`` to the output.
+    def set_commissioning(self, active: bool, seed: int | None = None) -> bool:
+        """Add (or stop adding) the PRBS dither of ``config.commissioning`` to the output;
+        returns whether the dither is now on.
 
         For commissioning the identifier with the unit in OFF or CPSS mode: the dither is the
-        excitation the identifier can separate from the plant's own noise. Off in service;
-        never added in FAILSAFE. ``seed`` restarts the PRBS register (units commissioned
-        together need different sequences, or each sees the others' dither as its own).
+        excitation the identifier can separate from the plant's own noise. Off in service:
+        refused (False) in APSS mode, ended by :meth:`set_mode` to APSS; never added in
+        FAILSAFE. ``seed`` restarts the PRBS register (units commissioned together need
+        different sequences, or each sees the others' dither as its own).
         """
-        self._commissioning = active
+        self._commissioning = active and self.mode is not OutputMode.APSS
         self._dither_left = 0
         if seed is not None:
             self._prbs = Prbs15(seed)
+        return self._commissioning
 
     @property
     def commissioning(self) -> bool:

@@ -1,4 +1,5 @@
-"""``pss mode`` and ``pss status``: an operator changes a unit's mode and reads its state.
+"""``pss mode``, ``pss commission`` and ``pss status``: an operator changes a unit's mode or
+commissioning dither and reads its state.
 
 Both open a zenoh client session with the site's client configuration (``--config``, TLS and
 the operator's or viewer's certificate) or plain endpoints (``--connect``), like the other
@@ -11,6 +12,13 @@ A unit wildcard (``*``) needs ``--all``: one command then goes to every unit tha
 When no answer comes, ``status`` is asked too, to say why: a unit that answers ``status``
 but not ``cmd`` refused the command (the site's access-control list lets only operators
 command), a unit that answers neither is not there.
+
+``pss commission --site S --unit U on|off [--reason TEXT]`` turns the identifier's
+commissioning dither (a PRBS of ±commissioning.dither_amplitude on the output) on or off.
+The unit accepts "on" only in cpss or off mode (commission with the CPSS in service), stops
+it by itself after commissioning.max_s and when the mode changes to apss, and never keeps
+it across a restart. What the identifier learns is kept by its snapshot (written every
+60 s and at shutdown).
 
 ``pss status --site S --unit U`` prints each unit's state, mode (and who set it), E2E
 state, bus, limiter, version and last event; ``--json`` prints the whole status.
@@ -27,7 +35,12 @@ import json
 import sys
 from typing import Any
 
-from firmware_py.commands import COMMAND_MODES, COMMAND_WAIT_S, REASON_MAX_CHARS
+from firmware_py.commands import (
+    COMMAND_MODES,
+    COMMAND_WAIT_S,
+    COMMISSION_VALUES,
+    REASON_MAX_CHARS,
+)
 from firmware_py.errors import PssError
 
 __all__ = ["add_mode_parsers", "format_status", "run_mode", "run_status"]
@@ -60,7 +73,7 @@ def _connection_args(p: argparse.ArgumentParser) -> None:
 
 
 def add_mode_parsers(sub: Any) -> None:
-    """Register ``pss mode`` and ``pss status``."""
+    """Register ``pss mode``, ``pss commission`` and ``pss status``."""
     doc = __doc__ or ""
     mode = sub.add_parser(
         "mode",
@@ -77,11 +90,25 @@ def add_mode_parsers(sub: Any) -> None:
         "--all", action="store_true", help="required for a wildcard unit: command every unit"
     )
     _connection_args(mode)
-    mode.set_defaults(run=run_mode)
+    mode.set_defaults(run=run_mode, command_key="mode")
+    com = sub.add_parser(
+        "commission",
+        help="turn a unit's commissioning dither on or off (only in cpss or off mode)",
+        description=doc.split("\n\n")[3].replace("``", ""),
+    )
+    com.add_argument("commission", choices=COMMISSION_VALUES, help="dither on or off")
+    com.add_argument(
+        "--reason", default="", help=f"why (one line, at most {REASON_MAX_CHARS} characters)"
+    )
+    com.add_argument(
+        "--all", action="store_true", help="required for a wildcard unit: command every unit"
+    )
+    _connection_args(com)
+    com.set_defaults(run=run_mode, command_key="commission")
     status = sub.add_parser(
         "status",
         help="a unit's state, mode, bus, E2E and last event",
-        description=doc.split("\n\n")[3].replace("``", ""),
+        description=doc.split("\n\n")[4].replace("``", ""),
     )
     status.add_argument("--json", action="store_true", help="print the full status as JSON")
     status.add_argument(
@@ -119,14 +146,16 @@ def _unit_of(key: str) -> str:
 
 
 def run_mode(args: argparse.Namespace) -> int:
-    """``pss mode``: one mode command per unit, the answers printed as JSON lines."""
+    """``pss mode`` and ``pss commission``: one command per unit, the answers printed as
+    JSON lines."""
     from firmware_py.operator_tools import client_session
 
     _check_names(args)
     if len(args.reason) > REASON_MAX_CHARS or any(c in args.reason for c in "\r\n"):
         raise PssError(f"--reason: one line of at most {REASON_MAX_CHARS} characters")
     base = f"pss/{args.site}/{args.unit}"
-    body: dict[str, str] = {"mode": args.mode}
+    key = getattr(args, "command_key", "mode")
+    body: dict[str, str] = {key: getattr(args, key)}
     if args.reason:
         body["reason"] = args.reason
     session = client_session(args.connect, args.config)
@@ -139,7 +168,7 @@ def run_mode(args: argparse.Namespace) -> int:
         if status:
             units = ", ".join(sorted(_unit_of(str(r.ok.key_expr)) for r in status if r.ok))
             print(
-                f"pss mode: refused: {units} answered status but not the command: this "
+                f"pss {key}: refused: {units} answered status but not the command: this "
                 "identity may not command (only operators may, by the site's access-control "
                 "list)",
                 file=sys.stderr,
@@ -158,7 +187,7 @@ def run_mode(args: argparse.Namespace) -> int:
             text = r.err.payload.to_bytes().decode("utf-8", "replace")
             with contextlib.suppress(ValueError, AttributeError):
                 text = str(json.loads(text).get("error", text))
-            print(f"pss mode: refused by the unit: {text}", file=sys.stderr)
+            print(f"pss {key}: refused by the unit: {text}", file=sys.stderr)
     return 1 if refused else 0
 
 
@@ -185,6 +214,9 @@ def format_status(unit: str, st: dict[str, Any]) -> str:
     ]
     if om.get("reason"):
         lines.append(f"  reason: {om['reason']}"[:80])
+    com = st.get("commissioning") or {}
+    if com.get("dither"):
+        lines.append(f"  commissioning dither on, {_fmt(com.get('left_s'), '.0f')} s left")
     bus_text = bus.get("state", "?")
     if bus.get("state") == "no bus":
         bus_text += f" ({bus.get('error', '')}; retry in {_fmt(bus.get('retry_in_s'), '.0f')} s)"

@@ -50,7 +50,7 @@ from firmware_py.commands import (
     CommandRequest,
     CommandSlot,
     parse_command,
-    parse_command_fields,
+    parse_request,
 )
 
 __all__ = [
@@ -70,6 +70,7 @@ __all__ = [
 ]
 
 _LOG = logging.getLogger(__name__)
+
 
 def zenoh_config(
     *, connect: Sequence[str] = (), listen: Sequence[str] = ("tcp/127.0.0.1:0",)
@@ -212,7 +213,7 @@ class ZenohSink:
             try:
                 if size > CMD_MAX_BYTES:  # refused before the payload is copied or parsed
                     raise CommandError(f"command is {size} bytes; at most {CMD_MAX_BYTES}")
-                mode, reason = parse_command_fields(
+                kind, value, reason = parse_request(
                     payload.to_bytes() if payload is not None else None
                 )
             except CommandError as exc:
@@ -220,7 +221,11 @@ class ZenohSink:
                 self._reply_error(query, str(exc))
                 return
             req = CommandRequest(
-                mode, caller=self.caller_of(query), deadline_s=self._deadline_s, reason=reason
+                value if kind == "mode" else "",
+                caller=self.caller_of(query),
+                deadline_s=self._deadline_s,
+                reason=reason,
+                commission=None if kind == "mode" else value == "on",
             )
             if not slot.submit(req):
                 self._reply_error(query, "busy: another command is pending; try again")
@@ -246,9 +251,12 @@ class ZenohSink:
             try:
                 if not req.done.wait(max(0.0, req.remaining_s())) and not req.cancel():
                     req.done.wait(COMMAND_WAIT_S)  # taken at the deadline: set within a cycle
-                if req.outcome == "applied":
+                if req.outcome == "refused":
+                    slot.count("refused")
+                    self._reply_error(query, str(req.result.get("error", "refused")))
+                elif req.outcome == "applied":
                     slot.count("applied")
-                    if slot.persist is not None:
+                    if slot.persist is not None and req.commission is None:  # modes only
                         try:
                             slot.persist(req.result)
                             req.result["persisted"] = True

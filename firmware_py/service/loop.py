@@ -43,7 +43,7 @@ from typing import Any
 import can
 
 from firmware_py import package_version
-from firmware_py.commands import CommandSlot, utc_now
+from firmware_py.commands import CommandRequest, CommandSlot, utc_now
 from firmware_py.config import InputSignal, OutputMode, WarmupOutput
 from firmware_py.controller import Controller, ControllerState, Status, StepResult
 from firmware_py.service.busretry import BusRetry, NoBus
@@ -179,6 +179,8 @@ class ControllerService:
             config.controller.mode.value, "config", utc_now(), "", "config"
         )
         """Who selected the current mode, when and why (in ``health`` and ``status``)."""
+        self._commission_end: int | None = None
+        """The cycle at which an operator's commissioning dither stops (None: not on)."""
         self.bus_retry = BusRetry()
         """Back-off of the reopen attempts of a missing or failing bus."""
         self.version = package_version()
@@ -397,23 +399,76 @@ class ControllerService:
                 )
 
     def _apply_commands(self) -> None:
-        """An operator mode change (at most one per cycle, never one past its deadline),
-        logged and published with its caller; bumpless by the rate limit."""
+        """An operator command (at most one per cycle, never one past its deadline), logged
+        and published with its caller: a mode change (bumpless by the rate limit) or the
+        commissioning dither on/off (:meth:`_commission`)."""
         req = self.commands.take()
-        if req is not None:
-            old = self.controller.set_mode(OutputMode(req.mode))
-            event = req.applied(old.value, self.counters.cycles)
-            source = "file" if self.mode_store is not None else "command"
-            self.mode_record = ModeRecord(req.mode, req.caller, event["utc"], req.reason, source)
-            self.events.append(event)
-            if self.telemetry is not None:
-                self.telemetry.offer("events", event)
+        if req is None:
+            return
+        ctl = self.controller
+        if req.commission is not None:
+            self._commission(req)
+            return
+        dither = ctl.commissioning
+        old = ctl.set_mode(OutputMode(req.mode))
+        extra = {"commission": "off"} if dither and not ctl.commissioning else {}
+        if extra:
+            self._commission_end = None
+        event = req.applied(old.value, self.counters.cycles, **extra)
+        source = "file" if self.mode_store is not None else "command"
+        self.mode_record = ModeRecord(req.mode, req.caller, event["utc"], req.reason, source)
+        self._publish_event(event)
+
+    def _commission(self, req: CommandRequest) -> None:
+        """``{"commission": "on"|"off"}``: the identifier's PRBS dither, on only in CPSS or
+        OFF mode (refused in APSS: the dither is an excitation for commissioning, not for
+        service), for at most ``commissioning.max_s`` (then :meth:`_tick` stops it), never
+        persisted (a restart starts without it)."""
+        ctl, cycle = self.controller, self.counters.cycles
+        if req.commission and ctl.mode is OutputMode.APSS:
+            req.refused(
+                "the commissioning dither is only for cpss or off mode (the unit is in apss); "
+                "select cpss first",
+                cycle,
+            )
+            return
+        previous = "on" if ctl.commissioning else "off"
+        on = ctl.set_commissioning(bool(req.commission))
+        cc = ctl.config.commissioning
+        self._commission_end = cycle + round(cc.max_s * ctl.config.rate_hz) if on else None
+        extra: dict[str, Any] = {}
+        if on:
+            extra = {"amplitude_pu": cc.dither_amplitude, "max_s": cc.max_s}
+        self._publish_event(req.applied(previous, cycle, **extra))
+
+    def _commission_timeout(self) -> None:
+        self._commission_end = None
+        if self.controller.commissioning:
+            self.controller.set_commissioning(False)
+            max_s = self.controller.config.commissioning.max_s
+            _LOG.warning("commissioning dither stopped after %g s (commissioning.max_s)", max_s)
+            self._publish_event(
+                {
+                    "event": "commission",
+                    "commission": "off",
+                    "why": f"commissioning.max_s ({max_s:g} s) elapsed",
+                    "cycle": self.counters.cycles,
+                    "utc": utc_now(),
+                }
+            )
+
+    def _publish_event(self, event: dict[str, Any]) -> None:
+        self.events.append(event)
+        if self.telemetry is not None:
+            self.telemetry.offer("events", event)
 
     def _tick(self, wake: int) -> None:
         c = self.counters
         c.cycles += 1
         if self.commands:
             self._apply_commands()
+        if self._commission_end is not None and c.cycles >= self._commission_end:
+            self._commission_timeout()
         rx, guards = self.receiver, self.guards
         if guards.discarding:  # the backlog of a stall: dropped unread
             c.stale_discarded += rx.discard(self.bus, wake + guards.discard_budget_ns)
@@ -757,6 +812,16 @@ class ControllerService:
         """Select APSS, CPSS or OFF (bumpless through the controller's rate limit)."""
         return self.controller.set_mode(mode)
 
+    def _commissioning_report(self) -> dict[str, object]:
+        """``{"dither": bool, "left_s": s or None}``: whether the dither is on and how long
+        the operator's command keeps it on."""
+        on = self.controller.commissioning
+        end = self._commission_end
+        left = None
+        if on and end is not None:
+            left = max(0, end - self.counters.cycles) / self.controller.config.rate_hz
+        return {"dither": on, "left_s": left}
+
     def report(self, *, events: bool = False) -> dict[str, object]:
         """Counters, deadline statistics, guards and controller counters as plain data (the
         ``health`` payload); with ``events`` also the latest events (the exit report)."""
@@ -773,6 +838,7 @@ class ControllerService:
             "degraded_by_overruns": self.degraded,
             "snapshot_restored": self.restored,
             "commands": self.commands.counters.as_dict(),
+            "commissioning": self._commissioning_report(),
             "limited": None if r is None else bool(int(r.flags) & _LIMITED),
             "last_event": self.events[-1] if self.events else None,
             "bus": self.bus_retry.summary(self.clock.now_ns(), self.bus_missing),
