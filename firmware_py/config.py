@@ -220,6 +220,12 @@ class PoleShiftConfig:
     b1_min: float = _f(1e-6, "|b1| below this: MV criterion undefined, fixed α used", 0, None)
     alpha_fallback: float = _f(0.7, "α used when the criterion is undefined (b1 ≈ 0)", -1, 1)
     reference_feedforward: bool = _f(True, "add H·y_r with H = A(α)|z=1 / B(1)")
+    hold_on_gate: bool = _f(
+        False,
+        "hold the previous output on a sample the identifier's innovation gate refused "
+        "(IDENT_GATED): the control law's regressor then holds the same outlier (the ΔP "
+        "study configuration sets it; docs/apss.md, 'ΔP input')",
+    )
     reference_after: int = _f(
         0,
         "identifier updates before the reference y_r is followed (regulation to 0 until "

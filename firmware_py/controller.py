@@ -473,6 +473,8 @@ class Controller:
                         flags |= _NO_STABLE_F
                     state = ControllerState.DEGRADED
                     target, flags = u_cpss, flags | _FALLBACK_CPSS
+                elif flags & _IDENT_GATED and cfg.pole_shift.hold_on_gate:
+                    target = uh[0]  # the sample is an outlier to the model: hold u(t−1)
                 else:
                     target = ps_u
 

@@ -234,7 +234,9 @@ DP_ALPHA_MIN_RATIO = 0.95
 def apss_config(input_signal: str) -> ControllerConfig:
     """The APSS configuration of the studies, one per input for all scenarios (docs/apss.md,
     "Study configuration"): the controller defaults with the input's washout
-    (:data:`STUDY_WASHOUT_S`); on ΔP also α ≥ :data:`DP_ALPHA_MIN_RATIO`·α_s."""
+    (:data:`STUDY_WASHOUT_S`); on ΔP also α ≥ :data:`DP_ALPHA_MIN_RATIO`·α_s and
+    ``pole_shift.hold_on_gate`` (the output held on samples the innovation gate refuses:
+    smib-fault 1.022 → 0.953 × none)."""
     check_run_args("apss", input_signal)
     if input_signal == "dp":
         # α ≥ 0.95 α_s on ΔP: 3 of the 5 single-machine scenarios ≤ none against 2 with the
@@ -242,7 +244,7 @@ def apss_config(input_signal: str) -> ControllerConfig:
         return ControllerConfig(
             input_signal=InputSignal.DP,
             washout_s=STUDY_WASHOUT_S["dp"],
-            pole_shift=PoleShiftConfig(alpha_min_ratio=DP_ALPHA_MIN_RATIO),
+            pole_shift=PoleShiftConfig(alpha_min_ratio=DP_ALPHA_MIN_RATIO, hold_on_gate=True),
         )
     return ControllerConfig(input_signal=InputSignal.SPEED, washout_s=STUDY_WASHOUT_S["speed"])
 
