@@ -151,7 +151,21 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="SECONDS",
         help="identifier commissioning, as in pss study run (default 30 s)",
     )
-    hil.add_argument("--json", metavar="PATH", help="write {'runs': [...]} like pss study run")
+    hil.add_argument(
+        "--pss",
+        default="apss",
+        metavar="MODE|UNIT=MODE,...",
+        help="controllers' output mode: apss (default), cpss (the digital PSS1A) or off, for "
+        "every unit or per unit (G1=cpss,G2=apss); with any non-APSS unit, and on the light "
+        "plant (arma-* scenarios), the lock-step twin of those controllers and a no-PSS run "
+        "are compared per unit",
+    )
+    hil.add_argument(
+        "--json",
+        metavar="PATH",
+        help="write {'runs': [...]} like pss study run, with 'units' (per-unit comparison), "
+        "'controllers' (each one's exit report: counters, deadline statistics) and 'plant'",
+    )
     hil.add_argument("--plot", metavar="DIR", help="write a PNG: HIL vs lock-step")
     hil.add_argument(
         "--workdir",

@@ -4,7 +4,7 @@ Named scenarios reproduce the thesis's studies (§4.3, §4.4); a scenario can al
 a YAML file with the same fields::
 
     name: my-torque-step
-    system: smib                     # smib | five-machine
+    system: smib                     # smib | five-machine | arma
     operating_point: {P: 0.97, pf: 0.97, leading: false, Vt: 1.0}
     duration_s: 12
     seed: 0
@@ -22,8 +22,11 @@ transport (the plant's measurement frames): ``bus_drop`` (``fraction``, ``durati
 
 Five-machine scenarios also name the stabilised units: ``pss_units`` get the stabiliser under
 study (CPSS or APSS) and ``fixed_cpss_units`` keep a CPSS whenever any stabiliser is in
-(the coordination study); their ``operating_point`` is ``{case: 1}`` (Appendix C.6). Every
-error names the field, e.g. ``events[1].kind``.
+(the coordination study); their ``operating_point`` is ``{case: 1}`` (Appendix C.6).
+System ``arma`` is the light plant for slow places (:mod:`sim_hil.hil.light_adapter`: each
+of ``pss_units`` an independent single machine reduced to a third-order ARMA model, torque
+steps only); its named scenarios (:data:`LIGHT_NAMED`) are found by name but are not part
+of ``all``, the thesis's studies. Every error names the field, e.g. ``events[1].kind``.
 """
 
 from __future__ import annotations
@@ -37,7 +40,8 @@ from typing import Any
 from firmware_py.config import load_yaml
 from firmware_py.errors import ConfigError, ScenarioError
 
-SYSTEMS = ("smib", "five-machine")
+SYSTEMS = ("smib", "five-machine", "arma")
+MULTI_UNIT_SYSTEMS = frozenset({"five-machine", "arma"})
 
 UNITS = ("G1", "G2", "G3", "G4", "G5")
 
@@ -166,7 +170,7 @@ def scenario_from_mapping(data: Mapping[str, Any], source: str = "scenario") -> 
             if key not in spec:
                 raise ScenarioError(f"{where}.{key}: not a parameter of {kind!r}")
             if key == "unit":
-                allowed = UNITS if system == "five-machine" else ("G1",)
+                allowed = UNITS if system in MULTI_UNIT_SYSTEMS else ("G1",)
                 if value not in allowed:
                     raise ScenarioError(
                         f"{where}.unit: must be one of {list(allowed)}, got {value!r}"
@@ -197,7 +201,7 @@ def scenario_from_mapping(data: Mapping[str, Any], source: str = "scenario") -> 
     )
     for key, default_units in list_defaults:
         value = data.get(key, default_units)
-        allowed = UNITS if system == "five-machine" else ("G1",)
+        allowed = UNITS if system in MULTI_UNIT_SYSTEMS else ("G1",)
         if not isinstance(value, list) or any(v not in allowed for v in value):
             raise ScenarioError(
                 f"{source}: {key}: must be a list of {list(allowed)}, got {value!r}"
@@ -362,15 +366,42 @@ for _s in (
     NAMED[_s.name] = _s
 
 
+LIGHT_NAMED: dict[str, Scenario] = {
+    s.name: s
+    for s in (
+        scenario_from_mapping(
+            {
+                "name": "arma-normal-load",
+                "system": "arma",
+                "operating_point": {"model": "smib-normal-load"},
+                "duration_s": 12.0,
+                "events": [
+                    {"t": 1.0, "kind": "torque_step", "delta": 0.05},
+                    {"t": RETURN_S, "kind": "torque_step", "delta": -0.05},
+                ],
+                "description": "smib-normal-load's torque steps on the light plant (the "
+                "single machine reduced to a third-order ARMA model at 20 Hz)",
+            },
+            source="arma-normal-load",
+        ),
+    )
+}
+"""Scenarios of the light plant (system ``arma``), for HIL runs where the thesis plant cannot
+keep real time; by name only, not in ``all``."""
+
+
 def resolve(name_or_path: str) -> list[Scenario]:
-    """A named scenario, ``all``, or a YAML file path."""
+    """A named scenario, ``all`` (the thesis's studies), or a YAML file path."""
     if name_or_path == "all":
         return list(NAMED.values())
     if name_or_path in NAMED:
         return [NAMED[name_or_path]]
+    if name_or_path in LIGHT_NAMED:
+        return [LIGHT_NAMED[name_or_path]]
     p = Path(name_or_path)
     if p.suffix in (".yaml", ".yml") or p.exists():
         return [load_scenario_file(p)]
     raise ScenarioError(
-        f"unknown scenario {name_or_path!r} (named: {', '.join(NAMED)}, 'all', or a YAML file)"
+        f"unknown scenario {name_or_path!r} (named: {', '.join([*NAMED, *LIGHT_NAMED])}, "
+        "'all', or a YAML file)"
     )

@@ -45,6 +45,10 @@ class ServiceCounters:
     """Exceptions from ``bus.recv`` (the drain stops for that tick)."""
     rx_budget_exhausted: int = 0
     """Ticks whose drain hit its time budget; the rest waits a tick."""
+    rx_queue_drops: int = 0
+    """Frames the kernel dropped because the socket's receive queue was full (SocketCAN)."""
+    rx_clock_steps: int = 0
+    """Wall-clock steps seen while mapping kernel receive timestamps (ages from the read)."""
     e2e_repeated: int = 0
     e2e_oksomelost: int = 0
     e2e_wrongsequence: int = 0

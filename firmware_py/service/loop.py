@@ -706,6 +706,7 @@ class ControllerService:
             "controller_counters": dict(self.controller.counters),
             "deadline": self.stats.summary(),
             "e2e_state": self.receiver.state.value,
+            "sample_age": self.receiver.ages.summary(),
             "state": None if r is None else r.state.value,
             "degraded_by_overruns": self.degraded,
             "snapshot_restored": self.restored,

@@ -3,8 +3,13 @@
 Per tick the loop calls :meth:`InputReceiver.drain` (``bus.recv(timeout=0)`` until it returns
 ``None`` or the time budget is spent), then :meth:`InputReceiver.end_tick`, which returns the
 newest usable PSS_INPUT sample of this tick or ``None``. Each frame is stamped with the
-monotonic clock when it is read (never with the message's timestamp, which SocketCAN gives in
-wall-clock time) and judged in this order:
+monotonic clock when it is read and, on SocketCAN, also with when it entered the socket's
+queue: the kernel's receive timestamp, which is wall-clock time, mapped to the monotonic
+clock through the offset measured at the drain, and not used across a step of the wall
+clock (:mod:`firmware_py.service.kernel_rx`; ``rx_clock_steps``). The sample's age is taken
+from that arrival where the bus gives it, else from the read. The kernel's count of frames
+it dropped because the queue was full is read once per drain (``rx_queue_drops``). Frames
+are judged in this order:
 
 1. error frame → counted (bus-off separately), otherwise ignored;
 2. :meth:`protocol.codec.PssCodec.decode` with this unit: unknown, other-unit, length, CRC
@@ -23,7 +28,9 @@ wall-clock time) and judged in this order:
 
 A tick without any frame of the PSS_INPUT stream enters NONEWDATA (a timeout). The candidate
 is returned only when the E2E state is still VALID at the end of the tick and the sample is
-younger than the age limit when it is used. After a stall the loop drops the backlog
+younger than the age limit when it is used (from its kernel arrival where there is one: a
+sample that waited in the queue, behind a burst or a late tick, is as old as it is). After a
+stall the loop drops the backlog
 unjudged (:meth:`InputReceiver.discard`): those frames waited in the queue while the process
 did not run, so their read time says nothing about their age.
 """
@@ -38,6 +45,7 @@ import can
 
 from firmware_py.errors import ProtocolError
 from firmware_py.service.counters import ServiceCounters
+from firmware_py.service.kernel_rx import AgeStats, KernelRx
 from firmware_py.service.loopdelay import EchoFrame
 from protocol.codec import PssCodec, default_codec
 from protocol.e2e import (
@@ -77,11 +85,22 @@ class Sample:
         Its E2E alive counter.
     rx_ns:
         Monotonic time at which the service read it, ns.
+    arrival_ns:
+        Monotonic time at which it entered the socket's receive queue (the kernel's receive
+        timestamp, on SocketCAN), ns; ``rx_ns`` where the bus does not say.
+    kernel:
+        ``arrival_ns`` is the kernel's.
     """
 
     value: PssInput
     counter: int
     rx_ns: int
+    arrival_ns: int = -1
+    kernel: bool = False
+
+    def __post_init__(self) -> None:
+        if self.arrival_ns < 0:
+            object.__setattr__(self, "arrival_ns", self.rx_ns)
 
 
 class InputReceiver:
@@ -101,6 +120,10 @@ class InputReceiver:
         Frame codec; the packaged ``pss.dbc`` by default.
     check_config, window_config:
         E2E counter check and state machine settings.
+    kernel_rx:
+        Kernel receive timestamps and drop counts (:class:`~firmware_py.service.kernel_rx.
+        KernelRx`); one on ``clock_ns`` and CLOCK_REALTIME by default, used where the bus is
+        SocketCAN.
     """
 
     def __init__(
@@ -113,6 +136,7 @@ class InputReceiver:
         codec: PssCodec | None = None,
         check_config: E2ECheckConfig | None = None,
         window_config: E2EWindowConfig | None = None,
+        kernel_rx: KernelRx | None = None,
     ) -> None:
         self.unit = unit
         self.counters = counters
@@ -137,6 +161,9 @@ class InputReceiver:
         """Foreign AVR_PSS_CMD frames of this unit read in this tick (the loop clears it)."""
         self._own: dict[int, bytes] = {}
         self._conflict_entries = 0
+        self.kernel_rx = kernel_rx if kernel_rx is not None else KernelRx(clock_ns)
+        self.ages = AgeStats()
+        """Ages of the samples used, at use (from the kernel arrival where there is one)."""
 
     @property
     def state(self) -> E2EState:
@@ -163,6 +190,8 @@ class InputReceiver:
         n = 0
         clock = self._clock_ns
         self.emptied = False
+        krx = self.kernel_rx
+        self._begin(bus)
         while True:
             try:
                 msg = bus.recv(timeout=0)
@@ -177,7 +206,7 @@ class InputReceiver:
                 break
             n += 1
             now = clock()
-            self.accept(msg, now)
+            self.accept(msg, now, krx.arrival_ns(msg, now) if krx.stamping else None)
             if now >= budget_end_ns:
                 self.counters.rx_budget_exhausted += 1
                 break
@@ -193,6 +222,7 @@ class InputReceiver:
         n = 0
         clock = self._clock_ns
         self.emptied = False
+        self._begin(bus)
         while True:
             try:
                 msg = bus.recv(timeout=0)
@@ -208,8 +238,17 @@ class InputReceiver:
         self.counters.rx_frames += n
         return n
 
-    def accept(self, msg: can.Message, rx_ns: int) -> None:
-        """Judge one received frame (see the module docstring); never raises for bad input."""
+    def _begin(self, bus: can.BusABC) -> None:
+        krx = self.kernel_rx
+        steps = krx.clock_steps
+        self.counters.rx_queue_drops += krx.begin(bus)
+        self.counters.rx_clock_steps += krx.clock_steps - steps
+
+    def accept(self, msg: can.Message, rx_ns: int, arrival_ns: int | None = None) -> None:
+        """Judge one received frame (see the module docstring); never raises for bad input.
+
+        ``rx_ns`` is when it was read, ``arrival_ns`` when it entered the socket's queue
+        (monotonic ns; None where the bus does not say)."""
         c = self.counters
         c.rx_frames += 1
         if msg.is_error_frame:
@@ -266,7 +305,10 @@ class InputReceiver:
             c.e2e_wrongsequence += 1
         if res.usable:
             c.rx_samples += 1
-            self._candidate = Sample(frame.value, frame.counter, rx_ns)
+            if arrival_ns is None:
+                self._candidate = Sample(frame.value, frame.counter, rx_ns)
+            else:
+                self._candidate = Sample(frame.value, frame.counter, rx_ns, arrival_ns, True)
 
     def _stream_error(self, msg: can.Message) -> None:
         if int(msg.arbitration_id) == self._input_id and not msg.is_extended_id:
@@ -294,7 +336,14 @@ class InputReceiver:
         return res
 
     def end_tick(self, now_ns: int) -> Sample | None:
-        """Close the tick: NONEWDATA if the stream was silent; the usable sample or None."""
+        """Close the tick: NONEWDATA if the stream was silent; the usable sample or None.
+
+        The age limit applies from the sample's kernel arrival when this tick's stamps stand
+        (no wall-clock step while it was judged), else from its read time."""
+        krx = self.kernel_rx
+        steps = krx.clock_steps
+        stamps_stand = krx.settle(self.emptied)
+        self.counters.rx_clock_steps += krx.clock_steps - steps
         if not self._stream_seen:
             self.counters.timeouts += 1
             self._update(None, True)
@@ -303,7 +352,10 @@ class InputReceiver:
             return None
         if self.e2e.state is not E2EState.VALID:
             return None
-        if now_ns - sample.rx_ns > self.age_limit_ns:
+        kernel = sample.kernel and stamps_stand
+        age = now_ns - (sample.arrival_ns if kernel else sample.rx_ns)
+        if age > self.age_limit_ns:
             self.counters.stale_samples += 1
             return None
+        self.ages.record(age, kernel)
         return sample

@@ -11,7 +11,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from firmware_py.fileio import write_json
 from sim_hil.hil.lograte import configure_process_logging
-from sim_hil.hil.orchestrate import hil_realtime, run_hil
+from sim_hil.hil.orchestrate import hil_realtime, hil_units, parse_modes, run_hil
 from sim_hil.scenarios import resolve
 from sim_hil.studies.report import make_console
 from sim_hil.studies.run_report import plot_scenario, print_run_table
@@ -40,11 +40,32 @@ def plant_warnings(stats: dict[str, Any]) -> list[str]:
     return out
 
 
+def print_unit_comparison(units: dict[str, dict[str, Any]], console: Any) -> None:
+    """One line per unit: IAE of HIL, lock-step twin and no PSS, and how close HIL and twin
+    are (see :mod:`sim_hil.hil.twin`)."""
+    for name, u in sorted(units.items()):
+        text = f"{name} ({u['mode']}): IAE HIL {u['hil']['iae_domega']:.4e} pu·s"
+        if "lockstep" in u:
+            text += (
+                f", lock-step {u['lockstep']['iae_domega']:.4e} "
+                f"({100 * u['iae_hil_vs_lockstep']:+.2f} %)"
+                f"; max |Δω HIL − lock-step| {u['domega_max_dev_pu']:.2e} pu of a "
+                f"{u['domega_peak_pu']:.2e} pu peak"
+            )
+        if "iae_ratio_vs_none" in u:
+            text += (
+                f"; against no PSS: HIL {u['iae_ratio_vs_none']:.3f}, lock-step "
+                f"{u['iae_ratio_lockstep_vs_none']:.3f}"
+            )
+        console.print(text)
+
+
 def run_hil_command(args: argparse.Namespace) -> int:
     """Entry of ``pss hil``."""
     if not logging.getLogger().handlers:
         configure_process_logging(logging.WARNING)
     (scenario,) = resolve(args.scenario)[:1]
+    modes = parse_modes(getattr(args, "pss", "apss"), hil_units(scenario))
     console = make_console()
     with Progress(
         TextColumn("[bold]{task.description}"),
@@ -73,13 +94,17 @@ def run_hil_command(args: argparse.Namespace) -> int:
             scenario_arg=args.scenario,
             telemetry_port=args.telemetry,
             realtime=hil_realtime() if getattr(args, "realtime", False) else None,
+            modes=modes,
         )
     rows = [run.result]
-    if run.lockstep is not None:
+    if run.units:
+        print_unit_comparison(run.units, console)
+    elif run.lockstep is not None:
         run.lockstep.pss = "apss (lock-step)"
         rows.append(run.lockstep)
-    run.result.pss = "apss (HIL)"
-    print_run_table(rows, console)
+    run.result.pss = f"{run.result.pss} (HIL)"
+    if not run.units:
+        print_run_table(rows, console)
     if run.lockstep is not None:
         a, b = run.result.metrics["iae_domega"], run.lockstep.metrics["iae_domega"]
         console.print(f"IAE HIL / lock-step = {a / b:.3f} ({100 * (a / b - 1):+.1f} %)")
@@ -117,7 +142,16 @@ def run_hil_command(args: argparse.Namespace) -> int:
     if args.json:
         write_json(
             args.json,
-            {"runs": [{"scenario": r.scenario, "pss": r.pss, "metrics": r.metrics} for r in rows]},
+            {
+                "runs": [
+                    {"scenario": r.scenario, "pss": r.pss, "metrics": r.metrics} for r in rows
+                ],
+                "units": run.units,
+                "controllers": run.controller_reports,
+                "controller_exit_codes": run.controller_exit_codes,
+                "plant": run.plant_stats,
+                "workdir": str(run.workdir),
+            },
         )
     if args.plot:
         print(f"wrote {plot_scenario(rows, args.plot)}")

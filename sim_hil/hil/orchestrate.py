@@ -13,6 +13,15 @@
 5. The plant's capture gives the same metrics as ``pss study run``; the lock-step result of
    the same controller is computed alongside for comparison.
 
+Output modes: by default every controller runs the APSS; ``modes`` gives a unit another
+(``cpss``: the firmware's digital PSS1A, ``off``). With any non-APSS unit, and always on the
+light plant (system ``arma``, :mod:`sim_hil.hil.light_adapter`), the comparison is
+:mod:`sim_hil.hil.twin`'s: the lock-step twin of exactly the controllers the processes ran
+and the no-PSS baseline, per unit (:attr:`HilRun.units`). The light plant runs at the
+controller rate (``plant_rate_hz`` = ``measurement_rate_hz`` = ``rate_hz``) with the samples
+taken half a period before the commands arrive (:data:`LIGHT_PHASE_LEAD`): the widest margin
+on both sides of the controller's tick, for slow hosts such as the vcan VM.
+
 Nothing outlives ``pss hil`` and nothing it learns is lost:
 
 - every child gets ``PR_SET_PDEATHSIG`` = SIGTERM: when ``pss hil`` dies, even by SIGKILL,
@@ -38,14 +47,14 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
 import yaml
 
-from firmware_py.config import ControllerConfig, to_mapping
+from firmware_py.config import ControllerConfig, OutputMode, to_mapping
 from firmware_py.errors import PssError
 from firmware_py.fileio import write_json
 from firmware_py.service.snapshot import SERVICE_SNAPSHOT_FORMAT
@@ -61,8 +70,14 @@ from sim_hil.studies.runner import (
     run_smib,
 )
 
-READY_TIMEOUT_S = 60.0
+READY_TIMEOUT_S = float(os.environ.get("PSS_HIL_READY_TIMEOUT", "60"))
+"""Longest wait for the plant's ready line and the controllers' READY=1, s (the vcan VM,
+where a Python process takes minutes to start, raises it through the environment)."""
 HUB_CHANNEL = "pss0"
+MODES = ("apss", "cpss", "off")
+"""Output modes a HIL controller can be started in (``modes`` of :func:`run_hil`)."""
+LIGHT_PHASE_LEAD = 0.5
+"""Light plant: the sampling instants lead the commands' arrival by this part of a period."""
 
 
 class HilError(PssError, RuntimeError):
@@ -82,6 +97,9 @@ class HilRun:
     controller_reports: dict[str, Any] = field(default_factory=dict)
     """Each controller's exit report (counters, deadline statistics, state)."""
     extra: dict[str, Any] = field(default_factory=dict)
+    units: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """Per unit, with a twin comparison (see the module docstring): :func:`sim_hil.hil.twin.
+    compare_units`'s mode, metrics of HIL, lock-step twin and no-PSS baseline, and ratios."""
 
 
 def hil_realtime() -> dict[str, Any]:
@@ -109,23 +127,48 @@ def parse_bus(spec: str) -> dict[str, Any] | None:
     raise HilError(f"--bus: expected 'embedded' or 'socketcan:CHANNEL', got {spec!r}")
 
 
-def _units(scenario: Scenario) -> dict[str, int]:
+def hil_units(scenario: Scenario) -> dict[str, int]:
+    """Machine name → CAN unit of every stabilised unit of ``scenario``."""
     if scenario.system == "smib":
         return {"G1": 1}
     return {name: i + 1 for i, name in enumerate(scenario.pss_units)}
 
 
+def parse_modes(spec: str, units: Mapping[str, int]) -> dict[str, str]:
+    """``MODE`` for every unit, or ``UNIT=MODE,...`` (the others APSS); MODE in :data:`MODES`."""
+    spec = spec.strip()
+    if "=" not in spec:
+        if spec not in MODES:
+            raise HilError(f"--pss: expected one of {list(MODES)} or UNIT=MODE,..., got {spec!r}")
+        return dict.fromkeys(units, spec)
+    out = dict.fromkeys(units, "apss")
+    for part in spec.split(","):
+        unit, _, mode = part.strip().partition("=")
+        if unit not in units:
+            raise HilError(f"--pss: {unit!r} is not a unit of this scenario ({', '.join(units)})")
+        if mode not in MODES:
+            raise HilError(f"--pss: {unit}: expected one of {list(MODES)}, got {mode!r}")
+        out[unit] = mode
+    return out
+
+
 def _controller_config(scenario: Scenario) -> ControllerConfig:
-    if scenario.system == "smib":
+    if scenario.system in ("smib", "arma"):  # arma: the single machine, reduced
         return apss_config("speed")
     from sim_hil.studies.runner_mm import mm_apss_config
 
     return mm_apss_config("speed")
 
 
-def _snapshots(scenario: Scenario, cfg: ControllerConfig, seconds: float) -> dict[str, Any]:
+def _snapshots(
+    scenario: Scenario, cfg: ControllerConfig, seconds: float, units: Mapping[str, int]
+) -> dict[str, Any]:
     if seconds <= 0:
         return {}
+    if scenario.system == "arma":
+        from sim_hil.hil.twin import commission_units
+
+        return commission_units(scenario, cfg, list(units), seconds)
     if scenario.system == "smib":
         return {"G1": commission(operating_point(scenario), cfg, "speed", seconds, scenario.seed)}
     from sim_hil.studies.runner_mm import commission_mm
@@ -133,8 +176,17 @@ def _snapshots(scenario: Scenario, cfg: ControllerConfig, seconds: float) -> dic
     return commission_mm(scenario, cfg, "speed", seconds)
 
 
-def _pss_cmd(*args: str) -> list[str]:
-    return [sys.executable, "-m", "firmware_py.cli", *args]
+def _plant_cmd(*args: str) -> list[str]:
+    """``pss plant ARGS`` without building all of ``pss``'s parser (see :func:`_controller_cmd`)."""
+    return [sys.executable, "-m", "sim_hil.hil.plant_main", *args]
+
+
+def _controller_cmd(*args: str) -> list[str]:
+    """``pss controller ARGS`` as the service's own entry point (the same ``run_controller``):
+    ``pss``'s parser imports every subcommand's modules, the plant's and the studies' with
+    them, which a controller does not need (in the software-emulated vcan VM that import
+    alone took about a minute per process)."""
+    return [sys.executable, "-m", "firmware_py.service.runner", *args]
 
 
 class _Notify:
@@ -225,6 +277,7 @@ def run_hil(
     actions: list[tuple[float, str, str]] | None = None,
     telemetry_port: int | None = None,
     realtime: Mapping[str, Any] | None = None,
+    modes: Mapping[str, str] | None = None,
 ) -> HilRun:
     """Run ``scenario`` in real time; see the module docstring.
 
@@ -235,20 +288,29 @@ def run_hil(
     With ``telemetry_port`` P, the i-th unit's controller publishes zenoh telemetry as a
     loopback peer on ``tcp/127.0.0.1:P+i`` (site ``hil``), for ``pss monitor``/``record``.
     ``realtime`` is the controllers' ``realtime:`` section (:func:`hil_realtime` for
-    ``pss hil --realtime``); by default they run with the service's defaults.
+    ``pss hil --realtime``); by default they run with the service's defaults. ``modes``
+    maps units to an output mode of :data:`MODES` (default APSS).
     """
     pending = sorted(actions or [])
     bus_cfg = parse_bus(bus)
-    units = _units(scenario)
+    units = hil_units(scenario)
     cfg = _controller_config(scenario)
+    unit_modes = {u: "apss" for u in units} | dict(modes or {})
+    for u, m in unit_modes.items():
+        if u not in units or m not in MODES:
+            raise HilError(f"modes: {u}={m!r}: not a unit of the scenario or not one of {MODES}")
+    unit_cfgs = {u: replace(cfg, mode=OutputMode(m)) for u, m in unit_modes.items()}
     work = workdir or Path(tempfile.mkdtemp(prefix=f"pss-hil-{scenario.name}-"))
     work.mkdir(parents=True, exist_ok=True)
-    snaps = _snapshots(scenario, cfg, commission_s)
+    snaps = _snapshots(scenario, cfg, commission_s, units)
     plant_cfg: dict[str, Any] = {
         "units": units,
         "capture": str(work / "plant.npz"),
         "rate_hz": cfg.rate_hz,
     }
+    if scenario.system == "arma":  # the light plant steps at the controller rate
+        plant_cfg["plant_rate_hz"] = plant_cfg["measurement_rate_hz"] = cfg.rate_hz
+        plant_cfg["phase_lead_ms"] = LIGHT_PHASE_LEAD * 1e3 / cfg.rate_hz
     if bus_cfg is None:
         plant_cfg["hub"] = {"port": 0}
     else:
@@ -266,8 +328,7 @@ def run_hil(
         err_r, err_w = os.pipe()  # the plant's stderr, binary, through the tee
         try:
             plant = subprocess.Popen(
-                _pss_cmd(
-                    "plant",
+                _plant_cmd(
                     "--scenario",
                     scenario_arg or scenario.name,
                     "--config",
@@ -313,7 +374,7 @@ def run_hil(
                 "unit": unit,
                 "rate_hz": cfg.rate_hz,
                 "snapshot": {"path": str(snap_path), "period_s": 0},
-                "controller": to_mapping(cfg),
+                "controller": to_mapping(unit_cfgs[name]),
             }
             if realtime is not None:
                 svc["realtime"] = copy.deepcopy(dict(realtime))
@@ -326,8 +387,7 @@ def run_hil(
             (work / f"controller-{name}.yaml").write_text(yaml.safe_dump(svc), encoding="utf-8")
             log = files.enter_context((work / f"controller-{name}.log").open("a"))
             cmds[name] = (
-                _pss_cmd(
-                    "controller",
+                _controller_cmd(
                     "--config",
                     str(work / f"controller-{name}.yaml"),
                     "--json",
@@ -388,7 +448,17 @@ def run_hil(
         notify.close()
     result = _result_from_capture(scenario, work / "plant.npz", units)
     ls = None
-    if lockstep and scenario.system == "smib":
+    per_unit: dict[str, dict[str, Any]] = {}
+    if scenario.system == "arma" or set(unit_modes.values()) != {"apss"}:
+        from sim_hil.hil.twin import compare_units, run_baseline, run_twin
+
+        twin = run_twin(scenario, unit_cfgs, snaps) if lockstep else None
+        base = run_baseline(scenario, list(units), cfg.rate_hz) if lockstep else None
+        per_unit = compare_units(
+            scenario, PlantCapture.load(work / "plant.npz"), unit_modes, twin, base
+        )
+        result.pss = "/".join(sorted(set(unit_modes.values())))
+    elif lockstep and scenario.system == "smib":
         ls = run_smib(scenario, "apss", cfg, input_signal="speed", commission_s=commission_s)
     elif lockstep:
         from sim_hil.studies.runner_mm import run_multimachine
@@ -402,6 +472,7 @@ def run_hil(
         if path.exists():
             reports[name] = json.loads(path.read_text(encoding="utf-8"))
     run = HilRun(scenario.name, result, ls, dict(done.get("stats", {})), codes, work, reports)
+    run.units = per_unit
     run.extra["killed_exit_codes"] = killed
     if tee is not None and tee.write_error is not None:
         run.extra["plant_log_error"] = tee.tail()  # its last lines and the write error
@@ -426,10 +497,10 @@ def _result_from_capture(scenario: Scenario, path: Path, units: dict[str, int]) 
     t = data["t"]
     # one sample per controller period, as in the lock-step study
     vs_all = np.max(np.abs(np.stack([data[f"{u}.vs_applied"] for u in units], axis=1)), axis=1)
-    if scenario.system == "smib":
-        dw = data["G1.domega"]
-        name = "G1"
-        metrics = compute_metrics(t, dw, vs_all, scenario)
+    if scenario.system in ("smib", "arma"):  # arma: the first unit (all in HilRun.units)
+        name = next(iter(units))
+        dw = data[f"{name}.domega"]
+        metrics = compute_metrics(t, dw, data[f"{name}.vs_applied"], scenario)
     else:
         from sim_hil.models.multimachine_params import THESIS_MULTIMACHINE
         from sim_hil.studies.runner_mm import relative_speed_metrics

@@ -238,4 +238,8 @@ def make_adapter(scenario: Scenario, units: list[str], pss: str = "apss") -> Pla
         return SmibAdapter(operating_point(scenario), pss)
     if scenario.system == "five-machine":
         return MultiMachineAdapter(scenario, units, pss)
+    if scenario.system == "arma":  # the light plant (sim_hil.hil.light_adapter)
+        from sim_hil.hil.light_adapter import ReducedSmibAdapter
+
+        return ReducedSmibAdapter(scenario, units, pss)
     raise ScenarioError(f"{scenario.name}: system {scenario.system!r} has no HIL plant")

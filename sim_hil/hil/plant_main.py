@@ -22,6 +22,14 @@ bring the controllers up first. SIGTERM/SIGINT end the run early; the capture is
 written. While it runs the capture goes to a journal ``<capture>.part`` every second
 (:mod:`sim_hil.hil.capture`), so a killed plant loses at most the last second of it.
 
+On SocketCAN the plant's socket has kernel receive filters for its units' AVR_PSS_CMD, the
+only frames it acts on: other traffic on the bus (the controllers' status frames, a burst
+aimed at a controller) never reaches the plant process.
+
+The light plant (system ``arma``, :mod:`sim_hil.hil.light_adapter`) steps once per
+controller period: ``plant_rate_hz`` and ``measurement_rate_hz`` default to ``rate_hz`` and
+``phase_lead_ms`` to half a period for it, and other rates are refused.
+
 Logging goes to stderr (``pss hil`` keeps it in ``plant.log``); a message repeated from one
 place is written at most once per :data:`~sim_hil.hil.lograte.RATE_LIMIT_S` with the count
 of those suppressed.
@@ -43,7 +51,8 @@ from typing import Any
 
 from firmware_py.config import load_yaml
 from firmware_py.errors import ConfigError
-from protocol.bus import BusConfig, open_bus
+from protocol.bus import BusConfig, CanFilter, open_bus, unit_filters
+from protocol.frames import FrameKind
 from protocol.hub import SocketcandHub
 from sim_hil.hil.lograte import configure_process_logging
 from sim_hil.hil.plant import HilPlant, PlantRunConfig
@@ -62,8 +71,8 @@ class PlantProcessConfig:
     capture: Path | None
 
 
-def plant_config_from_mapping(data: Mapping[str, Any]) -> PlantProcessConfig:
-    """Validate the YAML mapping; errors name the field."""
+def plant_config_from_mapping(data: Mapping[str, Any], system: str = "smib") -> PlantProcessConfig:
+    """Validate the YAML mapping for a plant of ``system``; errors name the field."""
     known = {
         "bus",
         "hub",
@@ -101,7 +110,10 @@ def plant_config_from_mapping(data: Mapping[str, Any]) -> PlantProcessConfig:
         return float(v)
 
     rate = num("rate_hz", 20.0, 0.0, 1000.0)
-    plant_rate = num("plant_rate_hz", 200.0, 0.0, 5000.0)
+    light = system == "arma"  # steps once per controller period
+    plant_rate = num("plant_rate_hz", rate if light else 200.0, 0.0, 5000.0)
+    if light and plant_rate != rate:
+        raise ConfigError("plant_rate_hz", f"the arma plant steps at rate_hz ({rate:g}) only")
     if abs(round(plant_rate / rate) * rate - plant_rate) > 1e-9:
         raise ConfigError("plant_rate_hz", "must be a whole multiple of rate_hz")
     meas_rate = num("measurement_rate_hz", plant_rate, 0.0, plant_rate)
@@ -110,7 +122,7 @@ def plant_config_from_mapping(data: Mapping[str, Any]) -> PlantProcessConfig:
     timeout = data.get("avr_timeout_periods", 3)
     if isinstance(timeout, bool) or not isinstance(timeout, int) or not 1 <= timeout <= 1000:
         raise ConfigError("avr_timeout_periods", f"must be an integer 1..1000, got {timeout!r}")
-    lead = num("phase_lead_ms", 3.0, 0.0, 1e3 / plant_rate)
+    lead = num("phase_lead_ms", 500.0 / rate if light else 3.0, 0.0, 1e3 / plant_rate)
     if lead >= 1e3 / plant_rate:
         raise ConfigError("phase_lead_ms", f"must be below one plant step ({1e3 / plant_rate} ms)")
     units = data.get("units", {"G1": 1})
@@ -155,7 +167,7 @@ def run_plant(args: argparse.Namespace) -> int:
     """Entry of ``pss plant``."""
     configure_process_logging()
     (scenario,) = resolve(args.scenario)[:1]
-    cfg = plant_config_from_mapping(load_yaml(args.config) if args.config else {})
+    cfg = plant_config_from_mapping(load_yaml(args.config) if args.config else {}, scenario.system)
     capture = Path(args.capture) if args.capture else cfg.capture
     stop = threading.Event()
 
@@ -178,7 +190,12 @@ def run_plant(args: argparse.Namespace) -> int:
         bus_cfg = cfg.bus
     plant: HilPlant | None = None
     try:
-        plant = HilPlant(scenario, open_bus(bus_cfg), cfg.run)
+        filters: tuple[CanFilter, ...] = ()
+        if bus_cfg.interface == "socketcan":
+            filters = tuple(
+                f for u in cfg.run.units.values() for f in unit_filters(u, [FrameKind.AVR_PSS_CMD])
+            )
+        plant = HilPlant(scenario, open_bus(bus_cfg, filters=filters), cfg.run)
         if capture is not None:
             plant.capture.open_journal(capture)
         if args.control:
@@ -227,3 +244,25 @@ def run_plant(args: argparse.Namespace) -> int:
             plant.close()
         if hub is not None:
             hub.stop()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m sim_hil.hil.plant_main ARGS``: ``pss plant ARGS`` without the rest of ``pss``
+    (``pss hil`` starts the plant so; errors as ``pss``'s: exit 2 on bad input)."""
+    from firmware_py.errors import PssError
+
+    parser = argparse.ArgumentParser(prog="pss")
+    add_plant_parser(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(["plant", *(sys.argv[1:] if argv is None else argv)])
+    try:
+        return run_plant(args)
+    except PssError as exc:
+        print(f"pss: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"pss: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
