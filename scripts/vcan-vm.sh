@@ -39,13 +39,6 @@ INSTALL=1
 INSTALL_ONLY=0
 # Drivers that hang or slow down a software-emulated boot, per the recipe.
 BLACKLIST="kvm,kvm_amd,kvm_intel,ahci,ata_piix,sr_mod,iTCO_wdt,powernow_k8"
-# The host's root reaches the guest over 9p (virtme-ng's virtiofs needs the Rust virtiofsd,
-# which Debian bookworm does not package). virtme-ng mounts it uncached: every stat and read
-# of every Python module is a round trip to the host, so each Python process took 13 s just
-# to start and a minute with numpy and python-can. cache=loose lets the guest keep pages and
-# dentries (the root is read-only to the guest, and nothing on the host changes it during a
-# run that matters to it); the kernel takes the last rootflags= of the command line.
-ROOTFLAGS="version=9p2000.L,trans=virtio,access=any,msize=524288,cache=loose"
 
 log() { printf '== vcan-vm: %s\n' "$*"; }
 die() {
@@ -200,7 +193,7 @@ log "command: $*"
         timeout --kill-after=30 "$TIMEOUT" \
         vng --disable-kvm --memory "$MEMORY" --cpus "$CPUS" \
             "${RWDIRS[@]}" \
-            --append "modprobe.blacklist=$BLACKLIST rootflags=$ROOTFLAGS" \
+            --append "modprobe.blacklist=$BLACKLIST" \
             --run "$KERNEL" \
             --exec "sh $WORK/guest.sh" </dev/null 2>&1 |
         while IFS= read -r line; do

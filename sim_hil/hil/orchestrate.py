@@ -70,9 +70,10 @@ from sim_hil.studies.runner import (
     run_smib,
 )
 
-READY_TIMEOUT_S = float(os.environ.get("PSS_HIL_READY_TIMEOUT", "60"))
-"""Longest wait for the plant's ready line and the controllers' READY=1, s (the vcan VM,
-where a Python process takes minutes to start, raises it through the environment)."""
+READY_TIMEOUT_S = 60.0
+"""Longest wait for the plant's ready line and the controllers' READY=1, s, unless
+``PSS_HIL_READY_TIMEOUT`` says otherwise (the vcan VM, where a Python process takes about
+half a minute to start, raises it)."""
 HUB_CHANNEL = "pss0"
 MODES = ("apss", "cpss", "off")
 """Output modes a HIL controller can be started in (``modes`` of :func:`run_hil`)."""
@@ -349,7 +350,8 @@ def run_hil(
             os.close(err_w)
         tee = LogTee(os.fdopen(err_r, "rb"), work / "plant.log")
         assert plant.stdout is not None and plant.stdin is not None
-        ready = _read_event(plant.stdout, READY_TIMEOUT_S)
+        ready_timeout = float(os.environ.get("PSS_HIL_READY_TIMEOUT", READY_TIMEOUT_S))
+        ready = _read_event(plant.stdout, ready_timeout)
         if not ready or ready.get("event") != "ready":
             raise HilError(_plant_failed(f"plant did not report ready ({ready})", plant, tee))
         ctl_bus = bus_cfg or {
@@ -396,7 +398,7 @@ def run_hil(
                 log,
             )
             procs[name] = _start_controller(*cmds[name], env, notify)
-        deadline = time.monotonic() + READY_TIMEOUT_S
+        deadline = time.monotonic() + ready_timeout
         want = {p.pid for p in procs.values()}
         while not want <= notify.ready_pids:
             notify.poll()

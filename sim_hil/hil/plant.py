@@ -461,6 +461,7 @@ class HilPlant:
             values[f"{name}.vs_applied"] = applied[name]
             values[f"{name}.e2e_valid"] = float(self.avr[name].e2e.state is E2EState.VALID)
             values[f"{name}.cmd_mode"] = float(self.avr[name].mode)
+            values[f"{name}.cmd_vs"] = self.avr[name].vs  # of the last accepted command
             last = self.avr[name].last_ok_ns
             values[f"{name}.cmd_age_ms"] = math.inf if last is None else (now_ns - last) / 1e6
         self.capture.add(t, now_ns / 1e9, values)

@@ -1,0 +1,140 @@
+"""``pss hil --bus socketcan:vcan0``: the plant and two controllers as processes on the kernel.
+
+One run of the ``pss hil`` command (its ``main``, in this process; the plant and the two
+controllers are new processes) on the light plant with two independent units: G1's
+controller in CPSS mode (the firmware's digital PSS1A), G2's in APSS mode, each after the
+same torque steps (+0.05 pu at 1 s, back at 6 s). The closed-loop assertion is the CPSS's:
+it is linear and deterministic, and the APSS's control law is being changed meanwhile (its
+defaults are tuned for the thesis plant, of which the light plant is a reduced model); the
+APSS is held to its own lock-step twin and its IAE ratio is reported.
+
+Tolerances. The light plant is discrete at the controller rate and noise-free here, so the
+HIL differs from its lock-step twin only by the wire's quantisation (Δω 1e-6 pu, Vs 2e-5 pu)
+and by any sample or command that missed its period. Measured over the embedded hub on the
+development VM: IAE +0.03 % (CPSS), −0.25 % (APSS); largest Δω difference 1.6e-7 and 9e-7 pu
+of a 4.2e-4 pu peak. Held to: IAE within 1 % (CPSS) and 3 % (APSS), Δω within 1 % and 3 %
+of the peak; every command acted in its period (the plant saw none late) and every tick of
+the run had its sample (the commands' mode never left the unit's mode).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+from firmware_py.cli import main as pss_main
+from sim_hil.hil.capture import PlantCapture
+from tests.vcan.hil_support import MODE_CODE, READY_TIMEOUT_S, artifact, write_scenario
+
+pytestmark = [pytest.mark.vcan, pytest.mark.timeout(900)]
+
+RATE_HZ = 20.0
+SCENARIO = {
+    "name": "vcan-two-units",
+    "system": "arma",
+    "operating_point": {"model": "smib-normal-load"},
+    "duration_s": 10.0,
+    "pss_units": ["G1", "G2"],
+    "events": [
+        {"t": 1.0, "kind": "torque_step", "unit": "G1", "delta": 0.05},
+        {"t": 1.0, "kind": "torque_step", "unit": "G2", "delta": 0.05},
+        {"t": 6.0, "kind": "torque_step", "unit": "G1", "delta": -0.05},
+        {"t": 6.0, "kind": "torque_step", "unit": "G2", "delta": -0.05},
+    ],
+}
+TOLERANCE = {"cpss": 0.01, "apss": 0.03}
+"""Relative IAE difference HIL vs lock-step, and Δω difference as a fraction of its peak."""
+CPSS_IAE_RATIO_MAX = 0.9
+"""CPSS against no PSS (lock-step 0.82, the thesis plant's 0.81; module docstring)."""
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory: pytest.TempPathFactory, vcan_channel: str) -> dict[str, Any]:
+    """One ``pss hil`` run; its JSON, with the capture."""
+    import json
+    import os
+
+    tmp = tmp_path_factory.mktemp("hil-closed-loop")
+    scenario = write_scenario(tmp / "scenario.yaml", SCENARIO)
+    os.environ.setdefault("PSS_HIL_READY_TIMEOUT", READY_TIMEOUT_S)
+    out = tmp / "hil.json"
+    code = pss_main(
+        [
+            "hil",
+            "--scenario",
+            str(scenario),
+            "--bus",
+            f"socketcan:{vcan_channel}",
+            "--pss",
+            "G1=cpss,G2=apss",
+            "--json",
+            str(out),
+            "--workdir",
+            str(tmp / "work"),
+        ]
+    )
+    data: dict[str, Any] = json.loads(out.read_text(encoding="utf-8"))
+    data["exit_code"] = code
+    artifact("hil-closed-loop.json", data)
+    data["capture"] = PlantCapture.load(tmp / "work" / "plant.npz")
+    return data
+
+
+def test_the_hil_ran_its_processes_over_socketcan(run: dict[str, Any]) -> None:
+    assert run["exit_code"] == 0
+    assert run["controller_exit_codes"] == {"G1": 0, "G2": 0}
+    assert set(run["units"]) == {"G1", "G2"}
+    for rep in run["controllers"].values():
+        assert rep["counters"]["exceptions"] == 0
+        assert rep["counters"]["tx_errors"] == 0
+
+
+def test_the_cpss_reduces_the_speed_iae_against_no_pss(run: dict[str, Any]) -> None:
+    g1 = run["units"]["G1"]
+    assert g1["mode"] == "cpss"
+    assert g1["iae_ratio_vs_none"] < CPSS_IAE_RATIO_MAX, g1
+    assert g1["iae_ratio_lockstep_vs_none"] < CPSS_IAE_RATIO_MAX, g1
+
+
+@pytest.mark.parametrize("unit", ["G1", "G2"])
+def test_the_hil_matches_its_lock_step_twin(run: dict[str, Any], unit: str) -> None:
+    u = run["units"][unit]
+    tol = TOLERANCE[u["mode"]]
+    assert u["rows"]["hil"] == u["rows"]["lockstep"] == round(SCENARIO["duration_s"] * RATE_HZ) + 1
+    assert abs(u["iae_hil_vs_lockstep"]) < tol, u
+    assert u["domega_max_dev_pu"] < tol * u["domega_peak_pu"], u
+
+
+def test_every_sample_and_command_made_its_period(run: dict[str, Any]) -> None:
+    """The plant saw no command later than its period, and each unit's commands kept the
+    unit's mode through the run (a tick without its sample holds, then fails safe)."""
+    ct = run["plant"]["command_timing"]
+    assert ct["commands"] > 0
+    assert ct["late"] == 0, ct
+    cap = run["capture"]
+    for unit, u in run["units"].items():
+        modes = np.asarray(cap[f"{unit}.cmd_mode"])[1:]
+        assert np.all(modes == MODE_CODE[u["mode"]]), np.unique(modes)
+        assert np.all(np.asarray(cap[f"{unit}.e2e_valid"])[1:] == 1.0)
+
+
+def test_deadline_statistics_are_reported_with_no_missed_cycles(run: dict[str, Any]) -> None:
+    for rep in run["controllers"].values():
+        d = rep["deadline"]
+        assert d["cycles"] >= SCENARIO["duration_s"] * RATE_HZ
+        assert d["period_us"] == 1e6 / RATE_HZ
+        assert d["missed"] == 0, d
+        assert d["overruns"] == 0, d
+        for key in ("latency_us", "exec_us", "io_us"):
+            assert np.isfinite(d[key]["p99"]) and d[key]["max"] >= d[key]["p50"]
+
+
+def test_sample_ages_come_from_the_kernel_receive_timestamps(run: dict[str, Any]) -> None:
+    for rep in run["controllers"].values():
+        age = rep["sample_age"]
+        assert age["count"] >= SCENARIO["duration_s"] * RATE_HZ
+        assert age["kernel_stamped"] == age["count"]
+        assert 0 <= age["p50_us"] <= age["max_us"] < 75_000
+        assert rep["counters"]["rx_clock_steps"] == 0
