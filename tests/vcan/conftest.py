@@ -30,15 +30,27 @@ def vcan_probe(vcan_channel: str) -> gate.Probe:
     return gate.probe_socketcan(vcan_channel)
 
 
-@pytest.fixture(autouse=True)
-def _vcan_gate(request: pytest.FixtureRequest, vcan_probe: gate.Probe, vcan_channel: str) -> None:
-    if request.node.get_closest_marker("vcan") is None:
-        return
-    verdict, reason = gate.decide(vcan_probe, gate.required(), vcan_channel)
+def _apply_gate(probe: gate.Probe, channel: str) -> None:
+    verdict, reason = gate.decide(probe, gate.required(), channel)
     if verdict is gate.Verdict.FAIL:
         pytest.fail(reason, pytrace=False)
     if verdict is gate.Verdict.SKIP:
         pytest.skip(reason)
+
+
+@pytest.fixture(autouse=True)
+def _vcan_gate(request: pytest.FixtureRequest, vcan_probe: gate.Probe, vcan_channel: str) -> None:
+    if request.node.get_closest_marker("vcan") is None:
+        return
+    _apply_gate(vcan_probe, vcan_channel)
+
+
+@pytest.fixture(scope="module")
+def vcan_module(vcan_probe: gate.Probe, vcan_channel: str) -> str:
+    """The gate for module-scoped fixtures (they are set up before the per-test gate): the
+    channel when vcan is usable; skips or fails like :func:`_vcan_gate` otherwise."""
+    _apply_gate(vcan_probe, vcan_channel)
+    return vcan_channel
 
 
 @pytest.fixture

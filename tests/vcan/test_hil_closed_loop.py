@@ -51,11 +51,12 @@ CPSS_IAE_RATIO_MAX = 0.9
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory: pytest.TempPathFactory, vcan_channel: str) -> dict[str, Any]:
+def run(tmp_path_factory: pytest.TempPathFactory, vcan_module: str) -> dict[str, Any]:
     """One ``pss hil`` run; its JSON, with the capture."""
     import json
     import os
 
+    vcan_channel = vcan_module
     tmp = tmp_path_factory.mktemp("hil-closed-loop")
     scenario = write_scenario(tmp / "scenario.yaml", SCENARIO)
     os.environ.setdefault("PSS_HIL_READY_TIMEOUT", READY_TIMEOUT_S)

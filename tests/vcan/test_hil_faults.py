@@ -80,7 +80,8 @@ def _ip_link(channel: str, state: str) -> float:
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory: pytest.TempPathFactory, vcan_channel: str) -> dict[str, Any]:
+def run(tmp_path_factory: pytest.TempPathFactory, vcan_module: str) -> dict[str, Any]:
+    vcan_channel = vcan_module
     tmp = tmp_path_factory.mktemp("hil-faults")
     scenario = load_scenario_file(write_scenario(tmp / "faults.yaml", SCENARIO))
     os.environ.setdefault("PSS_HIL_READY_TIMEOUT", READY_TIMEOUT_S)
