@@ -98,6 +98,9 @@ class KernelRx:
         CLOCK_REALTIME, ns (``time.time_ns``; injected by tests).
     enabled:
         Use kernel timestamps where the bus is SocketCAN (default); False: never.
+    socket_of:
+        The bus's raw CAN socket, or None for a bus without kernel stamps (the SocketCAN
+        bus's by default; injected by tests).
 
     Attributes
     ----------
@@ -111,7 +114,9 @@ class KernelRx:
         wall_ns: Callable[[], int] = time.time_ns,
         *,
         enabled: bool = True,
+        socket_of: Callable[[can.BusABC], socket.socket | None] | None = None,
     ) -> None:
+        self._socket_of = socket_of if socket_of is not None else _socketcan_socket
         self._mono = mono_ns
         self._wall = wall_ns
         self.enabled = enabled
@@ -151,7 +156,7 @@ class KernelRx:
         frames the kernel dropped on the bus's socket since the last call (0 if unknown)."""
         if bus is not self._bus:
             self._bus = bus
-            self._sock = _socketcan_socket(bus)
+            self._sock = self._socket_of(bus)
             self._drops_seen = None
         new_drops = 0
         if self._sock is not None:
