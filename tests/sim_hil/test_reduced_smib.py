@@ -91,7 +91,7 @@ def test_bad_use_is_a_typed_error() -> None:
     with pytest.raises(ScenarioError, match="CPSS"):
         ReducedSmibAdapter(ARMA, ["G1"], "cpss")
     bad = dataclasses.replace(ARMA, operating_point={"P": 1.0})
-    with pytest.raises(ScenarioError, match="operating_point.P"):
+    with pytest.raises(ScenarioError, match=r"operating_point\.P"):
         ReducedSmibAdapter(bad, ["G1"])
     with pytest.raises(SimulationError, match="period"):
         ReducedSmibAdapter(ARMA, ["G1"]).step(0.005, {})
