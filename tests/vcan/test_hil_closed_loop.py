@@ -1,20 +1,24 @@
-"""``pss hil --bus socketcan:vcan0``: the plant and two controllers as processes on the kernel.
+"""``pss hil --bus socketcan:vcan0``: the plant and a controller as processes on the kernel.
 
-One run of the ``pss hil`` command (its ``main``, in this process; the plant and the two
-controllers are new processes) on the light plant with two independent units: G1's
-controller in CPSS mode (the firmware's digital PSS1A), G2's in APSS mode, each after the
-same torque steps (+0.05 pu at 1 s, back at 6 s). The closed-loop assertion is the CPSS's:
-it is linear and deterministic, and the APSS's control law is being changed meanwhile (its
-defaults are tuned for the thesis plant, of which the light plant is a reduced model); the
-APSS is held to its own lock-step twin and its IAE ratio is reported.
+One run of the ``pss hil`` command (its ``main``, in this process; the plant and the
+controller are new processes) on the light plant, the controller in CPSS mode (the
+firmware's digital PSS1A), after the torque steps of smib-normal-load (+0.05 pu at 1 s, back
+at 6 s). The closed-loop assertion is the CPSS's: it is linear and deterministic, and the
+APSS's control law is being changed meanwhile (its defaults are tuned for the thesis plant,
+of which the light plant is a reduced model). Two units (G1 CPSS, G2 APSS) do not fit in the
+VM: with the plant and two controllers on its two emulated CPUs a controller cycle took
+19 ms at the median and 120 ms at p99, 14-17 % of the cycles were missed and the loop-delay
+guard held both in FAILSAFE (over the embedded hub on the development VM the same two-unit
+run matches its twin: IAE +0.03 % CPSS, −0.25 % APSS; IAE against no PSS 0.82 and 0.85).
 
 Tolerances. The light plant is discrete at the controller rate and noise-free here, so the
 HIL differs from its lock-step twin only by the wire's quantisation (Δω 1e-6 pu, Vs 2e-5 pu)
 and by any sample or command that missed its period. Measured over the embedded hub on the
 development VM: IAE +0.03 % (CPSS), −0.25 % (APSS); largest Δω difference 1.6e-7 and 9e-7 pu
 of a 4.2e-4 pu peak. Held to: IAE within 1 % (CPSS) and 3 % (APSS), Δω within 1 % and 3 %
-of the peak; every command acted in its period (the plant saw none late) and every tick of
-the run had its sample (the commands' mode never left the unit's mode).
+of the peak (the APSS's bounds for a run with it); every command acted in its period (the
+plant saw none late) and every tick of the run had its sample (the commands' mode never left
+the unit's mode).
 """
 
 from __future__ import annotations
@@ -32,16 +36,14 @@ pytestmark = [pytest.mark.vcan, pytest.mark.timeout(900)]
 
 RATE_HZ = 20.0
 SCENARIO = {
-    "name": "vcan-two-units",
+    "name": "vcan-closed-loop",
     "system": "arma",
     "operating_point": {"model": "smib-normal-load"},
     "duration_s": 10.0,
-    "pss_units": ["G1", "G2"],
+    "pss_units": ["G1"],
     "events": [
         {"t": 1.0, "kind": "torque_step", "unit": "G1", "delta": 0.05},
-        {"t": 1.0, "kind": "torque_step", "unit": "G2", "delta": 0.05},
         {"t": 6.0, "kind": "torque_step", "unit": "G1", "delta": -0.05},
-        {"t": 6.0, "kind": "torque_step", "unit": "G2", "delta": -0.05},
     ],
 }
 TOLERANCE = {"cpss": 0.01, "apss": 0.03}
@@ -69,7 +71,7 @@ def run(tmp_path_factory: pytest.TempPathFactory, vcan_module: str) -> dict[str,
             "--bus",
             f"socketcan:{vcan_channel}",
             "--pss",
-            "G1=cpss,G2=apss",
+            "cpss",
             "--json",
             str(out),
             "--workdir",
@@ -85,8 +87,8 @@ def run(tmp_path_factory: pytest.TempPathFactory, vcan_module: str) -> dict[str,
 
 def test_the_hil_ran_its_processes_over_socketcan(run: dict[str, Any]) -> None:
     assert run["exit_code"] == 0
-    assert run["controller_exit_codes"] == {"G1": 0, "G2": 0}
-    assert set(run["units"]) == {"G1", "G2"}
+    assert run["controller_exit_codes"] == {"G1": 0}
+    assert set(run["units"]) == {"G1"}
     for rep in run["controllers"].values():
         assert rep["counters"]["exceptions"] == 0
         assert rep["counters"]["tx_errors"] == 0
@@ -99,9 +101,8 @@ def test_the_cpss_reduces_the_speed_iae_against_no_pss(run: dict[str, Any]) -> N
     assert g1["iae_ratio_lockstep_vs_none"] < CPSS_IAE_RATIO_MAX, g1
 
 
-@pytest.mark.parametrize("unit", ["G1", "G2"])
-def test_the_hil_matches_its_lock_step_twin(run: dict[str, Any], unit: str) -> None:
-    u = run["units"][unit]
+def test_the_hil_matches_its_lock_step_twin(run: dict[str, Any]) -> None:
+    u = run["units"]["G1"]
     tol = TOLERANCE[u["mode"]]
     assert u["rows"]["hil"] == u["rows"]["lockstep"] == round(SCENARIO["duration_s"] * RATE_HZ) + 1
     assert abs(u["iae_hil_vs_lockstep"]) < tol, u
