@@ -19,8 +19,7 @@ light plant (system ``arma``, :mod:`sim_hil.hil.light_adapter`), the comparison 
 :mod:`sim_hil.hil.twin`'s: the lock-step twin of exactly the controllers the processes ran
 and the no-PSS baseline, per unit (:attr:`HilRun.units`). The light plant runs at the
 controller rate (``plant_rate_hz`` = ``measurement_rate_hz`` = ``rate_hz``) with the samples
-taken half a period before the commands arrive (:data:`LIGHT_PHASE_LEAD`): the widest margin
-on both sides of the controller's tick, for slow hosts such as the vcan VM.
+taken :data:`LIGHT_PHASE_LEAD` of a period before the commands arrive.
 
 Nothing outlives ``pss hil`` and nothing it learns is lost:
 
@@ -77,8 +76,16 @@ half a minute to start, raises it)."""
 HUB_CHANNEL = "pss0"
 MODES = ("apss", "cpss", "off")
 """Output modes a HIL controller can be started in (``modes`` of :func:`run_hil`)."""
-LIGHT_PHASE_LEAD = 0.5
-"""Light plant: the sampling instants lead the commands' arrival by this part of a period."""
+LIGHT_PHASE_LEAD = 0.75
+"""Light plant: the sampling instants lead the commands' arrival by this part of a period.
+
+The command arrives a controller cycle (wake-up, drain, step, send) after the tick, so the
+sample goes out ``LIGHT_PHASE_LEAD·P`` − cycle before the tick and the command arrives
+(1 − LIGHT_PHASE_LEAD)·P before the next sample. In the vcan VM a controller cycle took
+19 ms at the median and the plant's sample left 4 ms after its instant: with 0.5 (25 ms) the
+samples reached the controller about when it ticked, half of them after it, and the
+loop-delay guard saw two-period round trips and held FAILSAFE (as it should); 0.75 (37.5 ms)
+gives ≈ 14 ms on either side there, and on a fast host the samples simply wait longer."""
 
 
 class HilError(PssError, RuntimeError):

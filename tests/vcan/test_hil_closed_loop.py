@@ -11,6 +11,10 @@ VM: with the plant and two controllers on its two emulated CPUs a controller cyc
 guard held both in FAILSAFE (over the embedded hub on the development VM the same two-unit
 run matches its twin: IAE +0.03 % CPSS, −0.25 % APSS; IAE against no PSS 0.82 and 0.85).
 
+The controller runs with the board's real-time setup (``--realtime``: SCHED_FIFO 80 on the
+last CPU, memory locked): without it, in the VM, the plant and the test process took its CPU
+often enough for a few overruns per run (7 of 225 cycles in one run).
+
 Tolerances. The light plant is discrete at the controller rate and noise-free here, so the
 HIL differs from its lock-step twin only by the wire's quantisation (Δω 1e-6 pu, Vs 2e-5 pu)
 and by any sample or command that missed its period. Measured over the embedded hub on the
@@ -76,6 +80,7 @@ def run(tmp_path_factory: pytest.TempPathFactory, vcan_module: str) -> dict[str,
             str(out),
             "--workdir",
             str(tmp / "work"),
+            "--realtime",
         ]
     )
     data: dict[str, Any] = json.loads(out.read_text(encoding="utf-8"))

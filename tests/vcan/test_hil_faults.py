@@ -36,7 +36,7 @@ from firmware_py.service.loop import REOPEN_AFTER_CYCLES
 from protocol.codec import default_codec
 from protocol.frames import PssMode, PssState, PssStatus
 from sim_hil.hil.capture import PlantCapture
-from sim_hil.hil.orchestrate import HilRun, run_hil
+from sim_hil.hil.orchestrate import HilRun, hil_realtime, run_hil
 from sim_hil.scenarios import load_scenario_file
 from tests.vcan.hil_support import (
     MODE_CODE,
@@ -116,6 +116,7 @@ def run(tmp_path_factory: pytest.TempPathFactory, vcan_module: str) -> dict[str,
             lockstep=False,
             scenario_arg=str(tmp / "faults.yaml"),
             modes={"G1": "cpss"},
+            realtime=hil_realtime(),  # the board's setup, as in the closed-loop test
         )
     finally:
         for th in burst:
