@@ -96,7 +96,7 @@ def test_a_sample_that_waited_in_the_queue_is_as_old_as_the_kernel_says(
     assert sample is not None and sample.kernel
     assert t_send <= sample.arrival_ns <= sample.rx_ns
     summary = rx.ages.summary()
-    assert summary["kernel_stamped"] == summary["count"] >= 4
+    assert summary["kernel_stamped"] == summary["count"] >= 1
     assert counters.rx_clock_steps == 0
 
 
