@@ -17,7 +17,9 @@
 #
 # Environment: VENV (default <checkout>/.venv), VCAN_VM_KERNEL (a /boot/vmlinuz-* image),
 # VCAN_VM_MEMORY (default 2G), VCAN_VM_CPUS (default: number of host CPUs), VCAN_VM_MODULE
-# (default vcan; another name only to see the failure path).
+# (default vcan; another name only to see the failure path), VCAN_VM_NICE (default -10 as
+# root, 0 otherwise: the VM's scheduling priority on the host; its HIL tests run a 20 Hz
+# real-time loop, which other work on the host otherwise starves).
 #
 # Exit status: the command's own exit status; 2 on a usage error; 3 when vcan0 could not be
 # created in the guest; 4 when the VM did not boot, crashed or timed out before the command
@@ -35,6 +37,7 @@ ARTIFACTS=
 MEMORY=${VCAN_VM_MEMORY:-2G}
 CPUS=${VCAN_VM_CPUS:-$(nproc)}
 MODULE=${VCAN_VM_MODULE:-vcan}
+if [ "$(id -u)" = 0 ]; then NICE=${VCAN_VM_NICE:--10}; else NICE=${VCAN_VM_NICE:-0}; fi
 INSTALL=1
 INSTALL_ONLY=0
 # Drivers that hang or slow down a software-emulated boot, per the recipe.
@@ -190,7 +193,7 @@ log "command: $*"
 (
     set +e
     sh -c 'echo $$ >"$0/timeout.pid"; exec "$@"' "$WORK" \
-        timeout --kill-after=30 "$TIMEOUT" \
+        nice -n "$NICE" timeout --kill-after=30 "$TIMEOUT" \
         vng --disable-kvm --memory "$MEMORY" --cpus "$CPUS" \
             "${RWDIRS[@]}" \
             --append "modprobe.blacklist=$BLACKLIST" \

@@ -76,6 +76,8 @@ half a minute to start, raises it)."""
 HUB_CHANNEL = "pss0"
 MODES = ("apss", "cpss", "off")
 """Output modes a HIL controller can be started in (``modes`` of :func:`run_hil`)."""
+PLANT_FIFO_PRIORITY = 70
+"""SCHED_FIFO priority of the plant process when the controllers run real-time (80)."""
 LIGHT_PHASE_LEAD = 0.75
 """Light plant: the sampling instants lead the commands' arrival by this part of a period.
 
@@ -348,7 +350,8 @@ def run_hil(
                 stderr=err_w,
                 text=True,
                 env=env,
-                preexec_fn=die_with_parent(),
+                # beside real-time controllers the plant runs SCHED_FIFO too, just below them
+                preexec_fn=die_with_parent(PLANT_FIFO_PRIORITY if realtime is not None else None),
             )
         except BaseException:
             os.close(err_r)

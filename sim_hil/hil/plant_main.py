@@ -28,7 +28,8 @@ aimed at a controller) never reaches the plant process.
 
 The light plant (system ``arma``, :mod:`sim_hil.hil.light_adapter`) steps once per
 controller period: ``plant_rate_hz`` and ``measurement_rate_hz`` default to ``rate_hz`` and
-``phase_lead_ms`` to half a period for it, and other rates are refused.
+``phase_lead_ms`` to 0.75 of a period for it (as ``pss hil`` sets it), and other rates are
+refused.
 
 Logging goes to stderr (``pss hil`` keeps it in ``plant.log``); a message repeated from one
 place is written at most once per :data:`~sim_hil.hil.lograte.RATE_LIMIT_S` with the count
@@ -122,7 +123,7 @@ def plant_config_from_mapping(data: Mapping[str, Any], system: str = "smib") -> 
     timeout = data.get("avr_timeout_periods", 3)
     if isinstance(timeout, bool) or not isinstance(timeout, int) or not 1 <= timeout <= 1000:
         raise ConfigError("avr_timeout_periods", f"must be an integer 1..1000, got {timeout!r}")
-    lead = num("phase_lead_ms", 500.0 / rate if light else 3.0, 0.0, 1e3 / plant_rate)
+    lead = num("phase_lead_ms", 750.0 / rate if light else 3.0, 0.0, 1e3 / plant_rate)
     if lead >= 1e3 / plant_rate:
         raise ConfigError("phase_lead_ms", f"must be below one plant step ({1e3 / plant_rate} ms)")
     units = data.get("units", {"G1": 1})
