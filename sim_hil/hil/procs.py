@@ -25,13 +25,16 @@ LOG_TAIL_LINES = 40
 """Lines of a child's stderr kept for error messages."""
 
 
-def die_with_parent() -> Callable[[], None]:
+def die_with_parent(fifo_priority: int | None = None) -> Callable[[], None]:
     """A ``preexec_fn`` that makes the child get SIGTERM when this process dies.
 
     ``prctl(PR_SET_PDEATHSIG)`` fires when the *thread* that started the child ends, so
     children must be started from the thread that lives as long as the run (here: the one
     that calls :func:`run_hil`). A parent that died before the ``prctl`` is noticed by the
     parent PID check. The function only calls into libc (looked up here, before the fork).
+
+    With ``fifo_priority`` the child also runs SCHED_FIFO at that priority where this process
+    may grant it (else it keeps normal scheduling): the HIL plant beside real-time controllers.
     """
     prctl = ctypes.CDLL(None, use_errno=True).prctl
     parent = os.getpid()
@@ -40,6 +43,10 @@ def die_with_parent() -> Callable[[], None]:
         prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
         if os.getppid() != parent:
             os._exit(1)
+        if fifo_priority is not None:
+            # not permitted: normal scheduling (the plant's stats show any lateness)
+            with contextlib.suppress(OSError):
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(fifo_priority))
 
     return preexec
 
