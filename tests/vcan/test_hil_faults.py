@@ -101,7 +101,8 @@ def run(tmp_path_factory: pytest.TempPathFactory, vcan_module: str) -> dict[str,
             marks["down"] = time.monotonic()
             marks["down_done"] = _ip_link(vcan_channel, "down")
         if t >= LINK_DOWN_AT + LINK_DOWN_FOR and "up" not in marks:
-            marks["up"] = _ip_link(vcan_channel, "up")
+            marks["up"] = time.monotonic()  # the link may be up before `ip` returns
+            marks["up_done"] = _ip_link(vcan_channel, "up")
         if t >= BURST_AT and not burst:
             marks["burst"] = time.monotonic()
 
@@ -209,10 +210,12 @@ def test_link_down_and_up_reports_the_error_outputs_zero_reopens_and_recovers(
     up = first_row(wall >= marks["up"])
     assert down is not None and up is not None
     assert np.all(mode[down - 20 : down] == CPSS) and np.any(vs[down - 20 : down] != 0.0)
-    # the first command the AVR accepted after the link came back: FAILSAFE, Vs = 0
-    after = first_row(mode != mode[up], up)
+    # no command crosses a link that is down: the first one the AVR accepted after the
+    # controller had lost its input is FAILSAFE with Vs = 0, and it came after `up` began
+    after = first_row(mode != CPSS, down)
     assert after is not None
     assert mode[after] == FAILSAFE and vs[after] == 0.0
+    assert wall[after] >= marks["up"]
     back = first_row(mode == CPSS, after)
     assert back is not None
     recover = (back - 1) - (up - 1)
@@ -242,9 +245,13 @@ def test_a_burst_that_overflows_the_receive_queue_is_counted_and_survived(
     assert c["unexpected_frames"] > 0  # the others were read and judged
     start = first_row(r["wall"] >= marks["burst"])
     assert start is not None
-    back = first_row(r["G1.cmd_mode"] == CPSS, start)
+    mode = r["G1.cmd_mode"]
+    # behind the burst the samples wait in the queue and are stale when read: FAILSAFE (in
+    # the VM; a fast host may drain it in time); afterwards back to CPSS for good
+    failsafe = first_row(mode == FAILSAFE, start)
+    back = start if failsafe is None else first_row(mode == CPSS, failsafe)
     assert back is not None
-    assert np.all(r["G1.cmd_mode"][back:] == CPSS)
+    assert np.all(mode[back:] == CPSS)
     _summary(
         run,
         "burst",
@@ -254,6 +261,7 @@ def test_a_burst_that_overflows_the_receive_queue_is_counted_and_survived(
             "unexpected_frames": c["unexpected_frames"],
             "rx_budget_exhausted": c["rx_budget_exhausted"],
             "stale_samples": c["stale_samples"],
+            "failsafe_periods_after_start": None if failsafe is None else int(failsafe - start),
             "periods_to_cpss_after_start": int(back - start),
         },
     )
