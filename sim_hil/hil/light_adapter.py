@@ -28,12 +28,12 @@ from dataclasses import dataclass
 
 from firmware_py.errors import ScenarioError, SimulationError
 from sim_hil.models.reduced_smib import NORMAL_LOAD_MODEL, ReducedSmibModel, ReducedSmibUnit
-from sim_hil.scenarios import Event, Scenario
+from sim_hil.scenarios import ARMA_MODELS, Event, Scenario, check_arma_operating_point
 
 __all__ = ["MODELS", "LightSignals", "ReducedSmibAdapter"]
 
 MODELS: dict[str, ReducedSmibModel] = {"smib-normal-load": NORMAL_LOAD_MODEL}
-"""Reduced models by name (the scenario's ``operating_point.model``)."""
+"""Reduced models by name (the scenario's ``operating_point.model``, :data:`ARMA_MODELS`)."""
 
 _NAN = math.nan
 
@@ -73,24 +73,9 @@ class ReducedSmibAdapter:
                 "CPSS mode instead (pss hil --pss cpss)"
             )
         op = dict(scenario.operating_point)
-        for key in op:
-            if key not in ("model", "load_noise_pu"):
-                raise ScenarioError(
-                    f"{scenario.name}: operating_point.{key}: unknown field of the arma "
-                    "system (known: model, load_noise_pu)"
-                )
-        name = op.get("model", "smib-normal-load")
-        if name not in MODELS:
-            raise ScenarioError(
-                f"{scenario.name}: operating_point.model: must be one of {list(MODELS)}, "
-                f"got {name!r}"
-            )
+        check_arma_operating_point(op, f"{scenario.name}: operating_point")
+        name = op.get("model", ARMA_MODELS[0])
         noise = op.get("load_noise_pu", 0.0)
-        if isinstance(noise, bool) or not isinstance(noise, int | float) or not 0 <= noise <= 0.1:
-            raise ScenarioError(
-                f"{scenario.name}: operating_point.load_noise_pu: must be a number in "
-                f"[0, 0.1] pu, got {noise!r}"
-            )
         if not units:
             raise ScenarioError(f"{scenario.name}: the arma system needs at least one unit")
         self.model = MODELS[name]

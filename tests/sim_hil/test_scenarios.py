@@ -117,6 +117,7 @@ def test_study_run_cli_json(tmp_path: Path) -> None:
         "overshoot_pct",
         "damping_ratio",
         "max_abs_u",
+        "chatter_d2",
     }
     assert (tmp_path / "smib-normal-load.png").exists()
 
