@@ -18,8 +18,9 @@
 # Environment: VENV (default <checkout>/.venv), VCAN_VM_KERNEL (a /boot/vmlinuz-* image),
 # VCAN_VM_MEMORY (default 2G), VCAN_VM_CPUS (default: number of host CPUs), VCAN_VM_MODULE
 # (default vcan; another name only to see the failure path), VCAN_VM_NICE (default -10 as
-# root, 0 otherwise: the VM's scheduling priority on the host; its HIL tests run a 20 Hz
-# real-time loop, which other work on the host otherwise starves).
+# root, 0 otherwise: the VM's scheduling priority on the host, for qemu and for the
+# autogroup of the VM's own session; its HIL tests run a 20 Hz real-time loop, which other
+# work on the host otherwise starves).
 #
 # Exit status: the command's own exit status; 2 on a usage error; 3 when vcan0 could not be
 # created in the guest; 4 when the VM did not boot, crashed or timed out before the command
@@ -190,9 +191,17 @@ T_BOOT=$(now)
 log "command: $*"
 # The pipeline runs in the background so that INT/TERM/HUP reach our trap at once; the trap
 # stops `timeout`, which passes the signal on to its own process group (vng and qemu).
+# With the kernel's autogroup scheduling (sched_autogroup_enabled), CPU time is shared
+# between sessions first and a task's nice value only counts inside its own session: the
+# VM gets a session of its own (setsid) whose autogroup takes NICE, else a busy host's other
+# session gets half the CPUs whatever qemu's nice.
 (
     set +e
-    sh -c 'echo $$ >"$0/timeout.pid"; exec "$@"' "$WORK" \
+    setsid -w sh -c 'echo $$ >"$0/timeout.pid"
+        if [ "$1" -lt 0 ] && [ -w /proc/self/autogroup ]; then
+            echo "$1" >/proc/self/autogroup 2>/dev/null || echo "== vcan-vm: autogroup nice $1 refused" >&2
+        fi
+        shift; exec "$@"' "$WORK" "$NICE" \
         nice -n "$NICE" timeout --kill-after=30 "$TIMEOUT" \
         vng --disable-kvm --memory "$MEMORY" --cpus "$CPUS" \
             "${RWDIRS[@]}" \
