@@ -21,6 +21,19 @@ def _load(path: Path) -> dict[str, Any] | None:
     return data if isinstance(data, dict) else None
 
 
+def _deadline(rep: dict[str, Any]) -> str:
+    """A controller's deadline statistics and sample ages, in ms."""
+    d, age = rep["deadline"], rep.get("sample_age", {})
+    lat, exe = d["latency_us"], d["exec_us"]
+    return (
+        f"{d['cycles']} cycles at {d['period_us'] / 1e3:g} ms, {d['overruns']} overruns, "
+        f"{d['missed']} missed; wake-up p50 {lat['p50'] / 1e3:.2f} / p99 {lat['p99'] / 1e3:.2f}"
+        f" ms, exec p50 {exe['p50'] / 1e3:.2f} / p99 {exe['p99'] / 1e3:.2f} ms (max "
+        f"{exe['max'] / 1e3:.2f}); sample age p50 {age.get('p50_us', float('nan')) / 1e3:.1f} "
+        f"ms ({age.get('kernel_stamped')} of {age.get('count')} from kernel stamps)"
+    )
+
+
 def lines(out: Path) -> list[str]:
     """The summary's lines for the artifacts in ``out``."""
     text: list[str] = []
@@ -36,18 +49,13 @@ def lines(out: Path) -> list[str]:
                 f"{u['domega_max_dev_pu']:.2e} of {u['domega_peak_pu']:.2e} pu"
             )
         for name, rep in sorted(cl.get("controllers", {}).items()):
-            d, age = rep["deadline"], rep.get("sample_age", {})
-            text.append(
-                f"controller {name}: {d['cycles']} cycles at {d['period_us'] / 1e3:g} ms, "
-                f"{d['overruns']} overruns, {d['missed']} missed; wake-up p99 "
-                f"{d['latency_us']['p99'] / 1e3:.2f} ms, exec p99 {d['exec_us']['p99'] / 1e3:.2f}"
-                f" ms (max {d['exec_us']['max'] / 1e3:.2f}); sample age p50 "
-                f"{age.get('p50_us', float('nan')) / 1e3:.1f} ms ({age.get('kernel_stamped')} "
-                f"of {age.get('count')} from kernel stamps)"
-            )
+            text.append(f"controller {name}: {_deadline(rep)}")
         ct = cl.get("plant", {}).get("command_timing", {})
         if ct:
             text.append(f"plant: {ct.get('commands')} commands, {ct.get('late')} late")
+    faults = _load(out / "hil-faults.json")
+    if faults is not None and "report" in faults:
+        text.append(f"controller G1 (faults run): {_deadline(faults['report'])}")
     periods = _load(out / "hil-faults-periods.json")
     if periods is None:
         text.append(f"no {out / 'hil-faults-periods.json'}")
