@@ -94,6 +94,9 @@ class Status(enum.IntFlag):
     """Modal shift: the model has no oscillatory pole in the band to move; u is 0."""
     IDENT_GATED = 1 << 21
     """No identifier update: the a-priori error was an outlier (innovation gate)."""
+    PS_F_UNGUARDED = 1 << 22
+    """No admissible α gave a stable F and ``pole_shift.no_stable_f`` is 'unguarded': the
+    unguarded optimum was used (its F has a root beyond ``f_root_max``)."""
 
 
 # Plain ints for the hot path: IntFlag arithmetic costs about a microsecond per operation.
@@ -127,6 +130,8 @@ _DITHER = int(Status.DITHER)
 _NO_STABLE_F = int(Status.PS_NO_STABLE_F)
 _NO_MODE = int(Status.PS_NO_MODE)
 _IDENT_GATED = int(Status.IDENT_GATED)
+_PS_F_UNGUARDED = int(PsFlag.F_UNGUARDED)
+_F_UNGUARDED = int(Status.PS_F_UNGUARDED)
 
 _STATUS: dict[int, Status] = {}
 """Status(flags) by flags value (at most 2¹⁸ entries: the bits of :class:`Status`)."""
@@ -264,8 +269,11 @@ class Controller:
 
     # -- operator and supervisor hooks -------------------------------------------------------
     def set_mode(self, mode: OutputMode) -> OutputMode:
-        """Select APSS, CPSS or OFF; the rate limiter makes the transfer bumpless."""
+        """Select APSS, CPSS or OFF; the rate limiter makes the transfer bumpless. APSS ends
+        commissioning (the dither is never added to the APSS's output)."""
         old, self.mode = self.mode, mode
+        if mode is OutputMode.APSS:
+            self._commissioning = False
         return old
 
     def set_external_failsafe(self, active: bool) -> None:
@@ -276,18 +284,21 @@ class Controller:
         """Hold (or release) DEGRADED (CPSS output), e.g. after repeated overruns."""
         self._external_degrade = active
 
-    def set_commissioning(self, active: bool, seed: int | None = None) -> None:
-        """Add (or stop adding) the PRBS dither of ``config.commissioning`` to the output.
+    def set_commissioning(self, active: bool, seed: int | None = None) -> bool:
+        """Add (or stop adding) the PRBS dither of ``config.commissioning`` to the output;
+        returns whether the dither is now on.
 
         For commissioning the identifier with the unit in OFF or CPSS mode: the dither is the
-        excitation the identifier can separate from the plant's own noise. Off in service;
-        never added in FAILSAFE. ``seed`` restarts the PRBS register (units commissioned
-        together need different sequences, or each sees the others' dither as its own).
+        excitation the identifier can separate from the plant's own noise. Off in service:
+        refused (False) in APSS mode, ended by :meth:`set_mode` to APSS; never added in
+        FAILSAFE. ``seed`` restarts the PRBS register (units commissioned together need
+        different sequences, or each sees the others' dither as its own).
         """
-        self._commissioning = active
+        self._commissioning = active and self.mode is not OutputMode.APSS
         self._dither_left = 0
         if seed is not None:
             self._prbs = Prbs15(seed)
+        return self._commissioning
 
     @property
     def commissioning(self) -> bool:
@@ -305,17 +316,22 @@ class Controller:
         self._failsafe = (self._failsafe | reason) if active else (self._failsafe & ~reason)
 
     # -- the step ----------------------------------------------------------------------------
-    def step(self, measurement: float, valid: bool = True, y_ref: float = 0.0) -> StepResult:
+    def step(self, measurement: object, valid: object = True, y_ref: object = 0.0) -> StepResult:
         """Advance one sampling period with the newest ΔP sample (pu); never raises.
+
+        The parameters take any object (``object``, not ``float``: a compiled build enforces
+        annotations at the call, and a non-number must give a flagged result, not a
+        ``TypeError``).
 
         Parameters
         ----------
         measurement:
-            Newest measured ΔP, pu (or y of a test plant).
+            Newest measured ΔP, pu (or y of a test plant); a non-number (or a bool) is an
+            invalid sample.
         valid:
             False when the caller knows the sample is bad (E2E error, stale, repeated).
         y_ref:
-            Output reference y_r(t+1); 0 for a PSS.
+            Output reference y_r(t+1); 0 for a PSS; a non-number is replaced by 0 and flagged.
         """
         cfg = self.config
         self.cycle += 1
@@ -332,13 +348,14 @@ class Controller:
             flags |= _NONFINITE_INPUT
         elif abs(x) > cfg.input_limit:
             flags |= _INPUT_OUT_OF_RANGE
-        if type(y_ref) is not float and (
-            not isinstance(y_ref, numbers.Real) or isinstance(y_ref, bool)
-        ):
-            y_ref = math.nan
-        if not math.isfinite(y_ref):
-            y_ref, flags = 0.0, flags | _BAD_REFERENCE
-        y_ref = float(y_ref)
+        if type(y_ref) is float:
+            ref = y_ref
+        elif isinstance(y_ref, numbers.Real) and not isinstance(y_ref, bool):
+            ref = float(y_ref)
+        else:
+            ref = math.nan
+        if not math.isfinite(ref):
+            ref, flags = 0.0, flags | _BAD_REFERENCE
 
         ok = not flags & _INPUT_BAD
         if ok:
@@ -420,6 +437,8 @@ class Controller:
             elif self._external_degrade:
                 target, flags = u_cpss, flags | _FALLBACK_CPSS
             else:
+                if ref != 0.0 and ident.updates < cfg.pole_shift.reference_after:
+                    ref = 0.0  # pole_shift.reference_after: the model is too young
                 if n3:
                     ps_u, alpha, _, _, _, _, pf = self._ps3.compute_values(
                         (arma[0], arma[1], arma[2]),
@@ -429,17 +448,19 @@ class Controller:
                         yh[2],
                         uh[0],
                         uh[1],
-                        y_ref,
+                        ref,
                     )
                 else:
                     n = self.order
                     ps_u, alpha, _, _, _, _, pf = self._psn.compute_values(
-                        arma[:n], arma[n:], yh, uh, y_ref
+                        arma[:n], arma[n:], yh, uh, ref
                     )
                 if pf & _PS_B1:
                     flags |= _PS_B1_SMALL
                 if pf & _PS_NO_MODE:
                     flags |= _NO_MODE
+                if pf & _PS_F_UNGUARDED:
+                    flags |= _F_UNGUARDED
                 if pf & _PS_LIMITED:
                     flags |= _OUTPUT_LIMITED
                 if pf & _PS_UNUSABLE:

@@ -21,8 +21,11 @@ Stabilisers compared (``pss``):
     for both systems). Its input is ``input_signal``: ``speed`` (default, ω0·Δω in rad/s) or
     ``dp`` (ΔP_e in pu, the thesis's choice). Before the scenario the identifier is
     commissioned (:func:`commission_lockstep`): the controller runs for ``commission_s`` on
-    a copy of the plant at the same operating point in OFF mode with the commissioning
-    dither on (a PRBS of ±``commissioning.dither_amplitude``, each unit its own sequence),
+    a copy of the plant at the same operating point in CPSS mode with the commissioning
+    dither on (CPSS, not OFF: at a weak-tie operating point without a stabiliser the local
+    mode is unstable and the unit would swing out during commissioning; the dither is the
+    excitation that keeps the closed-loop model identifiable; a PRBS of
+    ±``commissioning.dither_amplitude``, each unit its own sequence),
     while the plant is disturbed by seeded random torque noise (σ = 0.002 pu, new value
     every period, the ambient load noise); its identifier snapshot is restored into a fresh
     controller for the scenario, as a restarted controller would be. The commissioning seed
@@ -32,6 +35,13 @@ Metrics (computed from the Δω samples at the controller rate; Δω in pu):
 
 ``iae_domega``
     ∫|Δω| dt over the whole run, pu·s.
+``iae_swing``
+    The part of ``iae_domega`` that is swing, not the rotor's move to its new angle: the
+    run cut at its events (:func:`swing_iae`), Σ over the pieces of ∫|Δω| dt − |∫Δω dt|,
+    pu·s. |∫Δω dt| over a piece is |Δδ|/ω0, the rotor-angle change over it, which a
+    stabiliser whose output washes out cannot change once the transient has settled; a speed
+    that does not change sign inside a piece (a slow drift to the new angle, as after the
+    voltage-reference step) contributes 0. Damping acts on this part only.
 ``settling_time_s``
     From the last event to the last time |Δω| exceeds 5 % of its peak over the run (0 if it
     never does after the last event).
@@ -50,6 +60,7 @@ electromechanical mode fitted to Δω after each disturbance (:mod:`.smib_modal`
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections.abc import Mapping, Sequence
@@ -58,7 +69,7 @@ from typing import Any
 
 import numpy as np
 
-from firmware_py.config import ControllerConfig, InputSignal, OutputMode
+from firmware_py.config import ControllerConfig, InputSignal, OutputMode, PoleShiftConfig
 from firmware_py.controller import Controller, StepResult
 from firmware_py.errors import ConfigError, SimulationError
 from sim_hil.hil.plant_adapter import PlantAdapter, SmibAdapter
@@ -164,7 +175,7 @@ def commission_lockstep(
 ) -> dict[str, dict[str, Any]]:
     """Identifier snapshots of ``controllers`` after ``n`` periods of ``h`` s of commissioning.
 
-    The controllers are put in OFF mode with the commissioning dither on (unit i's PRBS
+    The controllers are put in CPSS mode with the commissioning dither on (unit i's PRBS
     register seeded from ``seed`` and i). Each period, each controller's unit (in controller
     order) gets a new seeded random torque deviation (σ = :data:`COMMISSION_NOISE_PU`), then
     the controllers sample and the plant integrates as in :func:`run_lockstep` (no events,
@@ -174,7 +185,7 @@ def commission_lockstep(
     applied = dict.fromkeys(controllers, 0.0)
     speed = signal == "speed"
     for i, c in enumerate(controllers.values()):
-        c.set_mode(OutputMode.OFF)
+        c.set_mode(OutputMode.CPSS)
         c.set_commissioning(True, seed=prbs_seed(seed, i))
     for _ in range(n):
         for u in controllers:
@@ -213,15 +224,27 @@ def check_run_args(pss: str, input_signal: str) -> None:
 STUDY_WASHOUT_S = {"speed": 3.0, "dp": 0.3}
 """Washout on the APSS input in the studies, s: speed 3 s (the five machines' common
 frequency offset and the single machine's standing output against the AVR); ΔP 0.3 s
-(README, "ΔP input")."""
+(docs/apss.md, "ΔP input")."""
+
+
+DP_ALPHA_MIN_RATIO = 0.95
+"""``pole_shift.alpha_min_ratio`` of the studies' ΔP configuration."""
 
 
 def apss_config(input_signal: str) -> ControllerConfig:
-    """The APSS configuration of the studies, one for all scenarios (README, "Study settings"):
-    the controller defaults with the input's washout (:data:`STUDY_WASHOUT_S`)."""
+    """The APSS configuration of the studies, one per input for all scenarios (docs/apss.md,
+    "Study configuration"): the controller defaults with the input's washout
+    (:data:`STUDY_WASHOUT_S`); on ΔP also α ≥ :data:`DP_ALPHA_MIN_RATIO`·α_s."""
     check_run_args("apss", input_signal)
-    sig = InputSignal.DP if input_signal == "dp" else InputSignal.SPEED
-    return ControllerConfig(input_signal=sig, washout_s=STUDY_WASHOUT_S[input_signal])
+    if input_signal == "dp":
+        # α ≥ 0.95 α_s on ΔP: 3 of the 5 single-machine scenarios ≤ none against 2 with the
+        # 0.85 (docs/apss.md, "ΔP input")
+        return ControllerConfig(
+            input_signal=InputSignal.DP,
+            washout_s=STUDY_WASHOUT_S["dp"],
+            pole_shift=PoleShiftConfig(alpha_min_ratio=DP_ALPHA_MIN_RATIO),
+        )
+    return ControllerConfig(input_signal=InputSignal.SPEED, washout_s=STUDY_WASHOUT_S["speed"])
 
 
 def run_smib(
@@ -278,6 +301,25 @@ def _extrema(x: FloatArray) -> list[int]:
     return idx
 
 
+def swing_iae(t: FloatArray, domega: FloatArray, scenario: Scenario) -> float:
+    """``iae_swing`` (module docstring): Σ over the pieces of the run between its events of
+    ∫|Δω| dt − |∫Δω dt| (rectangle rule at the samples, as ``iae_domega``), pu·s.
+
+    ``domega`` is one speed per sample, or one column per machine (the pieces' terms are
+    summed over the columns). A piece starts at the first sample at or after an event; the
+    result is ≥ 0 and ≤ ``iae_domega`` (each term is, by the triangle inequality).
+    """
+    h = float(t[1] - t[0])
+    dw = domega.reshape(len(t), -1)
+    cuts = sorted({int(np.searchsorted(t, e.t - 1e-9 * h)) for e in scenario.plant_events})
+    edges = [0] + [c for c in cuts if 0 < c < len(t)] + [len(t)]
+    total = 0.0
+    for lo, hi in itertools.pairwise(edges):
+        piece = dw[lo:hi]
+        total += float(np.sum(np.abs(piece)) - np.sum(np.abs(np.sum(piece, axis=0))))
+    return max(0.0, total * h)  # ≥ 0 exactly; max() only absorbs rounding
+
+
 def compute_metrics(
     t: FloatArray, domega: FloatArray, vs: FloatArray, scenario: Scenario
 ) -> dict[str, float]:
@@ -286,6 +328,7 @@ def compute_metrics(
     if not np.all(np.isfinite(domega)):
         raise SimulationError(f"{scenario.name}: non-finite speed deviation in the results")
     iae = float(np.sum(np.abs(domega)) * h)
+    swing = swing_iae(t, domega, scenario)
     peak = float(np.max(np.abs(domega)))
     t_last = scenario.last_event_s
     above = np.nonzero(np.abs(domega) > 0.05 * peak)[0] if peak > 0 else np.array([], int)
@@ -307,6 +350,7 @@ def compute_metrics(
             damping = dec / math.sqrt(4 * math.pi**2 + dec**2)
     return {
         "iae_domega": iae,
+        "iae_swing": swing,
         "settling_time_s": settle,
         "overshoot_pct": overshoot,
         "damping_ratio": damping,

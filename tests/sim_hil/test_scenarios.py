@@ -102,6 +102,8 @@ def test_study_run_cli_json(tmp_path: Path) -> None:
             "smib-normal-load",
             "--pss",
             "none,cpss",
+            "--workers",
+            "0",
             "--json",
             str(out),
             "--plot",
@@ -113,6 +115,7 @@ def test_study_run_cli_json(tmp_path: Path) -> None:
     assert [r["pss"] for r in runs] == ["none", "cpss"]
     assert set(runs[0]["metrics"]) == {
         "iae_domega",
+        "iae_swing",
         "settling_time_s",
         "overshoot_pct",
         "damping_ratio",
