@@ -72,7 +72,7 @@ NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
 SMIB_OP_FIELDS = ("P", "pf", "Q", "leading", "Vt", "V_inf", "x_E", "r_E", "tie", "governor")
 MM_OP_FIELDS = ("case", "load_scale", "line_out")
 ARMA_OP_FIELDS = ("model", "load_noise_pu")
-ARMA_MODELS = ("smib-normal-load",)
+ARMA_MODELS = ("smib-normal-load", "smib-normal-load-10hz")
 """The light plant's reduced models by name (:data:`sim_hil.hil.light_adapter.MODELS`)."""
 ARMA_NOISE_MAX_PU = 0.1
 LOAD_SCALE_RANGE = (0.5, 1.5)

@@ -11,7 +11,9 @@ software-emulated VM of the vcan tests). Scenario fields::
     events:
       - {t: 1.0, kind: torque_step, unit: G1, delta: 0.05}
 
-``model`` names the reduced model (only ``smib-normal-load`` is fitted); ``load_noise_pu``
+``model`` names the reduced model: ``smib-normal-load`` (sampled at 20 Hz) or
+``smib-normal-load-10hz`` (the same machine at 10 Hz); the controllers of ``pss hil`` run at
+the model's rate (:func:`model_rate_hz`). ``load_noise_pu``
 is the σ of a random ΔT_m deviation redrawn every period on every unit (the ambient load;
 unit i's sequence is seeded from the scenario's ``seed`` and i, so a HIL run and its
 lock-step twin see the same noise). Only ``torque_step`` events act on this plant.
@@ -27,15 +29,31 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 from firmware_py.errors import ScenarioError, SimulationError
-from sim_hil.models.reduced_smib import NORMAL_LOAD_MODEL, ReducedSmibModel, ReducedSmibUnit
+from sim_hil.models.reduced_smib import (
+    NORMAL_LOAD_MODEL,
+    NORMAL_LOAD_MODEL_10HZ,
+    ReducedSmibModel,
+    ReducedSmibUnit,
+)
 from sim_hil.scenarios import ARMA_MODELS, Event, Scenario, check_arma_operating_point
 
-__all__ = ["MODELS", "LightSignals", "ReducedSmibAdapter"]
+__all__ = ["MODELS", "LightSignals", "ReducedSmibAdapter", "model_rate_hz"]
 
-MODELS: dict[str, ReducedSmibModel] = {"smib-normal-load": NORMAL_LOAD_MODEL}
+MODELS: dict[str, ReducedSmibModel] = {
+    "smib-normal-load": NORMAL_LOAD_MODEL,
+    "smib-normal-load-10hz": NORMAL_LOAD_MODEL_10HZ,
+}
 """Reduced models by name (the scenario's ``operating_point.model``, :data:`ARMA_MODELS`)."""
 
 _NAN = math.nan
+
+
+def model_rate_hz(scenario: Scenario) -> float:
+    """The sampling rate of the reduced model an ``arma`` scenario names, Hz (the rate its
+    controllers must run at)."""
+    op = dict(scenario.operating_point)
+    check_arma_operating_point(op, f"{scenario.name}: operating_point")
+    return MODELS[str(op.get("model", ARMA_MODELS[0]))].rate_hz
 
 
 @dataclass(frozen=True, slots=True)

@@ -163,7 +163,11 @@ def parse_modes(spec: str, units: Mapping[str, int]) -> dict[str, str]:
 
 
 def _controller_config(scenario: Scenario) -> ControllerConfig:
-    if scenario.system in ("smib", "arma"):  # arma: the single machine, reduced
+    if scenario.system == "arma":  # the single machine, reduced, at its model's rate
+        from sim_hil.hil.light_adapter import model_rate_hz
+
+        return replace(apss_config("speed"), rate_hz=model_rate_hz(scenario))
+    if scenario.system == "smib":
         return apss_config("speed")
     from sim_hil.studies.runner_mm import mm_apss_config
 

@@ -49,6 +49,7 @@ __all__ = [
     "FIT_PERIODS",
     "FIT_SEED",
     "NORMAL_LOAD_MODEL",
+    "NORMAL_LOAD_MODEL_10HZ",
     "OMEGA0",
     "ReducedSmibModel",
     "ReducedSmibUnit",
@@ -121,6 +122,17 @@ NORMAL_LOAD_MODEL = ReducedSmibModel(
 )
 """The smib-normal-load machine (0.97 pu at 0.97 pf lag) at 20 Hz: :func:`fit_reduced_smib`
 with its defaults (``tests/sim_hil/test_reduced_smib.py`` re-fits it)."""
+
+NORMAL_LOAD_MODEL_10HZ = ReducedSmibModel(
+    a=(-1.638756402592537, 1.2773709435318403, -0.6147198494004285),
+    b=(-0.004233555620098528, -0.0007302900304756443, 0.004597147431130266),
+    c=(0.008934596294623343, -0.016547865051213306, 0.007613268756589964),
+    rate_hz=10.0,
+)
+"""The same machine sampled at 10 Hz: ``fit_reduced_smib(rate_hz=10.0, periods=2000)`` (the
+same 200 s of excitation; mode 1.814 Hz, ζ 0.198). For controllers run at 10 Hz, the rate
+the vcan HIL tests use in the software-emulated VM, where a 20 Hz cycle's work does not fit
+its period whenever the host is busy (docs/hil.md)."""
 
 
 class ReducedSmibUnit:

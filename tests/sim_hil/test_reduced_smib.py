@@ -18,7 +18,12 @@ from firmware_py.errors import ScenarioError, SimulationError
 from sim_hil.hil.light_adapter import ReducedSmibAdapter
 from sim_hil.hil.plant_adapter import SmibAdapter, make_adapter, operating_point
 from sim_hil.hil.twin import commission_units, compare_units, run_baseline, run_twin
-from sim_hil.models.reduced_smib import NORMAL_LOAD_MODEL, ReducedSmibUnit, fit_reduced_smib
+from sim_hil.models.reduced_smib import (
+    NORMAL_LOAD_MODEL,
+    NORMAL_LOAD_MODEL_10HZ,
+    ReducedSmibUnit,
+    fit_reduced_smib,
+)
 from sim_hil.models.small_signal import electromechanical_mode
 from sim_hil.scenarios import LIGHT_NAMED, NAMED, resolve, scenario_from_mapping
 from sim_hil.studies.runner import apss_config, compute_metrics, run_lockstep
@@ -36,13 +41,30 @@ def test_the_stored_model_is_the_fit() -> None:
     assert abs(sum(NORMAL_LOAD_MODEL.c)) < 1e-15
 
 
-def test_its_mode_is_the_machine_s() -> None:
+def test_the_stored_10hz_model_is_the_fit() -> None:
+    """The vcan HIL's model: the same 200 s of excitation sampled at 10 Hz."""
+    fit = fit_reduced_smib(rate_hz=10.0, periods=2000)
+    for name in ("a", "b", "c"):
+        np.testing.assert_allclose(
+            getattr(fit, name), getattr(NORMAL_LOAD_MODEL_10HZ, name), rtol=1e-9
+        )
+    assert NORMAL_LOAD_MODEL_10HZ.rate_hz == 10.0
+
+
+@pytest.mark.parametrize(
+    "model, f_tol",
+    [(NORMAL_LOAD_MODEL, 0.01), (NORMAL_LOAD_MODEL_10HZ, 0.02)],
+    ids=["20Hz", "10Hz"],
+)
+def test_its_mode_is_the_machine_s(model: object, f_tol: float) -> None:
+    """Frequency within 1 % at 20 Hz, 2 % at 10 Hz (measured −1.3 %: a 1.8 Hz mode sampled
+    at 5.5 samples a cycle), ζ within 0.02."""
     A, names = SmibAdapter(operating_point(SMIB), "none").plant.linearise()
     lin = electromechanical_mode(A, names)
-    f, zeta = NORMAL_LOAD_MODEL.mode()
-    assert abs(f / lin.freq_hz - 1) < 0.01
+    f, zeta = model.mode()  # type: ignore[attr-defined]
+    assert abs(f / lin.freq_hz - 1) < f_tol
     assert abs(zeta - lin.damping_ratio) < 0.02
-    assert all(abs(p) < 1 for p in NORMAL_LOAD_MODEL.poles())
+    assert all(abs(p) < 1 for p in model.poles())  # type: ignore[attr-defined]
 
 
 def _iae(plant: object, mode: str | None) -> float:

@@ -1,12 +1,16 @@
 """Running ``pss hil`` on vcan from the vcan tests: scenario files, artifacts, capture rows.
 
 The HIL runs the light plant (system ``arma``: the single machine reduced to a third-order
-ARMA model, :mod:`sim_hil.models.reduced_smib`) at the real 20 Hz controller period. The
-thesis plant's 2.5 ms steps cannot keep real time in the software-emulated VM (Python there
-is about 100 times slower); time-scaling the whole loop instead would run the controller
-service at a period, and with deadlines, it is never deployed with. With the light plant
-the controller processes run their deployed configuration unchanged, and the lock-step twin
-of the same controllers on the same plant is an exact reference (:mod:`sim_hil.hil.twin`).
+ARMA model, :mod:`sim_hil.models.reduced_smib`) with its 10 Hz model
+(``smib-normal-load-10hz``), so the controllers run at ``rate_hz`` 10, a rate the service
+supports (5-1000 Hz) and a board may be configured with. The thesis plant's 2.5 ms steps
+cannot keep real time in the software-emulated VM (Python there is about 100 times slower);
+time-scaling the whole loop would run the service with a clock it never has on a board.
+At 20 Hz the VM's cycles fitted their 50 ms only while the host was quiet: with a busy host
+a cycle's work took 56-70 ms at p99 and the vcan stage failed 2 of 3 runs; 10 Hz gives
+each cycle 100 ms. Everything else is the deployed configuration at that rate, and the
+lock-step twin of the same controllers on the same plant is an exact reference
+(:mod:`sim_hil.hil.twin`).
 """
 
 from __future__ import annotations

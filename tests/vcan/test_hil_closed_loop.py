@@ -38,11 +38,12 @@ from tests.vcan.hil_support import MODE_CODE, READY_TIMEOUT_S, artifact, write_s
 
 pytestmark = [pytest.mark.vcan, pytest.mark.timeout(900)]
 
-RATE_HZ = 20.0
+RATE_HZ = 10.0
+"""The light plant's 10 Hz model and controllers (tests/vcan/hil_support.py says why)."""
 SCENARIO = {
     "name": "vcan-closed-loop",
     "system": "arma",
-    "operating_point": {"model": "smib-normal-load"},
+    "operating_point": {"model": "smib-normal-load-10hz"},
     "duration_s": 10.0,
     "pss_units": ["G1"],
     "events": [
@@ -53,7 +54,7 @@ SCENARIO = {
 TOLERANCE = {"cpss": 0.01, "apss": 0.03}
 """Relative IAE difference HIL vs lock-step, and Δω difference as a fraction of its peak."""
 CPSS_IAE_RATIO_MAX = 0.9
-"""CPSS against no PSS (lock-step 0.82, the thesis plant's 0.81; module docstring)."""
+"""CPSS against no PSS (lock-step 0.873 at 10 Hz; 0.82 at 20 Hz, the thesis plant's 0.81)."""
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,7 @@ is non-zero when each fault starts. In scenario time:
 
 - 2-3 s: the plant stops sending (``bus_blackout`` on its PSS_INPUT frames);
 - from 5 s: ``ip link set vcan0 down``, and ``up`` again 1.5 s later;
-- from 10 s: a burst of PSS_STATUS frames for the controller's unit from another socket, far
+- from 13.5 s: a burst of PSS_STATUS frames for the controller's unit from another socket, far
   more than its receive queue holds.
 
 Each test reads its window of the plant's capture (the commands the AVR side accepted, one
@@ -49,21 +49,25 @@ from tests.vcan.hil_support import (
 
 pytestmark = [pytest.mark.vcan, pytest.mark.timeout(900)]
 
-RATE_HZ = 20.0
+RATE_HZ = 10.0
+"""The light plant's 10 Hz model and controllers (tests/vcan/hil_support.py says why)."""
 H = 1.0 / RATE_HZ
+W = round(RATE_HZ)
+"""One second of capture rows: the window before a fault that must show a live output."""
 BLACKOUT = (2.0, 1.0)
 LINK_DOWN_AT, LINK_DOWN_FOR = 5.0, 1.5
-BURST_AT, BURST_FRAMES = 10.0, 5000
-DURATION = 14.5
+BURST_AT, BURST_FRAMES = 13.5, 5000
+DURATION = 18.0
 LINK_RECOVERY_PERIODS_MAX = 60
 """After the link comes back, input recovery alone takes ``recovery_periods_max`` (13 periods
 measured after the plant's silence); the loop-delay guard, which measured round trips across
 the outage, then needs its echo stream resynchronised and ``release_periods`` in-bound round
-trips (measured in the VM: 44 periods in all). Held to 3 s, well before the burst."""
+trips (measured in the VM at 20 Hz: 44 periods in all). Held to 60 periods, before the
+burst."""
 SCENARIO = {
     "name": "vcan-faults",
     "system": "arma",
-    "operating_point": {"model": "smib-normal-load", "load_noise_pu": 0.002},
+    "operating_point": {"model": "smib-normal-load-10hz", "load_noise_pu": 0.002},
     "duration_s": DURATION,
     "seed": 3,
     "pss_units": ["G1"],
@@ -170,21 +174,21 @@ def test_the_controller_survived_every_fault(run: dict[str, Any]) -> None:
 def test_plant_silence_fails_safe_within_the_configured_periods_and_recovers(
     run: dict[str, Any],
 ) -> None:
-    """The first sample missing is the one of period k0 = 2.0 s · 20 Hz; the controller's
+    """The first sample missing is the one of period k0 = 2.0 s · RATE_HZ; the controller's
     command of tick k (its row k + 1 in the capture) is FAILSAFE once max_missing samples are
     held, at the latest at tick k0 + max_missing. Vs then ramps to 0 at ``failsafe_rate``."""
     r, cfg = _rows(run), run["config"]
     t, mode, vs = r["t"], r["G1.cmd_mode"], r["G1.cmd_vs"]
     k0 = round(BLACKOUT[0] * RATE_HZ)
     k_end = round((BLACKOUT[0] + BLACKOUT[1]) * RATE_HZ)
-    assert np.all(mode[k0 - 20 : k0 + 1] == CPSS)
-    assert np.any(vs[k0 - 20 : k0 + 1] != 0.0)  # a live output when the plant fell silent
+    assert np.all(mode[k0 - W : k0 + 1] == CPSS)
+    assert np.any(vs[k0 - W : k0 + 1] != 0.0)  # a live output when the plant fell silent
     row = first_row(mode == FAILSAFE, k0 + 1)
     assert row is not None
     detect = (row - 1) - k0 + 1  # periods without a sample when the command said FAILSAFE
     assert 1 <= detect <= cfg.max_missing + 1, detect
     du = cfg.controller.failsafe_rate * H
-    ramp = int(np.ceil(np.max(np.abs(vs[k0 - 20 : k0 + 1])) / du)) + 1
+    ramp = int(np.ceil(np.max(np.abs(vs[k0 - W : k0 + 1])) / du)) + 1
     zero = first_row(vs == 0.0, row)
     assert zero is not None and zero - row <= ramp
     assert np.all(mode[row:k_end] == FAILSAFE) and np.all(vs[zero:k_end] == 0.0)
@@ -209,7 +213,7 @@ def test_link_down_and_up_reports_the_error_outputs_zero_reopens_and_recovers(
     down = first_row(wall >= marks["down"])
     up = first_row(wall >= marks["up"])
     assert down is not None and up is not None
-    assert np.all(mode[down - 20 : down] == CPSS) and np.any(vs[down - 20 : down] != 0.0)
+    assert np.all(mode[down - W : down] == CPSS) and np.any(vs[down - W : down] != 0.0)
     # no command crosses a link that is down: the first one the AVR accepted after the
     # controller had lost its input is FAILSAFE with Vs = 0, and it came after `up` began
     after = first_row(mode != CPSS, down)
