@@ -46,6 +46,9 @@ from sim_hil.scenarios import BUS_FAULTS, Event, Scenario
 
 log = logging.getLogger(__name__)
 
+ALIGN_PERIODS = 20
+"""Shortest pre-roll of :meth:`HilPlant.align`, controller periods."""
+
 
 @dataclass(frozen=True)
 class PlantRunConfig:
@@ -276,10 +279,13 @@ class HilPlant:
         return FaultConfig(drop=drop, corrupt_crc=corrupt, delay_s=delay)
 
     # -- the run ----------------------------------------------------------------------------
-    def align(self, seconds: float = 1.0, lead_s: float | None = None) -> int:
+    def align(self, seconds: float | None = None, lead_s: float | None = None) -> int:
         """Pre-roll on the steady state and return a start time phase-locked to the controller.
 
-        For ``seconds`` the plant sends its (unchanging) initial measurements and reads the
+        For ``seconds`` (default: 1 s or :data:`ALIGN_PERIODS` controller periods, whichever
+        is longer: a controller leaves its start-up FAILSAFE after ``recovery_frames`` (10)
+        good samples and a full E2E window, 14 periods, which 1 s at 10 Hz does not hold)
+        the plant sends its (unchanging) initial measurements and reads the
         commands without stepping. The controllers' commands arrive at their tick phase; the
         returned monotonic start time puts the plant's sampling instants ``lead_s`` before
         that phase, so each tick sees a sample taken just before it: the timing the lock-step
@@ -289,6 +295,8 @@ class HilPlant:
         ``now`` when no command arrived.
         """
         cfg = self.config
+        if seconds is None:
+            seconds = max(1.0, ALIGN_PERIODS / cfg.rate_hz)
         if lead_s is None:
             lead_s = cfg.phase_lead_ms / 1e3
         step_ns = round(1e9 / cfg.measurement_rate_hz)

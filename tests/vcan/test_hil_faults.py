@@ -6,8 +6,8 @@ plant with ambient load noise (σ 0.002 pu of torque per period), so the control
 is non-zero when each fault starts. In scenario time:
 
 - 2-3 s: the plant stops sending (``bus_blackout`` on its PSS_INPUT frames);
-- from 5 s: ``ip link set vcan0 down``, and ``up`` again 1.5 s later;
-- from 13.5 s: a burst of PSS_STATUS frames for the controller's unit from another socket, far
+- from 6 s: ``ip link set vcan0 down``, and ``up`` again 1.5 s later;
+- from 14.5 s: a burst of PSS_STATUS frames for the controller's unit from another socket, far
   more than its receive queue holds.
 
 Each test reads its window of the plant's capture (the commands the AVR side accepted, one
@@ -55,9 +55,9 @@ H = 1.0 / RATE_HZ
 W = round(RATE_HZ)
 """One second of capture rows: the window before a fault that must show a live output."""
 BLACKOUT = (2.0, 1.0)
-LINK_DOWN_AT, LINK_DOWN_FOR = 5.0, 1.5
-BURST_AT, BURST_FRAMES = 13.5, 5000
-DURATION = 18.0
+LINK_DOWN_AT, LINK_DOWN_FOR = 6.0, 1.5
+BURST_AT, BURST_FRAMES = 14.5, 5000
+DURATION = 19.0
 LINK_RECOVERY_PERIODS_MAX = 60
 """After the link comes back, input recovery alone takes ``recovery_periods_max`` (13 periods
 measured after the plant's silence); the loop-delay guard, which measured round trips across
