@@ -5,9 +5,9 @@ deterministic; the fault handling is the service's and the same in every mode) r
 plant with ambient load noise (σ 0.002 pu of torque per period), so the controller's output
 is non-zero when each fault starts. In scenario time:
 
-- 2-3 s: the plant stops sending (``bus_blackout`` on its PSS_INPUT frames);
-- from 6 s: ``ip link set vcan0 down``, and ``up`` again 1.5 s later;
-- from 14.5 s: a burst of PSS_STATUS frames for the controller's unit from another socket, far
+- 3-4 s: the plant stops sending (``bus_blackout`` on its PSS_INPUT frames);
+- from 7 s: ``ip link set vcan0 down``, and ``up`` again 1.5 s later;
+- from 15.5 s: a burst of PSS_STATUS frames for the controller's unit from another socket, far
   more than its receive queue holds.
 
 Each test reads its window of the plant's capture (the commands the AVR side accepted, one
@@ -54,10 +54,13 @@ RATE_HZ = 10.0
 H = 1.0 / RATE_HZ
 W = round(RATE_HZ)
 """One second of capture rows: the window before a fault that must show a live output."""
-BLACKOUT = (2.0, 1.0)
-LINK_DOWN_AT, LINK_DOWN_FOR = 6.0, 1.5
-BURST_AT, BURST_FRAMES = 14.5, 5000
-DURATION = 19.0
+BLACKOUT = (3.0, 1.0)
+"""From 3 s: the controller leaves its start-up FAILSAFE 19-30 periods after the plant's
+pre-roll began (measured in the VM), up to 1 s into the scenario at 10 Hz; the window before
+the blackout that must show a live CPSS output is 2-3 s."""
+LINK_DOWN_AT, LINK_DOWN_FOR = 7.0, 1.5
+BURST_AT, BURST_FRAMES = 15.5, 5000
+DURATION = 20.0
 LINK_RECOVERY_PERIODS_MAX = 60
 """After the link comes back, input recovery alone takes ``recovery_periods_max`` (13 periods
 measured after the plant's silence); the loop-delay guard, which measured round trips across
@@ -174,7 +177,7 @@ def test_the_controller_survived_every_fault(run: dict[str, Any]) -> None:
 def test_plant_silence_fails_safe_within_the_configured_periods_and_recovers(
     run: dict[str, Any],
 ) -> None:
-    """The first sample missing is the one of period k0 = 2.0 s · RATE_HZ; the controller's
+    """The first sample missing is the one of period k0 = 3.0 s · RATE_HZ; the controller's
     command of tick k (its row k + 1 in the capture) is FAILSAFE once max_missing samples are
     held, at the latest at tick k0 + max_missing. Vs then ramps to 0 at ``failsafe_rate``."""
     r, cfg = _rows(run), run["config"]
