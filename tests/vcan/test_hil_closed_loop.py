@@ -144,5 +144,6 @@ def test_sample_ages_come_from_the_kernel_receive_timestamps(run: dict[str, Any]
         age = rep["sample_age"]
         assert age["count"] >= SCENARIO["duration_s"] * RATE_HZ
         assert age["kernel_stamped"] == age["count"]
-        assert 0 <= age["p50_us"] <= age["max_us"] < 75_000
+        # the plant samples 0.75 of a period before the tick; the service's age limit is 1.5
+        assert 0 <= age["p50_us"] <= age["max_us"] < 1.5e6 / RATE_HZ, age
         assert rep["counters"]["rx_clock_steps"] == 0
