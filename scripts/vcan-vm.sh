@@ -19,7 +19,7 @@
 # VCAN_VM_MEMORY (default 2G), VCAN_VM_CPUS (default: number of host CPUs), VCAN_VM_MODULE
 # (default vcan; another name only to see the failure path), VCAN_VM_NICE (default -10 as
 # root, 0 otherwise: the VM's scheduling priority on the host, for qemu and for the
-# autogroup of the VM's own session; its HIL tests run a 20 Hz real-time loop, which other
+# autogroup of the VM's own session; its HIL tests run a 10 Hz real-time loop, which other
 # work on the host otherwise starves).
 #
 # Exit status: the command's own exit status; 2 on a usage error; 3 when vcan0 could not be
