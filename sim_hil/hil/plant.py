@@ -39,7 +39,7 @@ from protocol.codec import PssCodec, default_codec
 from protocol.e2e import E2EReceiver, E2EState, E2EStatus, SequenceCounter
 from protocol.errors import E2ECrcError, FrameLengthError, SignalRangeError
 from protocol.faults import FaultConfig, FaultInjectingBus
-from protocol.frames import AvrPssCmd, FrameKind, PssInput
+from protocol.frames import AvrPssCmd, FrameKind, PssInput, PssMode
 from sim_hil.hil.capture import PlantCapture
 from sim_hil.hil.plant_adapter import PlantAdapter, make_adapter
 from sim_hil.scenarios import BUS_FAULTS, Event, Scenario
@@ -48,6 +48,9 @@ log = logging.getLogger(__name__)
 
 ALIGN_PERIODS = 20
 """Shortest pre-roll of :meth:`HilPlant.align`, controller periods."""
+ALIGN_MAX_PERIODS = 200
+"""Longest pre-roll: past :data:`ALIGN_PERIODS` it waits for every controller's commands to
+leave FAILSAFE, at most this many periods (then the scenario starts anyway)."""
 
 
 @dataclass(frozen=True)
@@ -283,8 +286,10 @@ class HilPlant:
         """Pre-roll on the steady state and return a start time phase-locked to the controller.
 
         For ``seconds`` (default: 1 s or :data:`ALIGN_PERIODS` controller periods, whichever
-        is longer: a controller leaves its start-up FAILSAFE after ``recovery_frames`` (10)
-        good samples and a full E2E window, 14 periods, which 1 s at 10 Hz does not hold)
+        is longer), and then until every unit's last accepted command is out of FAILSAFE (at
+        most :data:`ALIGN_MAX_PERIODS` periods in all: a controller leaves its start-up
+        FAILSAFE after ``recovery_frames`` good samples, a full E2E window and its loop-delay
+        guard's round trips; 19-30 periods measured in the VM, where 1 s at 10 Hz held 10),
         the plant sends its (unchanging) initial measurements and reads the
         commands without stepping. The controllers' commands arrive at their tick phase; the
         returned monotonic start time puts the plant's sampling instants ``lead_s`` before
@@ -303,8 +308,10 @@ class HilPlant:
         period_ns = round(1e9 / cfg.rate_hz)
         t = self._clock_ns()
         end = t + round(seconds * 1e9)
+        last = t + max(round(seconds * 1e9), ALIGN_MAX_PERIODS * period_ns)
         self._arrivals.clear()
-        while t < end:
+        failsafe = int(PssMode.FAILSAFE)
+        while t < end or (t < last and any(a.mode in (-1, failsafe) for a in self.avr.values())):
             self._send_measurements(0.0)
             t += step_ns
             self._wait_until(t)
