@@ -4,7 +4,7 @@ Named scenarios reproduce the thesis's studies (§4.3, §4.4); a scenario can al
 a YAML file with the same fields::
 
     name: my-torque-step
-    system: smib                     # smib | five-machine
+    system: smib                     # smib | five-machine | arma
     operating_point: {P: 0.97, pf: 0.97, leading: false, Vt: 1.0}
     duration_s: 12
     seed: 0
@@ -34,6 +34,10 @@ optional ``load_scale`` (0.5-1.5: every load admittance and the scheduled genera
 G2-G5 times this, G1 the slack) and ``line_out`` (a line ``"a-b"`` out of service before
 the run; only one 3-6 circuit leaves every machine connected), see
 :mod:`sim_hil.models.multimachine_cases`.
+System ``arma`` is the light plant for slow places (:mod:`sim_hil.hil.light_adapter`: each
+of ``pss_units`` an independent single machine reduced to a third-order ARMA model, torque
+steps only); its named scenarios (:data:`LIGHT_NAMED`) are found by name but are not part
+of ``all``, the thesis's studies.
 
 Limits: ``name`` is 1-64 characters of ``A-Z a-z 0-9 . _ -``, starting with a letter or
 digit and without ``..`` (it names files under ``--plot`` and ``--workdir``);
@@ -56,7 +60,8 @@ from firmware_py.errors import ConfigError, ScenarioError
 from sim_hil.models.network.five_machine import line_index
 from sim_hil.models.operating_point import OperatingPoint, tie_network
 
-SYSTEMS = ("smib", "five-machine")
+SYSTEMS = ("smib", "five-machine", "arma")
+MULTI_UNIT_SYSTEMS = frozenset({"five-machine", "arma"})
 
 MAX_DURATION_S = 3600.0
 """Longest scenario, s (a lock-step run of that length takes about a minute)."""
@@ -66,6 +71,10 @@ NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
 """A scenario name: safe as a file name (no path separator, no leading dot)."""
 SMIB_OP_FIELDS = ("P", "pf", "Q", "leading", "Vt", "V_inf", "x_E", "r_E", "tie", "governor")
 MM_OP_FIELDS = ("case", "load_scale", "line_out")
+ARMA_OP_FIELDS = ("model", "load_noise_pu")
+ARMA_MODELS = ("smib-normal-load", "smib-normal-load-10hz")
+"""The light plant's reduced models by name (:data:`sim_hil.hil.light_adapter.MODELS`)."""
+ARMA_NOISE_MAX_PU = 0.1
 LOAD_SCALE_RANGE = (0.5, 1.5)
 
 UNITS = ("G1", "G2", "G3", "G4", "G5")
@@ -214,6 +223,31 @@ def check_five_machine_operating_point(op: Mapping[str, Any], where: str) -> Non
             raise ScenarioError(f"{where}.line_out: {exc.message}") from None
 
 
+def check_arma_operating_point(op: Mapping[str, Any], where: str) -> None:
+    """Validate a light-plant ``operating_point`` (:mod:`sim_hil.hil.light_adapter`):
+    ``model`` one of :data:`ARMA_MODELS`, ``load_noise_pu`` in [0, 0.1] pu; ScenarioError
+    naming the field if bad."""
+    for key in op:
+        if key not in ARMA_OP_FIELDS:
+            raise ScenarioError(
+                f"{where}.{key}: unknown field of the arma system "
+                f"(known: {', '.join(ARMA_OP_FIELDS)})"
+            )
+    name = op.get("model", ARMA_MODELS[0])
+    if name not in ARMA_MODELS:
+        raise ScenarioError(f"{where}.model: must be one of {list(ARMA_MODELS)}, got {name!r}")
+    noise = op.get("load_noise_pu", 0.0)
+    if (
+        isinstance(noise, bool)
+        or not isinstance(noise, int | float)
+        or not 0 <= noise <= ARMA_NOISE_MAX_PU
+    ):
+        raise ScenarioError(
+            f"{where}.load_noise_pu: must be a number in [0, {ARMA_NOISE_MAX_PU}] pu, "
+            f"got {noise!r}"
+        )
+
+
 def scenario_from_mapping(data: Mapping[str, Any], source: str = "scenario") -> Scenario:
     """Validate and build a :class:`Scenario`; errors name the field."""
     known = {
@@ -249,6 +283,8 @@ def scenario_from_mapping(data: Mapping[str, Any], source: str = "scenario") -> 
         raise ScenarioError(f"{source}: operating_point: must be a mapping")
     if system == "smib":
         smib_operating_point(op, f"{source}: operating_point")
+    elif system == "arma":
+        check_arma_operating_point(op, f"{source}: operating_point")
     else:
         check_five_machine_operating_point(op, f"{source}: operating_point")
     duration = _num(data["duration_s"], f"{source}: duration_s")
@@ -287,7 +323,7 @@ def scenario_from_mapping(data: Mapping[str, Any], source: str = "scenario") -> 
             if key not in spec:
                 raise ScenarioError(f"{where}.{key}: not a parameter of {kind!r}")
             if key == "unit":
-                allowed = UNITS if system == "five-machine" else ("G1",)
+                allowed = UNITS if system in MULTI_UNIT_SYSTEMS else ("G1",)
                 if value not in allowed:
                     raise ScenarioError(
                         f"{where}.unit: must be one of {list(allowed)}, got {value!r}"
@@ -318,7 +354,7 @@ def scenario_from_mapping(data: Mapping[str, Any], source: str = "scenario") -> 
     )
     for key, default_units in list_defaults:
         value = data.get(key, default_units)
-        allowed = UNITS if system == "five-machine" else ("G1",)
+        allowed = UNITS if system in MULTI_UNIT_SYSTEMS else ("G1",)
         if not isinstance(value, list) or any(v not in allowed for v in value):
             raise ScenarioError(
                 f"{source}: {key}: must be a list of {list(allowed)}, got {value!r}"
@@ -557,15 +593,42 @@ for _s in (
     NAMED[_s.name] = _s
 
 
+LIGHT_NAMED: dict[str, Scenario] = {
+    s.name: s
+    for s in (
+        scenario_from_mapping(
+            {
+                "name": "arma-normal-load",
+                "system": "arma",
+                "operating_point": {"model": "smib-normal-load"},
+                "duration_s": 12.0,
+                "events": [
+                    {"t": 1.0, "kind": "torque_step", "delta": 0.05},
+                    {"t": RETURN_S, "kind": "torque_step", "delta": -0.05},
+                ],
+                "description": "smib-normal-load's torque steps on the light plant (the "
+                "single machine reduced to a third-order ARMA model at 20 Hz)",
+            },
+            source="arma-normal-load",
+        ),
+    )
+}
+"""Scenarios of the light plant (system ``arma``), for HIL runs where the thesis plant cannot
+keep real time; by name only, not in ``all``."""
+
+
 def resolve(name_or_path: str) -> list[Scenario]:
-    """A named scenario, ``all``, or a YAML file path."""
+    """A named scenario, ``all`` (the thesis's studies), or a YAML file path."""
     if name_or_path == "all":
         return list(NAMED.values())
     if name_or_path in NAMED:
         return [NAMED[name_or_path]]
+    if name_or_path in LIGHT_NAMED:
+        return [LIGHT_NAMED[name_or_path]]
     p = Path(name_or_path)
     if p.suffix in (".yaml", ".yml") or p.exists():
         return [load_scenario_file(p)]
     raise ScenarioError(
-        f"unknown scenario {name_or_path!r} (named: {', '.join(NAMED)}, 'all', or a YAML file)"
+        f"unknown scenario {name_or_path!r} (named: {', '.join([*NAMED, *LIGHT_NAMED])}, "
+        "'all', or a YAML file)"
     )

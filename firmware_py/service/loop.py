@@ -832,6 +832,7 @@ class ControllerService:
             "controller_counters": dict(self.controller.counters),
             "deadline": self.stats.summary(),
             "e2e_state": self.receiver.state.value,
+            "sample_age": self.receiver.ages.summary(),
             "state": None if r is None else r.state.value,
             # the last step's Status flags by name: which reason holds FAILSAFE or DEGRADED
             "flags": None if r is None else (r.flags.name or ""),

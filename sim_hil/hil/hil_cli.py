@@ -12,7 +12,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from firmware_py.fileio import write_json
 from sim_hil.hil.lograte import configure_process_logging
-from sim_hil.hil.orchestrate import hil_realtime, run_hil
+from sim_hil.hil.orchestrate import hil_realtime, hil_units, parse_modes, run_hil
 from sim_hil.scenarios import resolve
 from sim_hil.studies.report import make_console
 from sim_hil.studies.run_report import plot_scenario, print_run_table
@@ -39,6 +39,26 @@ def plant_warnings(stats: dict[str, Any]) -> list[str]:
             "(see command_timing): the controllers are slower than the phase lead allows"
         )
     return out
+
+
+def print_unit_comparison(units: dict[str, dict[str, Any]], console: Any) -> None:
+    """One line per unit: IAE of HIL, lock-step twin and no PSS, and how close HIL and twin
+    are (see :mod:`sim_hil.hil.twin`)."""
+    for name, u in sorted(units.items()):
+        text = f"{name} ({u['mode']}): IAE HIL {u['hil']['iae_domega']:.4e} pu·s"
+        if "lockstep" in u:
+            text += (
+                f", lock-step {u['lockstep']['iae_domega']:.4e} "
+                f"({100 * u['iae_hil_vs_lockstep']:+.2f} %)"
+                f"; max |Δω HIL − lock-step| {u['domega_max_dev_pu']:.2e} pu of a "
+                f"{u['domega_peak_pu']:.2e} pu peak"
+            )
+        if "iae_ratio_vs_none" in u:
+            text += (
+                f"; against no PSS: HIL {u['iae_ratio_vs_none']:.3f}, lock-step "
+                f"{u['iae_ratio_lockstep_vs_none']:.3f}"
+            )
+        console.print(text)
 
 
 def hub_endpoint_text(bus: dict[str, Any]) -> str:
@@ -69,6 +89,7 @@ def run_hil_command(args: argparse.Namespace) -> int:
         check_log_path(can_log)
     console = make_console()
     rows: list[Any] = []
+    details: dict[str, dict[str, Any]] = {}
     worst = 0
     for scenario in scenarios:
         log_path = None
@@ -77,14 +98,18 @@ def run_hil_command(args: argparse.Namespace) -> int:
             log_path = (
                 p if len(scenarios) == 1 else p.with_name(f"{p.stem}-{scenario.name}{p.suffix}")
             )
-        per, code = _run_one(args, scenario, console, log_path)
+        per, code, details[scenario.name] = _run_one(args, scenario, console, log_path)
         rows += per
         worst = max(worst, code)
     if args.json:
-        write_json(
-            args.json,
-            {"runs": [{"scenario": r.scenario, "pss": r.pss, "metrics": r.metrics} for r in rows]},
-        )
+        doc: dict[str, Any] = {
+            "runs": [{"scenario": r.scenario, "pss": r.pss, "metrics": r.metrics} for r in rows]
+        }
+        if len(details) == 1:  # one scenario: its details at the top level
+            doc.update(next(iter(details.values())))
+        else:
+            doc["scenarios"] = details
+        write_json(args.json, doc)
     if args.plot:
         for name in dict.fromkeys(r.scenario for r in rows):
             print(f"wrote {plot_scenario([r for r in rows if r.scenario == name], args.plot)}")
@@ -93,8 +118,10 @@ def run_hil_command(args: argparse.Namespace) -> int:
 
 def _run_one(
     args: argparse.Namespace, scenario: Any, console: Any, can_log: Path | None
-) -> tuple[list[Any], int]:
-    """One scenario in real time; returns its table rows and its exit code."""
+) -> tuple[list[Any], int, dict[str, Any]]:
+    """One scenario in real time; returns its table rows, its exit code and the details of
+    ``--json`` (per-unit comparison, controller reports, plant statistics)."""
+    modes = parse_modes(getattr(args, "pss", "apss"), hil_units(scenario))
     recorder: list[Any] = []
 
     def on_bus(bus: dict[str, Any]) -> None:
@@ -134,6 +161,7 @@ def _run_one(
                 telemetry_port=args.telemetry,
                 realtime=hil_realtime() if getattr(args, "realtime", False) else None,
                 on_bus=on_bus,
+                modes=modes,
             )
         finally:
             for r in recorder:
@@ -142,12 +170,15 @@ def _run_one(
     if can_log is not None:
         console.print(f"wrote the CAN log {can_log} (decode it with protocol/pss.dbc)")
     rows = [run.result]
-    if run.lockstep is not None:
+    if run.units:
+        print_unit_comparison(run.units, console)
+    elif run.lockstep is not None:
         run.lockstep.pss = "apss (lock-step)"
         rows.append(run.lockstep)
         rows.insert(0, _no_pss(scenario))  # the "vs none" column of the table
-    run.result.pss = "apss (HIL)"
-    print_run_table(rows, console)
+    run.result.pss = f"{run.result.pss} (HIL)"
+    if not run.units:
+        print_run_table(rows, console)
     if run.lockstep is not None:
         a, b = run.result.metrics["iae_domega"], run.lockstep.metrics["iae_domega"]
         console.print(f"IAE HIL / lock-step = {a / b:.3f} ({100 * (a / b - 1):+.1f} %)")
@@ -190,7 +221,14 @@ def _run_one(
         for path in write_recording(rec, args.export, f"{scenario.name}-hil"):
             console.print(f"wrote {path}")
     bad = {n: c for n, c in run.controller_exit_codes.items() if c != 0}
-    return rows, 1 if bad else 0
+    detail = {
+        "units": run.units,
+        "controllers": run.controller_reports,
+        "controller_exit_codes": run.controller_exit_codes,
+        "plant": run.plant_stats,
+        "workdir": str(run.workdir),
+    }
+    return rows, 1 if bad else 0, detail
 
 
 def _workdir(args: argparse.Namespace, name: str) -> Path | None:

@@ -39,12 +39,18 @@ from protocol.codec import PssCodec, default_codec
 from protocol.e2e import E2EReceiver, E2EState, E2EStatus, SequenceCounter
 from protocol.errors import E2ECrcError, FrameLengthError, SignalRangeError
 from protocol.faults import FaultConfig, FaultInjectingBus
-from protocol.frames import AvrPssCmd, FrameKind, PssInput
+from protocol.frames import AvrPssCmd, FrameKind, PssInput, PssMode
 from sim_hil.hil.capture import PlantCapture
 from sim_hil.hil.plant_adapter import PlantAdapter, make_adapter
 from sim_hil.scenarios import BUS_FAULTS, Event, Scenario
 
 log = logging.getLogger(__name__)
+
+ALIGN_PERIODS = 20
+"""Shortest pre-roll of :meth:`HilPlant.align`, controller periods."""
+ALIGN_MAX_PERIODS = 200
+"""Longest pre-roll: past :data:`ALIGN_PERIODS` it waits for every controller's commands to
+leave FAILSAFE, at most this many periods (then the scenario starts anyway)."""
 
 
 @dataclass(frozen=True)
@@ -276,10 +282,15 @@ class HilPlant:
         return FaultConfig(drop=drop, corrupt_crc=corrupt, delay_s=delay)
 
     # -- the run ----------------------------------------------------------------------------
-    def align(self, seconds: float = 1.0, lead_s: float | None = None) -> int:
+    def align(self, seconds: float | None = None, lead_s: float | None = None) -> int:
         """Pre-roll on the steady state and return a start time phase-locked to the controller.
 
-        For ``seconds`` the plant sends its (unchanging) initial measurements and reads the
+        For ``seconds`` (default: 1 s or :data:`ALIGN_PERIODS` controller periods, whichever
+        is longer), and then until every unit's last accepted command is out of FAILSAFE (at
+        most :data:`ALIGN_MAX_PERIODS` periods in all: a controller leaves its start-up
+        FAILSAFE after ``recovery_frames`` good samples, a full E2E window and its loop-delay
+        guard's round trips; 19-30 periods measured in the VM, where 1 s at 10 Hz held 10),
+        the plant sends its (unchanging) initial measurements and reads the
         commands without stepping. The controllers' commands arrive at their tick phase; the
         returned monotonic start time puts the plant's sampling instants ``lead_s`` before
         that phase, so each tick sees a sample taken just before it: the timing the lock-step
@@ -289,14 +300,18 @@ class HilPlant:
         ``now`` when no command arrived.
         """
         cfg = self.config
+        if seconds is None:
+            seconds = max(1.0, ALIGN_PERIODS / cfg.rate_hz)
         if lead_s is None:
             lead_s = cfg.phase_lead_ms / 1e3
         step_ns = round(1e9 / cfg.measurement_rate_hz)
         period_ns = round(1e9 / cfg.rate_hz)
         t = self._clock_ns()
         end = t + round(seconds * 1e9)
+        last = t + max(round(seconds * 1e9), ALIGN_MAX_PERIODS * period_ns)
         self._arrivals.clear()
-        while t < end:
+        failsafe = int(PssMode.FAILSAFE)
+        while t < end or (t < last and any(a.mode in (-1, failsafe) for a in self.avr.values())):
             self._send_measurements(0.0)
             t += step_ns
             self._wait_until(t)
@@ -461,6 +476,7 @@ class HilPlant:
             values[f"{name}.vs_applied"] = applied[name]
             values[f"{name}.e2e_valid"] = float(self.avr[name].e2e.state is E2EState.VALID)
             values[f"{name}.cmd_mode"] = float(self.avr[name].mode)
+            values[f"{name}.cmd_vs"] = self.avr[name].vs  # of the last accepted command
             last = self.avr[name].last_ok_ns
             values[f"{name}.cmd_age_ms"] = math.inf if last is None else (now_ns - last) / 1e6
         values["utc_s"] = time.time()  # UTC of the row, for exports (COMTRADE, CSV)

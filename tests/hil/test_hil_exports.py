@@ -119,7 +119,7 @@ def test_scenario_all_runs_every_named_scenario(monkeypatch: pytest.MonkeyPatch)
 
     def fake(args: argparse.Namespace, sc: Any, console: Any, log: Path | None) -> Any:
         ran.append(sc.name)
-        return [], 0
+        return [], 0, {}
 
     monkeypatch.setattr(hil_cli, "_run_one", fake)
     args = argparse.Namespace(scenario="all", can_log=None, json=None, plot=None)
