@@ -286,15 +286,16 @@ class HilPlant:
         """Pre-roll on the steady state and return a start time phase-locked to the controller.
 
         For ``seconds`` (default: 1 s or :data:`ALIGN_PERIODS` controller periods, whichever
-        is longer), and then until every unit's last accepted command is out of FAILSAFE (at
-        most :data:`ALIGN_MAX_PERIODS` periods in all: a controller leaves its start-up
-        FAILSAFE after ``recovery_frames`` good samples, a full E2E window and its loop-delay
-        guard's round trips; 19-30 periods measured in the VM, where 1 s at 10 Hz held 10),
-        the plant sends its (unchanging) initial measurements and reads the
+        is longer) the plant sends its (unchanging) initial measurements and reads the
         commands without stepping. The controllers' commands arrive at their tick phase; the
         returned monotonic start time puts the plant's sampling instants ``lead_s`` before
         that phase, so each tick sees a sample taken just before it: the timing the lock-step
-        study assumes (``lead_s`` defaults to the config's ``phase_lead_ms``). The services
+        study assumes (``lead_s`` defaults to the config's ``phase_lead_ms``). On that
+        phase-locked grid it then goes on sending them until every unit's last accepted
+        command is out of FAILSAFE (at most :data:`ALIGN_MAX_PERIODS` periods in all): a
+        controller leaves its start-up FAILSAFE after ``recovery_frames`` good samples and a
+        full E2E window, which the unlocked pre-roll may not give it (in the VM at 10 Hz the
+        samples then met the controller's tick and it stayed FAILSAFE). The services
         tick on the period grid of CLOCK_MONOTONIC, so several controllers share one phase;
         a spread of more than 1 ms between the units' phases is logged as a warning. Returns
         ``now`` when no command arrived.
@@ -311,7 +312,7 @@ class HilPlant:
         last = t + max(round(seconds * 1e9), ALIGN_MAX_PERIODS * period_ns)
         self._arrivals.clear()
         failsafe = int(PssMode.FAILSAFE)
-        while t < end or (t < last and any(a.mode in (-1, failsafe) for a in self.avr.values())):
+        while t < end:
             self._send_measurements(0.0)
             t += step_ns
             self._wait_until(t)
@@ -338,6 +339,13 @@ class HilPlant:
         start = now - (now % period_ns) + (phase_ns - round(lead_s * 1e9)) % period_ns
         while start <= now + step_ns:
             start += period_ns
+        # the steady state on the phase-locked grid until every unit is out of FAILSAFE: before
+        # the lock the samples may reach a controller at its tick, half of them late
+        while start < last and any(a.mode in (-1, failsafe) for a in self.avr.values()):
+            self._wait_until(start)
+            self._send_measurements(0.0)
+            self._drain(self._clock_ns())
+            start += step_ns
         self.phase_lead_ms = lead_s * 1e3
         return start
 
