@@ -4,7 +4,6 @@ into the loop (docs/runbook.md, "Commissioning the identifier")."""
 from __future__ import annotations
 
 import threading
-import time
 from collections.abc import Callable
 from typing import Any
 
@@ -15,7 +14,12 @@ from firmware_py.config import OutputMode
 from firmware_py.controller import Status
 from firmware_py.telemetry import ZenohSink
 from tests.firmware_py.service.conftest import Rig
-from tests.firmware_py.service.test_command_path import Replies, _get, zenoh_pair  # noqa: F401
+from tests.firmware_py.service.test_command_path import (  # noqa: F401
+    Replies,
+    _cycle_in_background,
+    _get,
+    zenoh_pair,
+)
 
 
 def test_parse_request_takes_modes_and_commissioning() -> None:
@@ -133,14 +137,7 @@ def test_commissioning_over_zenoh_is_answered_and_never_persisted(
     _, client = zenoh_pair(rig.service)
     replies = Replies()
     stop = threading.Event()
-
-    def run() -> None:
-        while not stop.is_set():
-            rig.cycle()
-            time.sleep(0.02)
-
-    th = threading.Thread(target=run)
-    th.start()
+    th = _cycle_in_background(rig, stop)
     try:
         _get(client, b'{"commission": "on"}', replies, 0)  # in apss: refused
         assert replies.wait_for(1, 10.0) == 1
