@@ -72,6 +72,21 @@ def _connection_args(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _command_args(p: argparse.ArgumentParser, key: str, reason_note: str) -> None:
+    """What ``pss mode`` and ``pss commission`` share: --reason, --all, the connection, and
+    :func:`run_mode` sending ``{key: value}``."""
+    p.add_argument(
+        "--reason",
+        default="",
+        help=f"why (one line, at most {REASON_MAX_CHARS} characters{reason_note})",
+    )
+    p.add_argument(
+        "--all", action="store_true", help="required for a wildcard unit: command every unit"
+    )
+    _connection_args(p)
+    p.set_defaults(run=run_mode, command_key=key)
+
+
 def add_mode_parsers(sub: Any) -> None:
     """Register ``pss mode``, ``pss commission`` and ``pss status``."""
     doc = __doc__ or ""
@@ -81,30 +96,14 @@ def add_mode_parsers(sub: Any) -> None:
         description=doc.split("\n\n")[2].replace("``", ""),
     )
     mode.add_argument("mode", choices=COMMAND_MODES, help="the mode to select")
-    mode.add_argument(
-        "--reason",
-        default="",
-        help=f"why (one line, at most {REASON_MAX_CHARS} characters; kept with the mode)",
-    )
-    mode.add_argument(
-        "--all", action="store_true", help="required for a wildcard unit: command every unit"
-    )
-    _connection_args(mode)
-    mode.set_defaults(run=run_mode, command_key="mode")
+    _command_args(mode, "mode", "; kept with the mode")
     com = sub.add_parser(
         "commission",
         help="turn a unit's commissioning dither on or off (only in cpss or off mode)",
         description=doc.split("\n\n")[3].replace("``", ""),
     )
     com.add_argument("commission", choices=COMMISSION_VALUES, help="dither on or off")
-    com.add_argument(
-        "--reason", default="", help=f"why (one line, at most {REASON_MAX_CHARS} characters)"
-    )
-    com.add_argument(
-        "--all", action="store_true", help="required for a wildcard unit: command every unit"
-    )
-    _connection_args(com)
-    com.set_defaults(run=run_mode, command_key="commission")
+    _command_args(com, "commission", "")
     status = sub.add_parser(
         "status",
         help="a unit's state, mode, bus, E2E and last event",
