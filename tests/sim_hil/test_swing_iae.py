@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from types import SimpleNamespace
 
@@ -55,3 +56,25 @@ def test_the_voltage_reference_step_is_an_angle_move() -> None:
     for pss in ("none", "cpss"):
         m = run_smib(sc, pss).metrics
         assert 0.0 < m["iae_swing"] < 0.005 * m["iae_domega"], (pss, m)
+
+
+def test_the_voltage_reference_step_rewards_a_slow_approach_to_the_new_angle() -> None:
+    """Why no stabiliser gets below no PSS on smib-voltage-step's speed IAE (docs/apss.md).
+
+    The step up held for 40 s (no step back): with no PSS the rotor has made 95.9 % of its
+    final angle move by 6 s, the scenario's step back. The IAE of the piece 1-6 s is that
+    move, so a stabiliser that brings the machine to its new angle faster (the CPSS: 96.2 %)
+    scores higher, and only one that slows the approach could score lower. Measured
+    2026-12-17; the bounds leave 1 % either side.
+    """
+    base = NAMED["smib-voltage-step"]
+    held = dataclasses.replace(base, duration_s=41.0, events=base.events[:1])
+    assert [e.t for e in held.plant_events] == [1.0]
+    done = {}
+    for pss in ("none", "cpss"):
+        r = run_smib(held, pss)
+        ang = np.cumsum(r.domega) * H  # ∫Δω dt, pu·s
+        i1, i6 = round(1.0 / H), round(6.0 / H)
+        done[pss] = (ang[i6] - ang[i1]) / (ang[-1] - ang[i1])
+    assert 0.94 < done["none"] < 0.97, done
+    assert done["cpss"] > done["none"], done
