@@ -19,10 +19,10 @@ run"): benchmarks/anchors/smib_rk4.c, a plain-C99 port of the single-machine pla
 right-hand side and RK4 step (bit-identical to the Python plant,
 tests/benchmarks/test_c_anchor.py), compiled at run time with ``cc -O2`` into a temporary
 directory and loaded with ctypes; its parameters come from a constructed SmibPlant. It runs
-the smib workload's RK4 steps (the same count, step and torque events) in three calls; the
-script prints whether its final state equals the Python run's, the time per RK4 step of
-each and the ratio Python / C. The Python figure
-is the smib workload's wall time over its RK4 steps, so it also carries the plant's
+the smib workload's RK4 steps (the same count, step and torque events) in three calls, 50
+times over in each timed sample (``C_REPEATS``); the script prints whether its final state
+equals the Python run's, the time per RK4 step of each and the ratio Python / C. The Python
+figure is the smib workload's wall time over its RK4 steps, so it also carries the plant's
 construction and the outputs computed at each 50 ms sample (one extra right-hand side per 20
 steps). Skipped, with a note, if there is no C compiler or with --no-c.
 """
@@ -63,6 +63,10 @@ DT = 0.05
 SMIB_SECONDS = 30.0
 SMIB_EVENTS = {1.0: 0.05, 6.0: -0.05}
 """The smib workload's torque steps: time (s) → ΔT_m (pu)."""
+C_REPEATS = 50
+"""The C anchor's timed sample runs the smib workload this many times (from the same initial
+state), so that it lasts about as long as one Python sample (~0.2 s against ~0.5 s): a
+short sample on a shared machine is either hit by another job or not, a long one averages."""
 
 
 def anchor() -> None:
@@ -124,9 +128,10 @@ def smib_c(lib: ctypes.CDLL) -> tuple[Callable[[], None], c_anchor.SmibAnchor]:
     plant.Tm = tm0
 
     def run() -> None:
-        anchor.x[:] = x0
-        for (steps, _), par in zip(segments, pars, strict=True):
-            anchor.run(steps, h, 0.0, par)
+        for _ in range(C_REPEATS):
+            anchor.x[:] = x0
+            for (steps, _), par in zip(segments, pars, strict=True):
+                anchor.run(steps, h, 0.0, par)
 
     return run, anchor
 
@@ -196,14 +201,14 @@ def c_ratio(smib_wall: float, args: argparse.Namespace) -> None:
         lib = c_anchor.build("smib_rk4", Path(tmp))
         run, c_port = smib_c(lib)
         c_wall = best(run, args.repeat)
-    c_step = c_wall / steps
+    c_step = c_wall / (steps * C_REPEATS)
     py_x = FINAL["smib"]
     diff = float(np.max(np.abs(c_port.x - py_x) / np.maximum(np.abs(py_x), 1e-300)))
     same = "bit-identical" if np.array_equal(c_port.x, py_x) else f"max rel. diff {diff:.1e}"
     print(f"C port's state at {SMIB_SECONDS:.0f} s against the Python run's: {same}")
     print(
-        f"smib per RK4 step ({steps} steps): python {py_step * 1e6:.2f} us, C port "
-        f"(cc -O2) {c_step * 1e6:.3f} us: python / C = "
+        f"smib per RK4 step ({steps} steps; C: x{C_REPEATS}): python {py_step * 1e6:.2f} us, "
+        f"C port (cc -O2) {c_step * 1e6:.3f} us: python / C = "
         f"{py_step / c_step:.0f}x (issue 13 target <= 10x: "
         f"{'met' if py_step / c_step <= 10.0 else 'MISSED'})"
     )
