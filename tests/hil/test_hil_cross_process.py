@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import yaml
 
+from protocol.frames import PssMode
 from sim_hil.hil.orchestrate import HilRun, run_hil
 from sim_hil.scenarios import NAMED, load_scenario_file
 
@@ -88,7 +89,7 @@ def test_measurement_blackout_fails_safe_and_recovers(tmp_path: Path) -> None:
     in_blackout = (t > 3.0 + 4.5 * 0.05) & (t < 4.0)
     assert np.all(mode[in_blackout] == failsafe), (t[in_blackout], mode[in_blackout])
     assert np.all(vs[in_blackout] == 0.0), vs[in_blackout]
-    assert mode[-1] != failsafe and run.controller_reports["G1"]["state"] != "failsafe", _why(run)
+    _assert_recovered(run, cap)
     assert run.controller_exit_codes == {"G1": 0}
 
 
@@ -102,11 +103,10 @@ def test_twenty_percent_frame_loss_is_ridden_through(tmp_path: Path) -> None:
     )
     st = run.plant_stats["faults"]
     assert 0.1 < st["dropped"] / st["seen"] < 0.3
-    rep = run.controller_reports["G1"]
-    assert rep["state"] in ("active", "degraded")
     assert run.controller_exit_codes == {"G1": 0}
     cap = _capture(run)
     assert not np.any(cap["G1.cmd_mode"][cap["t"] > 1.0] == 3.0)  # 200 Hz: no FAILSAFE
+    _assert_recovered(run, cap)
 
 
 def test_crc_burst_is_counted_and_recovered(tmp_path: Path) -> None:
@@ -117,8 +117,23 @@ def test_crc_burst_is_counted_and_recovered(tmp_path: Path) -> None:
     assert abs(counters["crc_errors"] - corrupted) <= 2  # every bad CRC seen and counted
     assert counters["e2e_invalid_entries"] >= 1  # the burst drove E2E to INVALID
     assert counters["exceptions"] == 0
-    assert run.controller_reports["G1"]["state"] != "failsafe", _why(run)
+    _assert_recovered(run, _capture(run))
     assert run.controller_exit_codes == {"G1": 0}
+
+
+def _assert_recovered(run: HilRun, cap: dict[str, np.ndarray]) -> None:
+    """The unit is back in APSS by itself: every command of the run's last second is APSS.
+
+    Judged on the commands the AVR received, not on the controller's exit report: between
+    the plant's last sample and the controller's SIGTERM the orchestrator saves the capture,
+    and when that takes more than three periods (a loaded machine) the controller rightly
+    goes FAILSAFE on the silence and reports it (CI run 7, and once on a loaded host since:
+    state "failsafe" with every command APSS to the end, 11 timeouts beyond the blackout's
+    20)."""
+    t, mode = cap["t"], cap["G1.cmd_mode"]
+    last = t > t[-1] - 1.0
+    assert last.sum() >= 15, t[-5:]  # about 20 commands at 20 Hz
+    assert np.all(mode[last] == float(PssMode.APSS)), (mode[last], _why(run))
 
 
 def _why(run: HilRun) -> str:
