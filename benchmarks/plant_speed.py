@@ -14,23 +14,25 @@ linear system, 20 000 steps of 2.5 ms) timed in the same run. A busy or slower m
 slows both, so ``wall / anchor`` compares runs across machines and loads; the real-time
 factor is what the targets are stated in. Best of N for each.
 
-C anchor (issue 13: "single-machine plant ≤ 10× a C port of the same RK4 step in the same
-run"): benchmarks/anchors/smib_rk4.c, a plain-C99 port of the single-machine plant's
-right-hand side and RK4 step (bit-identical to the Python plant,
-tests/benchmarks/test_c_anchor.py), compiled at run time with ``cc -O2`` into a temporary
-directory and loaded with ctypes; its parameters come from a constructed SmibPlant. It runs
-the smib workload's RK4 steps (the same count, step and torque events) in three calls, 50
-times over in each timed sample (``C_REPEATS``); the script prints whether its final state
-equals the Python run's, the time per RK4 step of each and the ratio Python / C. The Python
-figure is the smib workload's wall time over its RK4 steps, so it also carries the plant's
-construction and the outputs computed at each 50 ms sample (one extra right-hand side per 20
-steps). Skipped, with a note, if there is no C compiler or with --no-c.
+C anchors (issue 13: "single-machine plant ≤ 10× a C port of the same RK4 step in the same
+run, five machines likewise"): benchmarks/anchors/smib_rk4.c and multimachine_rk4.c,
+plain-C99 ports of each plant's right-hand side and RK4 step (checked against the Python
+plants by tests/benchmarks/test_c_anchor.py: the single machine bit-identical, the five
+machines to ~1e-13), compiled at run time with ``cc -O2`` into a temporary directory and
+loaded with ctypes; their parameters come from constructed plants. Each runs its workload's
+RK4 steps (the same count, step and events, one call per stretch between events),
+``C_REPEATS`` = 50 times over in each timed sample. Per workload the script prints the
+time per RK4 step of the Python workload and of the C port, the ratio Python / C, and
+whether the C port's final state equals the Python run's. The Python figure is the
+workload's wall time over its RK4 steps, so it also carries the plant's construction and
+the outputs computed at each 50 ms sample; the figure without the construction (timed
+separately, best of N) is printed beside it. Skipped, with a note, if there is no C compiler
+or with --no-c.
 """
 
 from __future__ import annotations
 
 import argparse
-import ctypes
 import math
 import os
 import platform
@@ -61,12 +63,11 @@ from sim_hil.models.smib import SmibParams, SmibPlant
 
 DT = 0.05
 SMIB_SECONDS = 30.0
-SMIB_EVENTS = {1.0: 0.05, 6.0: -0.05}
-"""The smib workload's torque steps: time (s) → ΔT_m (pu)."""
+FIVE_MACHINE_SECONDS = 15.0
 C_REPEATS = 50
-"""The C anchor's timed sample runs the smib workload this many times (from the same initial
-state), so that it lasts about as long as one Python sample (~0.2 s against ~0.5 s): a
-short sample on a shared machine is either hit by another job or not, a long one averages."""
+"""A C anchor's timed sample runs its workload this many times (from the same initial state),
+so that it lasts about as long as one Python sample (~0.1-0.2 s against ~0.5-0.8 s): a short
+sample on a shared machine is either hit by another job or not, a long one averages."""
 
 
 def anchor() -> None:
@@ -87,13 +88,27 @@ def smib_plant() -> SmibPlant:
     return SmibPlant(SmibParams(pss=THESIS_PSS1A), THESIS_OPERATING_POINTS["normal-load"])
 
 
+def smib_events(p: SmibPlant) -> dict[float, Callable[[], None]]:
+    return {1.0: partial(p.step_torque, 0.05), 6.0: partial(p.step_torque, -0.05)}
+
+
+def five_machine_plant() -> MultiMachinePlant:
+    return MultiMachinePlant(
+        THESIS_MULTIMACHINE.with_cpss(G1=CPSS_LARGE, G2=CPSS_LARGE, G3=CPSS_SMALL)
+    )
+
+
+def five_machine_events(p: MultiMachinePlant) -> dict[float, Callable[[], None]]:
+    return {1.0: p.apply_fault, 1.05: p.open_line, 11.0: p.reclose_line}
+
+
 FINAL: dict[str, FloatArray] = {}
-"""The state at the end of the last smib run (the C anchor's is compared with it)."""
+"""The state at the end of each workload's last run (its C anchor's is compared with it)."""
 
 
 def smib() -> None:
     p = smib_plant()
-    events = {t: partial(p.step_torque, d) for t, d in SMIB_EVENTS.items()}
+    events = smib_events(p)
     for k in range(round(SMIB_SECONDS / DT)):
         t = round(k * DT, 9)
         if t in events:
@@ -102,54 +117,47 @@ def smib() -> None:
     FINAL["smib"] = p.x
 
 
-def smib_segments(max_step: float) -> tuple[list[tuple[int, float]], float, int]:
-    """The smib workload as RK4 steps: ``([(steps, ΔT_m before them)], h, total steps)``."""
-    n, h = c_anchor.substeps(DT, max_step)
-    samples = round(SMIB_SECONDS / DT)
-    starts = sorted(round(t / DT) for t in SMIB_EVENTS)
-    bounds = [0, *starts, samples]
-    deltas = [0.0, *(SMIB_EVENTS[t] for t in sorted(SMIB_EVENTS))]
-    segments = [(n * (b - a), d) for a, b, d in zip(bounds[:-1], bounds[1:], deltas, strict=True)]
-    return segments, h, n * samples
-
-
-def smib_c(lib: ctypes.CDLL) -> tuple[Callable[[], None], c_anchor.SmibAnchor]:
-    """The smib workload's RK4 steps in the C port (plant built, C parameters read, outside);
-    the run, and the anchor whose state it advances."""
-    plant = smib_plant()
-    x0 = plant.x
-    segments, h, _ = smib_segments(plant.params.max_step)
-    anchor = c_anchor.SmibAnchor(lib, plant)
-    tm0 = plant.Tm
-    pars = []
-    for _, d in segments:
-        plant.Tm += d
-        pars.append(anchor.parameters())
-    plant.Tm = tm0
-
-    def run() -> None:
-        for _ in range(C_REPEATS):
-            anchor.x[:] = x0
-            for (steps, _), par in zip(segments, pars, strict=True):
-                anchor.run(steps, h, 0.0, par)
-
-    return run, anchor
-
-
 def five_machine() -> None:
-    p = MultiMachinePlant(
-        THESIS_MULTIMACHINE.with_cpss(G1=CPSS_LARGE, G2=CPSS_LARGE, G3=CPSS_SMALL)
-    )
-    events: dict[float, Callable[[], None]] = {
-        1.0: p.apply_fault,
-        1.05: p.open_line,
-        11.0: p.reclose_line,
-    }
-    for k in range(round(15.0 / DT)):
+    p = five_machine_plant()
+    events = five_machine_events(p)
+    for k in range(round(FIVE_MACHINE_SECONDS / DT)):
         t = round(k * DT, 9)
         if t in events:
             events[t]()
         p.step(DT)
+    FINAL["five-machine"] = p.x
+
+
+Anchor = c_anchor.SmibAnchor | c_anchor.MultiMachineAnchor
+
+
+def c_workload(
+    c_port: Anchor, events: dict[float, Callable[[], None]], seconds: float
+) -> tuple[Callable[[], None], int]:
+    """A workload's RK4 steps in its C port: the timed run and the number of RK4 steps.
+
+    The events are applied to the port's plant here, before the timing, and the parameter
+    array of each stretch between events is read then; the run is ``C_REPEATS`` times the
+    stretches from the plant's initial state.
+    """
+    x0 = c_port.x.copy()
+    n, h = c_anchor.substeps(DT, c_port.plant.params.max_step)
+    stretches: list[tuple[int, FloatArray]] = []
+    for k in range(round(seconds / DT)):
+        t = round(k * DT, 9)
+        if t in events:
+            events[t]()
+        if k == 0 or t in events:
+            stretches.append((0, c_port.parameters()))
+        stretches[-1] = (stretches[-1][0] + n, stretches[-1][1])
+
+    def run() -> None:
+        for _ in range(C_REPEATS):
+            c_port.x[:] = x0
+            for steps, par in stretches:
+                c_port.run(steps, h, par)
+
+    return run, sum(steps for steps, _ in stretches)
 
 
 def best(fn: Callable[[], None], repeat: int) -> float:
@@ -177,7 +185,7 @@ def main() -> None:
     walls: dict[str, float] = {}
     for name, fn, sim_s, target in (
         ("smib", smib, SMIB_SECONDS, 50.0),
-        ("five-machine", five_machine, 15.0, 10.0),
+        ("five-machine", five_machine, FIVE_MACHINE_SECONDS, 10.0),
     ):
         walls[name] = wall = best(fn, args.repeat)
         factor = sim_s / wall
@@ -186,32 +194,53 @@ def main() -> None:
             f"{name:13s} {sim_s:4.0f} s simulated in {wall:.3f} s wall: {factor:5.0f}x real "
             f"time (target >= {target:.0f}x: {verdict}); wall / anchor = {wall / a:.2f}"
         )
-    c_ratio(walls["smib"], args)
+    c_ratio(walls, args)
 
 
-def c_ratio(smib_wall: float, args: argparse.Namespace) -> None:
-    """The smib workload per RK4 step, against the C port's, and the ratio (issue 13)."""
-    _, _, steps = smib_segments(smib_plant().params.max_step)
-    py_step = smib_wall / steps
+def _discard(fn: Callable[[], object]) -> None:
+    fn()
+
+
+def c_ratio(walls: dict[str, float], args: argparse.Namespace) -> None:
+    """Each workload per RK4 step, against its C port's, and the ratio (issue 13)."""
     if args.no_c or c_anchor.compiler() is None:
         why = "--no-c" if args.no_c else "no C compiler (cc or $CC)"
-        print(f"C anchor skipped ({why}); smib per RK4 step: {py_step * 1e6:.2f} us")
+        print(f"C anchors skipped ({why})")
         return
     with tempfile.TemporaryDirectory(prefix="plant_speed_c_") as tmp:
-        lib = c_anchor.build("smib_rk4", Path(tmp))
-        run, c_port = smib_c(lib)
-        c_wall = best(run, args.repeat)
-    c_step = c_wall / (steps * C_REPEATS)
-    py_x = FINAL["smib"]
-    diff = float(np.max(np.abs(c_port.x - py_x) / np.maximum(np.abs(py_x), 1e-300)))
-    same = "bit-identical" if np.array_equal(c_port.x, py_x) else f"max rel. diff {diff:.1e}"
-    print(f"C port's state at {SMIB_SECONDS:.0f} s against the Python run's: {same}")
-    print(
-        f"smib per RK4 step ({steps} steps; C: x{C_REPEATS}): python {py_step * 1e6:.2f} us, "
-        f"C port (cc -O2) {c_step * 1e6:.3f} us: python / C = "
-        f"{py_step / c_step:.0f}x (issue 13 target <= 10x: "
-        f"{'met' if py_step / c_step <= 10.0 else 'MISSED'})"
-    )
+        smib_lib = c_anchor.build("smib_rk4", Path(tmp))
+        mm_lib = c_anchor.build("multimachine_rk4", Path(tmp))
+        sp, mp = smib_plant(), five_machine_plant()
+        smib_port = c_anchor.SmibAnchor(smib_lib, sp)
+        mm_port = c_anchor.MultiMachineAnchor(mm_lib, mp)
+        cases: list[tuple[str, Anchor, Callable[[], object], Callable[[], None], int]] = [
+            ("smib", smib_port, smib_plant, *c_workload(smib_port, smib_events(sp), SMIB_SECONDS)),
+            (
+                "five-machine",
+                mm_port,
+                five_machine_plant,
+                *c_workload(mm_port, five_machine_events(mp), FIVE_MACHINE_SECONDS),
+            ),
+        ]
+        for name, c_port, build_plant, run, steps in cases:
+            c_step = best(run, args.repeat) / (steps * C_REPEATS)
+            py_step = walls[name] / steps
+            setup = best(partial(_discard, build_plant), args.repeat) / steps
+            py_x = FINAL[name]
+            if np.array_equal(c_port.x, py_x):
+                same = "bit-identical"
+            else:
+                scale = np.maximum(np.abs(py_x), 1e-300)
+                same = f"max rel. diff {float(np.max(np.abs(c_port.x - py_x) / scale)):.1e}"
+            ratio = py_step / c_step
+            print(
+                f"{name:13s} per RK4 step ({steps} steps): python {py_step * 1e6:.2f} us "
+                f"({(py_step - setup) * 1e6:.2f} without building the plant), C port "
+                f"{c_step * 1e6:.3f} us (cc -O2, x{C_REPEATS} per sample)\n"
+                f"{'':13s} python / C = {ratio:.0f}x (issue 13 target <= 10x: "
+                f"{'met' if ratio <= 10.0 else 'MISSED'}); the C port's final state against "
+                f"python's: {same}"
+            )
 
 
 if __name__ == "__main__":

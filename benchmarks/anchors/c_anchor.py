@@ -1,10 +1,12 @@
 """Driver of the C anchors (issue 13): build the C ports at run time, load them with ctypes,
 and fill their parameter arrays from constructed plant objects.
 
-The C sources beside this file (``smib_rk4.c``) hold no plant data: each exports the names
-of its parameters in array order (``smib_par_names()``), and :func:`smib_parameters` reads
-every value from a :class:`~sim_hil.models.smib.SmibPlant` at call time, so the C port
-cannot drift from the Python data (a name missing on either side raises).
+The C sources beside this file (``smib_rk4.c``, ``multimachine_rk4.c``) hold no plant data:
+each exports the names of its parameters in array order (``smib_par_names()``,
+``mm_unit_par_names()``), and :func:`smib_parameters` / :func:`multimachine_unit_parameters`
+read every value from a constructed :class:`~sim_hil.models.smib.SmibPlant` /
+:class:`~sim_hil.models.multimachine.MultiMachinePlant` at call time, so a C port cannot
+drift from the Python data (a name missing on either side raises).
 
 Used by ``benchmarks/plant_speed.py`` (the timing) and ``tests/benchmarks/test_c_anchor.py``
 (the C port against the Python plant).
@@ -24,6 +26,7 @@ import numpy as np
 
 from firmware_py.errors import SimulationError
 from sim_hil.blocks import FloatArray
+from sim_hil.models.multimachine import MultiMachinePlant
 from sim_hil.models.pss.pss1a import PSS1AParams
 from sim_hil.models.smib import SmibPlant
 
@@ -134,8 +137,7 @@ class SmibAnchor:
         lib.smib_run.restype = ctypes.c_int
         lib.smib_derivative.argtypes = [_DOUBLE_P, _DOUBLE_P, ctypes.c_double, _DOUBLE_P]
         lib.smib_derivative.restype = None
-        raw: bytes = lib.smib_par_names()
-        self.names = tuple(n for n in raw.decode().split(",") if n)
+        self.names = _names(lib.smib_par_names())
         if len(self.names) != lib.smib_npar():
             raise RuntimeError("smib_par_names() and smib_npar() disagree")
         self.x: FloatArray = np.ascontiguousarray(plant.x, dtype=np.float64)
@@ -143,14 +145,9 @@ class SmibAnchor:
 
     def parameters(self) -> FloatArray:
         """The C parameter array from the plant's present data (raises on a name mismatch)."""
-        values = smib_parameters(self.plant)
-        missing = [n for n in self.names if n not in values]
-        extra = sorted(set(values) - set(self.names))
-        if missing or extra:
-            raise RuntimeError(f"C/Python parameter names differ: missing {missing}, extra {extra}")
-        return np.array([values[n] for n in self.names], dtype=np.float64)
+        return np.array(_by_name(self.names, smib_parameters(self.plant)), dtype=np.float64)
 
-    def run(self, nsteps: int, h: float, vs: float = 0.0, par: FloatArray | None = None) -> None:
+    def run(self, nsteps: int, h: float, par: FloatArray | None = None, vs: float = 0.0) -> None:
         """``nsteps`` RK4 steps of ``h`` s with ``vs`` held (``par``: a prepared array)."""
         p = self.parameters() if par is None else par
         rc = self.lib.smib_run(_ptr(p), _ptr(self.x), nsteps, h, vs)
@@ -161,11 +158,116 @@ class SmibAnchor:
     def step(self, dt: float, vs: float = 0.0) -> None:
         """Advance by ``dt`` as :meth:`SmibPlant.step` does (same sub-steps)."""
         n, h = substeps(dt, self.plant.params.max_step)
-        self.run(n, h, vs)
+        self.run(n, h, vs=vs)
 
     def derivative(self, x: FloatArray, vs: float = 0.0) -> FloatArray:
         """The C right-hand side at ``x`` with the plant's present data."""
         xc = np.ascontiguousarray(x, dtype=np.float64)
         out = np.zeros_like(xc)
         self.lib.smib_derivative(_ptr(self.parameters()), _ptr(xc), vs, _ptr(out))
+        return out
+
+
+def _names(raw: bytes) -> tuple[str, ...]:
+    return tuple(n for n in raw.decode().split(",") if n)
+
+
+def _by_name(names: tuple[str, ...], values: dict[str, float]) -> list[float]:
+    missing = [n for n in names if n not in values]
+    extra = sorted(set(values) - set(names))
+    if missing or extra:
+        raise RuntimeError(f"C/Python parameter names differ: missing {missing}, extra {extra}")
+    return [values[n] for n in names]
+
+
+def multimachine_unit_parameters(plant: MultiMachinePlant, k: int) -> dict[str, float]:
+    """Every value ``MultiMachinePlant._evaluate`` reads for unit ``k``, by the C names, now."""
+    mach = plant.machine
+    o_e, o_g, o_p = plant._offsets[k]
+    pss = plant.psss[k]
+    out: dict[str, float] = {
+        "o_e": float(o_e),
+        "o_g": float(o_g),
+        "o_p": float(o_p),
+        "pss_speed_input": float(plant._pss_speed[k]),
+        "alpha_re": float(plant.alpha[k].real),
+        "alpha_im": float(plant.alpha[k].imag),
+        "beta_re": float(plant.beta[k].real),
+        "beta_im": float(plant.beta[k].imag),
+        "Tm": float(plant.Tm[k]),
+        "Vref": float(plant.Vref[k]),
+        "pe0": plant._pe0[k],
+        "vs_external": float(plant.vs_external[k]),
+        "gov_a": plant.governors[k].params.a,
+        "gov_b": plant.governors[k].params.b,
+        "gov_Tg": plant.governors[k].params.Tg,
+    }
+    for name in ("ra", "xd", "xdp", "xdpp", "xq", "xqpp", "Td0p", "Td0pp", "Tq0pp", "H", "Kd"):
+        out[name] = float(getattr(mach, name)[k])
+    out["c4_coupling"] = float(mach.c4_coupling[k])
+    out["omega0"] = float(mach.omega0[k])
+    out.update(dataclasses.asdict(plant.exciters[k].params))
+    if pss is not None:
+        out.update(dataclasses.asdict(pss.params))
+    else:  # the C port reads no CPSS data without a CPSS (o_p = -1)
+        out.update({f.name: 0.0 for f in dataclasses.fields(PSS1AParams)})
+    return out
+
+
+class MultiMachineAnchor:
+    """The C port of the five-machine plant, with its own state, reading ``plant``'s data.
+
+    Events are applied to ``plant`` (torque, V_ref, the topology: its ``_Y``); the
+    parameters are read from it again at every :meth:`run`. ``x`` starts as the plant's state.
+    """
+
+    def __init__(self, lib: ctypes.CDLL, plant: MultiMachinePlant) -> None:
+        self.lib = lib
+        self.plant = plant
+        lib.mm_unit_par_names.restype = ctypes.c_char_p
+        lib.mm_run.argtypes = [_DOUBLE_P, _DOUBLE_P, ctypes.c_int, ctypes.c_double]
+        lib.mm_run.restype = ctypes.c_int
+        lib.mm_derivative.argtypes = [_DOUBLE_P, _DOUBLE_P, _DOUBLE_P]
+        lib.mm_derivative.restype = ctypes.c_int
+        self.unit_names = _names(lib.mm_unit_par_names())
+        if len(self.unit_names) != lib.mm_unit_npar():
+            raise RuntimeError("mm_unit_par_names() and mm_unit_npar() disagree")
+        if plant.n > lib.mm_max_units():
+            raise RuntimeError(f"{plant.n} units; the C port takes {lib.mm_max_units()}")
+        self.x: FloatArray = np.ascontiguousarray(plant.x, dtype=np.float64)
+        self.t = 0.0
+
+    def parameters(self) -> FloatArray:
+        """``[n, n_states, Re Y, Im Y, unit blocks]`` from the plant's present data."""
+        p = self.plant
+        Y = np.asarray(p._Y)
+        head = [float(p.n), float(len(p.state_names))]
+        units = [
+            v
+            for k in range(p.n)
+            for v in _by_name(self.unit_names, multimachine_unit_parameters(p, k))
+        ]
+        return np.concatenate(
+            [np.array(head), Y.real.ravel(), Y.imag.ravel(), np.array(units)]
+        ).astype(np.float64)
+
+    def run(self, nsteps: int, h: float, par: FloatArray | None = None) -> None:
+        """``nsteps`` RK4 steps of ``h`` s (``par``: a prepared parameter array)."""
+        p = self.parameters() if par is None else par
+        rc = self.lib.mm_run(_ptr(p), _ptr(self.x), nsteps, h)
+        if rc != 0:
+            raise SimulationError(f"C port failed (mm_run returned {rc})")
+        self.t += nsteps * h
+
+    def step(self, dt: float) -> None:
+        """Advance by ``dt`` as :meth:`MultiMachinePlant.step` does (same sub-steps)."""
+        n, h = substeps(dt, self.plant.params.max_step)
+        self.run(n, h)
+
+    def derivative(self, x: FloatArray) -> FloatArray:
+        """The C right-hand side at ``x`` with the plant's present data."""
+        xc = np.ascontiguousarray(x, dtype=np.float64)
+        out = np.zeros_like(xc)
+        if self.lib.mm_derivative(_ptr(self.parameters()), _ptr(xc), _ptr(out)) != 0:
+            raise SimulationError("C port: singular network matrix")
         return out

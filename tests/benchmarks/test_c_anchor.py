@@ -1,11 +1,21 @@
-"""The C anchor of ``benchmarks/plant_speed.py`` (issue 13) computes what the Python plant
-computes: ``benchmarks/anchors/smib_rk4.c`` against :class:`~sim_hil.models.smib.SmibPlant`.
+"""The C anchors of ``benchmarks/plant_speed.py`` (issue 13) compute what the Python plants
+compute: ``benchmarks/anchors/smib_rk4.c`` against :class:`~sim_hil.models.smib.SmibPlant`
+and ``benchmarks/anchors/multimachine_rk4.c`` against
+:class:`~sim_hil.models.multimachine.MultiMachinePlant`.
 
-The benchmark's ratio Python / C means something only if the C port does the same work, so
-the port is checked here on the benchmark's own workload and on the branches that workload
-does not reach. Tolerance: 1e-9 of each state's largest magnitude over the run. Achieved
-(gcc, x86-64, glibc): bit-identical, every state at every 50 ms sample, in all three tests
-(the port follows the Python arithmetic term by term, built without FMA contraction).
+The benchmark's ratio Python / C means something only if a C port does the same work, so
+each port is checked here on the benchmark's own workload (and the single machine also on
+the branches that workload does not reach). Tolerance: 1e-9 of each state's largest
+magnitude over the run (for the right-hand side: 1e-9 relative, 1e-9 of the largest
+derivative absolute). Achieved (gcc 12, x86-64, glibc, NumPy with OpenBLAS):
+
+- single machine: bit-identical, every state at every 50 ms sample, in every test here (the
+  port follows the Python arithmetic term by term, built without FMA contraction);
+- five machines: not bit-identical (NumPy's complex products, BLAS ``Y_r @ e''`` and LAPACK
+  ``solve`` round in their own order), 1.1e-13 of the state's range at worst over the 15 s
+  fault workload, 5e-14 relative on the right-hand side.
+
+Each comparison sees a 1e-7 pu error in one torque reference (the ``sees_a_wrong`` tests).
 """
 
 from __future__ import annotations
@@ -22,6 +32,12 @@ import pytest
 
 from sim_hil.blocks import FloatArray
 from sim_hil.models.exciter.st1a import THESIS_ST1A
+from sim_hil.models.multimachine import (
+    CPSS_LARGE,
+    CPSS_SMALL,
+    THESIS_MULTIMACHINE,
+    MultiMachinePlant,
+)
 from sim_hil.models.operating_point import THESIS_OPERATING_POINTS
 from sim_hil.models.pss.pss1a import THESIS_PSS1A
 from sim_hil.models.smib import PssInput, SmibParams, SmibPlant
@@ -58,6 +74,12 @@ def lib(tmp_path_factory: pytest.TempPathFactory) -> ctypes.CDLL:
     return built
 
 
+@pytest.fixture(scope="module")
+def mm_lib(tmp_path_factory: pytest.TempPathFactory) -> ctypes.CDLL:
+    built: ctypes.CDLL = c_anchor.build("multimachine_rk4", tmp_path_factory.mktemp("c_anchor"))
+    return built
+
+
 def _worst(c: list[FloatArray], py: list[FloatArray]) -> float:
     """Largest ``|x_C − x_Py|`` over the samples, per state scaled by its largest |x_Py|."""
     a, b = np.array(c), np.array(py)
@@ -79,7 +101,7 @@ def _torque_step_run(lib: ctypes.CDLL, seconds: float, perturb_tm: float = 0.0) 
         par = anchor.parameters()
         par[anchor.names.index("Tm")] += perturb_tm
         n, h = c_anchor.substeps(DT, plant.params.max_step)
-        anchor.run(n, h, 0.0, par)
+        anchor.run(n, h, par)
         xc.append(anchor.x.copy())
         xp.append(plant.x)
     return _worst(xc, xp)
@@ -148,3 +170,38 @@ def test_branches_the_thesis_data_does_not_reach(lib: ctypes.CDLL, params: SmibP
         py = plant.derivative(x, vs=vs)
         c = anchor.derivative(x, vs=vs)
         np.testing.assert_allclose(c, py, rtol=RTOL, atol=RTOL * float(np.max(np.abs(py))))
+
+
+def _five_machine_run(mm_lib: ctypes.CDLL, seconds: float, perturb_tm: float = 0.0) -> float:
+    """The ``five_machine()`` workload of plant_speed.py for ``seconds`` s, Python and C."""
+    plant = MultiMachinePlant(
+        THESIS_MULTIMACHINE.with_cpss(G1=CPSS_LARGE, G2=CPSS_LARGE, G3=CPSS_SMALL)
+    )
+    anchor = c_anchor.MultiMachineAnchor(lib=mm_lib, plant=plant)
+    events = {1.0: plant.apply_fault, 1.05: plant.open_line, 11.0: plant.reclose_line}
+    # [n, n_states, Re Y, Im Y, unit blocks]: G3's T_m
+    tm_g3 = 2 + 2 * plant.n**2 + 2 * len(anchor.unit_names) + anchor.unit_names.index("Tm")
+    xc, xp = [], []
+    for k in range(round(seconds / DT)):
+        t = round(k * DT, 9)
+        if t in events:
+            events[t]()
+        plant.step(DT)
+        par = anchor.parameters()
+        par[tm_g3] += perturb_tm
+        n, h = c_anchor.substeps(DT, plant.params.max_step)
+        anchor.run(n, h, par)
+        xc.append(anchor.x.copy())
+        xp.append(plant.x)
+    return _worst(xc, xp)
+
+
+def test_the_five_machine_workload_agrees_with_the_python_plant(mm_lib: ctypes.CDLL) -> None:
+    """CPSS on G1-G3 (ΔP_e input), fault on the 3-6 circuit at 1 s, circuit opened at 1.05 s
+    and reclosed at 11 s, 15 s: the 73 states agree at every 50 ms sample (~1e-13 here)."""
+    assert _five_machine_run(mm_lib, 15.0) <= RTOL
+
+
+def test_the_five_machine_comparison_sees_a_wrong_parameter(mm_lib: ctypes.CDLL) -> None:
+    """G3's T_m wrong by 1e-7 pu in the C port moves the states beyond the tolerance in 2 s."""
+    assert _five_machine_run(mm_lib, 2.0, perturb_tm=1e-7) > 100 * RTOL
