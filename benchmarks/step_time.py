@@ -23,7 +23,7 @@ measurements as the Python controller, warm-up included, and timed in the same l
 after the Python step and the anchor, inside C (clock_gettime around the step, without the
 ctypes call; that call's own cost is printed beside it). The script prints the C p50/p99,
 the ratios Python / C at p50 and p99, and the largest |u_Python − u_C| of the run (the port
-agrees bit for bit, tests/benchmarks/test_c_controller_anchor.py). Order 3 with
+agrees bit for bit here, tests/benchmarks/test_c_controller_anchor.py). Order 3 with
 ``--optimizer exact`` only; skipped, with a note, otherwise, without a C compiler or with
 --no-c.
 """

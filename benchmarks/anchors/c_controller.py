@@ -46,7 +46,6 @@ _INIT_ERRORS = {
     -1: "configuration array of the wrong length",
     -2: "identifier.order other than 3 (the port is the order-3 path)",
     -3: "pole_shift.optimizer 'newton' (not ported)",
-    -4: "pole_shift.shift 'all' (not ported: needs max_root_modulus)",
     -5: "cpss.prewarp_hz at or above Nyquist",
 }
 

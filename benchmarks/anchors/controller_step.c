@@ -27,17 +27,18 @@
  *                   'thesis'), the b1-small fallback, the controller-pole guard with its
  *                   fallback (_guard_polys, admissible_cubic, best_over), _horizon, _safe,
  *                   _sylvester_inverse
- *   shift.py        shift_polys3 with shift 'modal' (all cases, _product3 included)
+ *   shift.py        shift_polys3, shift 'modal' (all cases, _product3 included) and 'all'
  *   alpha_opt.py    alpha_window, exact_on, best_over, admissible_cubic
  *   poly.py         polyval3, critical_points, root_in_bracket, real_roots_in,
- *                   monic_cubic_roots (both forms), _polish
+ *                   monic_cubic_roots (both forms), _polish, max_root_modulus (with libm's
+ *                   hypot where CPython has its own: the last bit of λ may differ)
  *   cpss.py, dsp.py DigitalPSS1A (construction, step, reset), Section, washout/lag/lead_lag
  * Left out (cs_init refuses the configuration, or the step sets CS_UNPORTED):
- *   order 4-6 (identifier_n, poleshift_n); optimizer 'newton'; shift 'all' (needs
- *   max_root_modulus); the LAPACK inverse used when some |a_i| > 8 (CS_UNPORTED, the result
- *   is then not the Python one); a reference y_r != 0 (the step takes none: y_r = 0, so the
- *   feed-forward and reference_after never act); non-float measurements; the commissioning
- *   dither; the external fail-safe/degrade hooks; counters, snapshots and StepResult objects.
+ *   order 4-6 (identifier_n, poleshift_n); optimizer 'newton'; the LAPACK inverse used when
+ *   some |a_i| > 8 (CS_UNPORTED, the result is then not the Python one); a reference
+ *   y_r != 0 (the step takes none: y_r = 0, so the feed-forward and reference_after never
+ *   act); non-float measurements; the commissioning dither; the external fail-safe/degrade
+ *   hooks; counters, snapshots and StepResult objects.
  */
 #define _POSIX_C_SOURCE 199309L
 #include <math.h>
@@ -453,6 +454,54 @@ static int monic_cubic_roots(double a1, double a2, double a3, cpx *out) {
     return 0;
 }
 
+/* max_root_modulus (λ of eq. 4.21 for shift 'all'). One difference: CPython's math.hypot is
+ * its own (vector_norm), this is libm's hypot; they may differ in the last bit. */
+static double max_root_modulus(double a1, double a2, double a3) {
+    double s = pmax(pmax(fabs(a1), sqrt(fabs(a2))), pow(fabs(a3), 1.0 / 3.0));
+    if (!isfinite(s)) return NAN;
+    if (s == 0.0) return 0.0;
+    a1 = a1 / s;
+    a2 = a2 / s / s;
+    a3 = a3 / s / s / s;
+    double third = a1 / 3.0;
+    double p = a2 - a1 * third;
+    double q = 2.0 * third * third * third - third * a2 + a3;
+    double disc = 0.25 * q * q + p * p * p / 27.0;
+    if (disc <= 0.0 && p < 0.0) {
+        double m = 2.0 * sqrt(-p / 3.0);
+        double arg = p * m != 0.0 ? pmax(-1.0, pmin(1.0, 3.0 * q / (p * m))) : 0.0;
+        double phi = acos(arg) / 3.0;
+        double best = 0.0;
+        for (int kk = 0; kk < 3; kk++) {
+            double v =
+                fabs(polish(a1, a2, a3, m * cos(phi - 2.0 * PY_PI * (double)kk / 3.0) - third));
+            best = kk == 0 ? v : pmax(best, v);
+        }
+        return s * best;
+    }
+    double t;
+    if (disc > 0.0) {
+        double sq = sqrt(disc);
+        double w = -0.5 * q + copysign(sq, -q);
+        double c = copysign(pow(fabs(w), 1.0 / 3.0), w);
+        t = c != 0.0 ? c - p / (3.0 * c) : 0.0;
+    } else {
+        t = 0.0;
+    }
+    double r = polish(a1, a2, a3, t - third);
+    double pp = a1 + r;
+    double qq = a2 + r * pp;
+    double d = pp * pp - 4.0 * qq;
+    double pair;
+    if (d < 0.0) {
+        pair = hypot(0.5 * pp, 0.5 * sqrt(-d));
+    } else {
+        double sd = sqrt(d);
+        pair = pmax(fabs(0.5 * (-pp + sd)), fabs(0.5 * (-pp - sd)));
+    }
+    return s * pmax(fabs(r), pair);
+}
+
 /* -------------------------------------------------------------------------- shift.py -- */
 static const double UNIT_EDGE = 1.0 - 1e-9;
 
@@ -508,9 +557,14 @@ static void thesis_L(double a1, double a2, double a3, double *L) {
     L[8] = -a3; L[9] = 0.0; L[10] = 0.0; L[11] = a3;
 }
 
-/* shift_polys3 with modal true; returns moved */
-static int shift_polys3_modal(double a1, double a2, double a3, double band_lo, double band_hi,
-                              double h, double *L, double *lam) {
+/* shift_polys3; returns moved */
+static int shift_polys3(double a1, double a2, double a3, int modal, double band_lo,
+                        double band_hi, double h, double *L, double *lam) {
+    if (!modal) {
+        *lam = max_root_modulus(a1, a2, a3);
+        thesis_L(a1, a2, a3, L);
+        return 1;
+    }
     cpx z[3];
     monic_cubic_roots(a1, a2, a3, z);
     if (z[1].im == 0.0 || z[1].im != -z[2].im) {
@@ -797,7 +851,7 @@ typedef struct {
     /* configuration */
     double u_min, u_max, h, sigma, alpha_cap, alpha_min_ratio, max_condition, b1_min;
     double alpha_fallback, rho_u, rho_d, band_lo, band_hi, f_root_max, alpha_slew;
-    int predictive, guard, unguarded, horizon, horizon_start;
+    int predictive, modal, guard, unguarded, horizon, horizon_start;
     /* state */
     double alpha_prev;
 } pole_shift;
@@ -896,7 +950,7 @@ static long ps_compute(pole_shift *ps, const double *arma, double y0, double y1,
     if (!(isfinite(cond) && cond <= ps->max_condition)) return ps_safe(PS_ILL, u_out, alpha_out);
 
     double L[12], rho;
-    int moved = shift_polys3_modal(a1, a2, a3, ps->band_lo, ps->band_hi, ps->h, L, &rho);
+    int moved = shift_polys3(a1, a2, a3, ps->modal, ps->band_lo, ps->band_hi, ps->h, L, &rho);
     if (!moved) flags |= PS_NO_MODE;
     double r1 = -(inv[0] * u1 + inv[5] * u2 + inv[10] * y0 + inv[15] * y1 + inv[20] * y2);
     double r2 = -(inv[1] * u1 + inv[6] * u2 + inv[11] * y0 + inv[16] * y1 + inv[21] * y2);
@@ -1326,12 +1380,11 @@ cs_state *cs_new(void) { return (cs_state *)calloc(1, sizeof(cs_state)); }
 void cs_free(cs_state *s) { free(s); }
 
 /* 0: ready; < 0: the configuration asks for a path this port leaves out (or n is wrong):
- * -1 size, -2 order, -3 optimizer newton, -4 shift 'all', -5 pre-warp at/above Nyquist */
+ * -1 size, -2 order, -3 optimizer newton, -5 pre-warp at/above Nyquist */
 int cs_init(cs_state *s, const double *k, int n) {
     if (n != CS_N_CONFIG) return -1;
     if (k[K_ID_ORDER] != 3.0) return -2;
     if (k[K_PS_NEWTON] != 0.0) return -3;
-    if (k[K_PS_MODAL] != 1.0) return -4;
     memset(s, 0, sizeof *s);
     R11 = sqrt(2.0);
     R12 = -1.0 / sqrt(2.0);
@@ -1386,6 +1439,7 @@ int cs_init(cs_state *s, const double *k, int n) {
     ps->rho_u = k[K_PS_EFFORT_WEIGHT];
     ps->rho_d = k[K_PS_INCREMENT_WEIGHT];
     ps->predictive = k[K_PS_PREDICTIVE] != 0.0;
+    ps->modal = k[K_PS_MODAL] != 0.0;
     ps->horizon = (int)k[K_PS_HORIZON];
     ps->horizon_start = (int)k[K_PS_HORIZON_START];
     ps->band_lo = k[K_PS_BAND_LO];

@@ -5,9 +5,12 @@ benchmark times it beside the Python step, so it must do the same work. Here bot
 the same initial state on the same measurements: the Python controller closes the loop on
 the plant, and the C port is fed the same y sequence (open-loop replay, so a difference
 cannot feed back into the plant). Per step the outputs must agree to
-``1e-9·max(|u|, 1e-3·u_max)``, and the status flags and state exactly. Measured: the two agree
-bit for bit (max |Δu| = 0) on every case below; the tolerance leaves room for a compiler or
-libm that rounds differently.
+``1e-9·max(|u|, 1e-3·u_max)``, and the status flags and state exactly. Measured (gcc 12,
+x86-64, glibc): bit for bit (max |Δu| = 0) on the benchmark's configuration and every other
+case but one; the thesis's law on the PSS-like plant differs by at most 2.8e-15 in u (1.5e-12
+of the scale), since λ of its shift 'all' comes through math.hypot, which CPython computes
+itself and the port takes from libm. The tolerance leaves room for a compiler or libm that
+rounds differently.
 
 Skipped, with the reason, when the machine has no C compiler.
 """
@@ -155,6 +158,14 @@ def test_the_benchmark_configuration_agrees() -> None:
         # the unstable linear example: identifier divergence, reset and FAILSAFE
         ("diverges", quiet_controller_config(), (LINEAR_EXAMPLE_A, LINEAR_EXAMPLE_B), 0),
         ("product-defaults", ControllerConfig(), (PSS_A, PSS_B), 0),
+        # the thesis's law: shift 'all' (max_root_modulus), one-step criterion, no guard
+        ("thesis-law", quiet_controller_config("thesis"), (PSS_A, PSS_B), 0),
+        (
+            "thesis-law-real-poles",
+            quiet_controller_config("thesis"),
+            ((-1.5, 0.62, -0.08), PSS_B),
+            0,
+        ),
     ],
 )
 def test_other_branches_agree(
@@ -186,7 +197,6 @@ def test_the_comparison_sees_a_small_difference() -> None:
             shift="all",
             f_root_max=math.inf,
         ),
-        _ps(quiet_controller_config(), shift="all"),
         dataclasses.replace(
             quiet_controller_config(),
             identifier=dataclasses.replace(
@@ -194,7 +204,7 @@ def test_the_comparison_sees_a_small_difference() -> None:
             ),
         ),
     ],
-    ids=["newton", "shift-all", "order-4"],
+    ids=["newton", "order-4"],
 )
 def test_paths_left_out_are_refused(cfg: ControllerConfig) -> None:
     """A configuration the port does not cover is refused, not run wrongly."""
