@@ -2,6 +2,10 @@
 
 Usage: python benchmarks/plant_speed.py [--repeat N] [--no-c]
 
+The single-machine plant runs compiled (``sim_hil.jit``: its right-hand side and RK4
+compiled by numba from the model's own source) when numba is installed, and interpreted
+otherwise; with numba the script times both, "smib" (compiled) and "smib-interpreted".
+
 Workloads (formerly the speed tests of tests/sim_hil; targets from issue 3):
 
 - smib: the single-machine plant with the thesis PSS1A, 30 s at 20 Hz sampling, +0.05 pu
@@ -50,6 +54,7 @@ from machine import cpu_model  # benchmarks/machine.py
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "anchors"))
 import c_anchor  # benchmarks/anchors/c_anchor.py
 
+from sim_hil import jit
 from sim_hil.blocks import FloatArray
 from sim_hil.models.multimachine import (
     CPSS_LARGE,
@@ -84,8 +89,10 @@ def anchor() -> None:
         x = x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
-def smib_plant() -> SmibPlant:
-    return SmibPlant(SmibParams(pss=THESIS_PSS1A), THESIS_OPERATING_POINTS["normal-load"])
+def smib_plant(compiled: bool | None = None) -> SmibPlant:
+    return SmibPlant(
+        SmibParams(pss=THESIS_PSS1A), THESIS_OPERATING_POINTS["normal-load"], compiled=compiled
+    )
 
 
 def smib_events(p: SmibPlant) -> dict[float, Callable[[], None]]:
@@ -106,15 +113,15 @@ FINAL: dict[str, FloatArray] = {}
 """The state at the end of each workload's last run (its C anchor's is compared with it)."""
 
 
-def smib() -> None:
-    p = smib_plant()
+def smib(compiled: bool | None = None) -> None:
+    p = smib_plant(compiled)
     events = smib_events(p)
     for k in range(round(SMIB_SECONDS / DT)):
         t = round(k * DT, 9)
         if t in events:
             events[t]()
         p.step(DT, 0.0)
-    FINAL["smib"] = p.x
+    FINAL["smib-interpreted" if compiled is False else "smib"] = p.x
 
 
 def five_machine() -> None:
@@ -183,15 +190,22 @@ def main() -> None:
     a = best(anchor, args.repeat)
     print(f"anchor (RK4, 7 states, 20 000 steps): {a:.3f} s")
     walls: dict[str, float] = {}
-    for name, fn, sim_s, target in (
-        ("smib", smib, SMIB_SECONDS, 50.0),
-        ("five-machine", five_machine, FIVE_MACHINE_SECONDS, 10.0),
-    ):
+    print(
+        "smib: "
+        + ("compiled (sim_hil.jit, numba)" if jit.available() else f"interpreted ({jit.why_not()})")
+    )
+    workloads: list[tuple[str, Callable[[], None], float, float]] = [
+        ("smib", smib, SMIB_SECONDS, 50.0)
+    ]
+    if jit.available():
+        workloads.append(("smib-interpreted", partial(smib, False), SMIB_SECONDS, 50.0))
+    workloads.append(("five-machine", five_machine, FIVE_MACHINE_SECONDS, 10.0))
+    for name, fn, sim_s, target in workloads:
         walls[name] = wall = best(fn, args.repeat)
         factor = sim_s / wall
         verdict = "met" if factor >= target else "MISSED"
         print(
-            f"{name:13s} {sim_s:4.0f} s simulated in {wall:.3f} s wall: {factor:5.0f}x real "
+            f"{name:16s} {sim_s:4.0f} s simulated in {wall:.3f} s wall: {factor:5.0f}x real "
             f"time (target >= {target:.0f}x: {verdict}); wall / anchor = {wall / a:.2f}"
         )
     c_ratio(walls, args)
@@ -213,8 +227,9 @@ def c_ratio(walls: dict[str, float], args: argparse.Namespace) -> None:
         sp, mp = smib_plant(), five_machine_plant()
         smib_port = c_anchor.SmibAnchor(smib_lib, sp)
         mm_port = c_anchor.MultiMachineAnchor(mm_lib, mp)
+        smib_c = c_workload(smib_port, smib_events(sp), SMIB_SECONDS)
         cases: list[tuple[str, Anchor, Callable[[], object], Callable[[], None], int]] = [
-            ("smib", smib_port, smib_plant, *c_workload(smib_port, smib_events(sp), SMIB_SECONDS)),
+            ("smib", smib_port, smib_plant, *smib_c),
             (
                 "five-machine",
                 mm_port,
@@ -222,6 +237,8 @@ def c_ratio(walls: dict[str, float], args: argparse.Namespace) -> None:
                 *c_workload(mm_port, five_machine_events(mp), FIVE_MACHINE_SECONDS),
             ),
         ]
+        if "smib-interpreted" in walls:
+            cases.insert(1, ("smib-interpreted", smib_port, partial(smib_plant, False), *smib_c))
         for name, c_port, build_plant, run, steps in cases:
             c_step = best(run, args.repeat) / (steps * C_REPEATS)
             py_step = walls[name] / steps
@@ -234,10 +251,10 @@ def c_ratio(walls: dict[str, float], args: argparse.Namespace) -> None:
                 same = f"max rel. diff {float(np.max(np.abs(c_port.x - py_x) / scale)):.1e}"
             ratio = py_step / c_step
             print(
-                f"{name:13s} per RK4 step ({steps} steps): python {py_step * 1e6:.2f} us "
+                f"{name:16s} per RK4 step ({steps} steps): python {py_step * 1e6:.2f} us "
                 f"({(py_step - setup) * 1e6:.2f} without building the plant), C port "
                 f"{c_step * 1e6:.3f} us (cc -O2, x{C_REPEATS} per sample)\n"
-                f"{'':13s} python / C = {ratio:.0f}x (issue 13 target <= 10x: "
+                f"{'':16s} python / C = {ratio:.0f}x (issue 13 target <= 10x: "
                 f"{'met' if ratio <= 10.0 else 'MISSED'}); the C port's final state against "
                 f"python's: {same}"
             )

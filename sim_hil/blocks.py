@@ -22,6 +22,9 @@ Block forms follow IEEE Std 421.5 (lag, lead-lag, washout, non-windup limits), a
 by ANDES and OpenIPSL. The non-windup lag is the standard's "non-windup limit": the state
 is held at a limit while the derivative points outward and leaves it as soon as the input
 reverses, with no reset delay.
+
+The scalar functions are marked :func:`sim_hil.jit.jitable`: a compiled plant kernel
+compiles them from this source (interpreted, the mark changes nothing).
 """
 
 from __future__ import annotations
@@ -30,6 +33,8 @@ from typing import TypeVar
 
 import numpy as np
 import numpy.typing as npt
+
+from sim_hil.jit import jitable
 
 FloatArray = npt.NDArray[np.float64]
 Signal = TypeVar("Signal", float, FloatArray)
@@ -50,6 +55,7 @@ __all__ = [
 ]
 
 
+@jitable
 def lag_derivative(x: Signal, u: Signal, K: float, T: float) -> Signal:
     """First-order lag ``K / (1 + sT)``: state derivative.
 
@@ -75,6 +81,7 @@ def lag_derivative(x: Signal, u: Signal, K: float, T: float) -> Signal:
     return (K * u - x) / T
 
 
+@jitable
 def lead_lag_derivative(x: Signal, u: Signal, TB: float) -> Signal:
     """Lead-lag ``(1 + sT_C) / (1 + sT_B)``: state derivative.
 
@@ -97,6 +104,7 @@ def lead_lag_derivative(x: Signal, u: Signal, TB: float) -> Signal:
     return (u - x) / TB
 
 
+@jitable
 def lead_lag_output(x: Signal, u: Signal, TC: float, TB: float) -> Signal:
     """Lead-lag ``(1 + sT_C) / (1 + sT_B)``: output ``y = x + (T_C/T_B)(u − x)``.
 
@@ -108,6 +116,7 @@ def lead_lag_output(x: Signal, u: Signal, TC: float, TB: float) -> Signal:
     return x + (TC / TB) * (u - x)
 
 
+@jitable
 def washout_derivative(x: Signal, u: Signal, T: float) -> Signal:
     """Washout ``sT / (1 + sT)``: state derivative.
 
@@ -129,11 +138,13 @@ def washout_derivative(x: Signal, u: Signal, T: float) -> Signal:
     return (u - x) / T
 
 
+@jitable
 def washout_output(x: Signal, u: Signal) -> Signal:
     """Washout ``sT / (1 + sT)``: output ``y = u − x``."""
     return u - x
 
 
+@jitable
 def clamp(u: float, lo: float, hi: float) -> float:
     """Static limiter: ``y = min(max(u, lo), hi)`` for ``lo ≤ hi`` (floats)."""
     if u < lo:
@@ -148,6 +159,7 @@ def clamp_array(u: FloatArray, lo: FloatArray | float, hi: FloatArray | float) -
     return np.minimum(np.maximum(u, lo), hi)
 
 
+@jitable
 def nonwindup_lag_derivative(x: float, u: float, K: float, T: float, lo: float, hi: float) -> float:
     """First-order lag ``K / (1 + sT)`` with non-windup limits ``[lo, hi]``: derivative.
 

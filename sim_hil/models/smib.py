@@ -34,32 +34,55 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from firmware_py.errors import ConfigError, SimulationError
+from sim_hil import jit
 from sim_hil.blocks import FloatArray
-from sim_hil.models.exciter.st1a import ST1A, THESIS_ST1A, ST1AParams
+from sim_hil.jit import jitable
+from sim_hil.models.exciter.st1a import (
+    ST1A,
+    THESIS_ST1A,
+    ST1AParams,
+    st1a_ceiling,
+    st1a_derivatives,
+    st1a_regulator,
+)
 from sim_hil.models.governor.thesis_governor import (
     THESIS_GOVERNOR,
     ThesisGovernor,
     ThesisGovernorParams,
+    governor_evaluate,
 )
 from sim_hil.models.machine.seventh_order import (
     THESIS_MACHINE,
+    MachineKernel,
     SeventhOrderMachine,
     SeventhOrderMachineParams,
+    machine_currents,
+    machine_stator_derivatives,
+    machine_stator_source,
 )
 from sim_hil.models.network.two_line import (
     THESIS_NETWORK,
     FaultSpec,
+    LineKernel,
     LineTopology,
     TwoLineNetwork,
     TwoLineNetworkParams,
+    network_evaluate,
     phasor_to_dq,
 )
 from sim_hil.models.operating_point import OperatingPoint, solve_power_flow
-from sim_hil.models.pss.pss1a import PSS1A, PSS1AParams
+from sim_hil.models.pss.pss1a import (
+    PSS1A,
+    THESIS_PSS1A,
+    PSS1AParams,
+    pss1a_derivatives,
+    pss1a_signals,
+)
 from sim_hil.models.small_signal import numerical_jacobian
 
 CONSTANT_TORQUE = ThesisGovernorParams(a=0.0, b=0.0)
@@ -216,7 +239,9 @@ class SmibPlant:
     (0.1, True)
     """
 
-    def __init__(self, params: SmibParams, operating_point: OperatingPoint) -> None:
+    def __init__(
+        self, params: SmibParams, operating_point: OperatingPoint, compiled: bool | None = None
+    ) -> None:
         if operating_point.tie is not None:
             params = replace(params, network=operating_point.tie)
         if not operating_point.governor:
@@ -255,6 +280,50 @@ class SmibPlant:
         if not residual < 1e-9:
             raise SimulationError(f"initialisation left a derivative of {residual:.3e}")
         self._check_step_stability()
+        self._kernel: Any = None
+        if compiled is None or compiled:
+            self._kernel = jit.njit(smib_rk4)
+            if self._kernel is None and compiled:
+                raise ConfigError("plant.compiled", f"no compiled plant: {jit.why_not()}")
+        if self._kernel is not None:
+            # the data as the compiled kernel types it (named tuples of floats); a dummy
+            # PSS1A when there is none (has_pss is then False and it is never read)
+            data = (
+                params.exciter,
+                params.governor,
+                params.pss if params.pss is not None else THESIS_PSS1A,
+            )
+            self._data_c = tuple(jit.mirror(d) for d in data)
+            m = len(self._x)
+            self._work = tuple(np.zeros(m) for _ in range(5))
+            self._out = np.zeros(7)
+            # compile (or load from the disk cache) now, not inside a real-time step
+            self._kernel(
+                self.machine.k, self.network.kernel(), *self._data_c, self._scalars(),
+                np.array(self._x), 0, params.max_step, *self._work, self._out,
+            )  # fmt: skip
+
+    @property
+    def compiled(self) -> bool:
+        """Whether :meth:`step` runs the compiled kernel (:mod:`sim_hil.jit`)."""
+        return self._kernel is not None
+
+    def _scalars(self) -> SmibScalars:
+        m = self.machine.params
+        return SmibScalars(
+            m.omega0,
+            m.H,
+            m.Kd,
+            m.xmd,
+            self.Tm,
+            self.Vref,
+            self.V_inf,
+            self._pe0,
+            self.vs_external,
+            self.pss is not None,
+            self._pss_speed_input,
+            self._pss_lagged,
+        )
 
     def _check_step_stability(self) -> None:
         """Raise if RK4 with ``max_step`` is unstable for the linearised plant in any topology.
@@ -311,74 +380,13 @@ class SmibPlant:
     # ----------------------------------------------------------------- dynamics
     def _evaluate(self, x: list[float]) -> tuple[list[float], tuple[float, ...]]:
         """Derivatives and output signals ``(Pe, Qe, Te, Vt, Efd, Ifd, Vs)`` at state ``x``."""
-        mach = self.machine
-        w0 = mach.params.omega0
-        delta, omega, lam_d, lam_q, lam_f, lam_kd, lam_kq = x[0:7]
-        i_ad, i_aq, i_bd, i_bq = x[7:11]
-        i_d, i_q, i_f, i_kd, i_kq = mach.currents(lam_d, lam_q, lam_f, lam_kd, lam_kq)
-        ifd = mach.params.xmd * i_f
-        pss = self.pss
-        if pss is not None:
-            xp = x[17:23]
-            p_u6 = xp[0] if self._pss_lagged else self.machine.params.omega0 * omega
-            vs_cpss, p_w, p_z, p_y1 = pss.signals(xp, p_u6)
-        else:
-            vs_cpss = 0.0
-        vs = vs_cpss + self.vs_external
-        xe = x[11:16]
-        exc = self.exciter
-        v5, v_i, y1, y2, va = exc.regulator(xe, xe[0], self.Vref, vs, ifd)  # T_R > 0
-        vb_d = self.V_inf * math.sin(delta)
-        vb_q = self.V_inf * math.cos(delta)
-        y_d = mach.Nd[0][0]
-        y_q = mach.Nq[0][0]
-        # The ceiling needs V_T, and V_T depends (weakly, through dλ_f/dt) on E_FD: solve with
-        # the unlimited E_FD first and, only if the ceiling binds, once more with the limited
-        # value (the second pass changes V_T by ~1e-3 of the E_FD step, so one pass suffices).
-        dlam_f, dlam_kd, dlam_kq, h_d, h_q = mach.stator_source(
-            omega, lam_d, lam_q, i_d, i_q, i_f, i_kd, i_kq, v5
-        )
-        e_d, e_q, di_ad, di_aq, di_bd, di_bq = self.network.evaluate(
-            w0, omega, y_d, y_q, h_d, h_q, i_d, i_q, i_ad, i_aq, i_bd, i_bq, vb_d, vb_q
-        )
-        vt = math.sqrt(e_d * e_d + e_q * e_q)
-        efd = exc.ceiling(v5, vt, ifd)
-        if efd != v5:
-            dlam_f, dlam_kd, dlam_kq, h_d, h_q = mach.stator_source(
-                omega, lam_d, lam_q, i_d, i_q, i_f, i_kd, i_kq, efd
-            )
-            e_d, e_q, di_ad, di_aq, di_bd, di_bq = self.network.evaluate(
-                w0, omega, y_d, y_q, h_d, h_q, i_d, i_q, i_ad, i_aq, i_bd, i_bq, vb_d, vb_q
-            )
-            vt = math.sqrt(e_d * e_d + e_q * e_q)
-        dlam_d, dlam_q = mach.stator_derivatives(omega, lam_d, lam_q, i_d, i_q, e_d, e_q)
-        te = lam_d * i_q - lam_q * i_d
-        pe = e_d * i_d + e_q * i_q
-        qe = e_q * i_d - e_d * i_q
-        delta_dot = w0 * omega
-        g, dxg = self.governor.evaluate(x[16], delta_dot)
-        m = mach.params
-        domega = (self.Tm + g + m.Kd * delta_dot - te) / (2.0 * m.H)
-        dxe = exc.derivatives(xe, vt, v_i, y1, y2, va)
-        dx = [
-            delta_dot,
-            domega,
-            dlam_d,
-            dlam_q,
-            dlam_f,
-            dlam_kd,
-            dlam_kq,
-            di_ad,
-            di_aq,
-            di_bd,
-            di_bq,
-            *dxe,
-            dxg,
-        ]
-        if pss is not None:
-            vsi = delta_dot if self._pss_speed_input else pe - self._pe0
-            dx += pss.derivatives(xp, vsi, p_u6, p_w, p_z, p_y1)
-        return dx, (pe, qe, te, vt, efd, ifd, vs)
+        dx = [0.0] * len(x)
+        p = self.params
+        out = smib_rhs(
+            self.machine.k, self.network.kernel(), p.exciter, p.governor, p.pss,
+            self._scalars(), x, dx,
+        )  # fmt: skip
+        return dx, out
 
     def derivative(self, x: FloatArray, vs: float | None = None) -> FloatArray:
         """``dx/dt`` at state ``x`` (shape ``(n,)``) with the present inputs and topology.
@@ -407,32 +415,35 @@ class SmibPlant:
         if not math.isfinite(vs):
             raise ConfigError("step.vs", f"must be finite, got {vs}")
         self.vs_external = vs
-        n = max(1, math.ceil(dt / self.params.max_step - 1e-9))
+        p = self.params
+        n = max(1, math.ceil(dt / p.max_step - 1e-9))
         h = dt / n
-        hh = 0.5 * h
-        h6 = h / 6.0
-        f = self._evaluate
-        isfinite = math.isfinite
-        x = self._x
         t0 = self.t
-        try:
-            for k in range(n):
-                k1 = f(x)[0]
-                k2 = f([a + hh * b for a, b in zip(x, k1, strict=False)])[0]
-                k3 = f([a + hh * b for a, b in zip(x, k2, strict=False)])[0]
-                k4 = f([a + h * b for a, b in zip(x, k3, strict=False)])[0]
-                x = [
-                    a + h6 * (b + c + c + d + d + e)
-                    for a, b, c, d, e in zip(x, k1, k2, k3, k4, strict=False)
-                ]
-                # NaN and inf propagate through the sum; one check per step is enough
-                if not isfinite(sum(x)):
-                    self._diverged(x, t0 + (k + 1) * h)
-        except (OverflowError, ValueError) as exc:
-            raise SimulationError(f"simulation diverged near t = {self.t:.4f} s: {exc}") from exc
+        mk, nk, sc = self.machine.k, self.network.kernel(), self._scalars()
+        if self._kernel is not None:
+            xa = np.array(self._x)
+            bad = self._kernel(mk, nk, *self._data_c, sc, xa, n, h, *self._work, self._out)
+            x = xa.tolist()
+            out = self._out.tolist()
+        else:
+            x = list(self._x)
+            m = len(x)
+            out = [0.0] * 7
+            try:
+                bad = smib_rk4(
+                    mk, nk, p.exciter, p.governor, p.pss, sc, x, n, h,
+                    [0.0] * m, [0.0] * m, [0.0] * m, [0.0] * m, [0.0] * m, out,
+                )  # fmt: skip
+            except (OverflowError, ValueError) as exc:
+                raise SimulationError(
+                    f"simulation diverged near t = {self.t:.4f} s: {exc}"
+                ) from exc
+        if bad >= 0:
+            self._diverged(x, t0 + (bad + 1) * h)
         self._x = x
-        self.t = t0 + dt
-        return self.outputs()
+        self.t = t = t0 + dt
+        pe, qe, te, vt, efd, ifd, vs_total = out
+        return SmibOutputs(t, pe, qe, te, x[1], vt, x[0], efd, ifd, vs_total)
 
     def _diverged(self, x: list[float], t: float) -> None:
         for name, v in zip(self.state_names, x, strict=True):
@@ -541,3 +552,179 @@ class SmibPlant:
         if self.network.topology != LineTopology.LINE1_OPEN:
             raise SimulationError(f"line 1 is not open (topology {self.topology.name})")
         self.network.topology = LineTopology.NORMAL
+
+
+class SmibScalars(NamedTuple):
+    """The plant-level numbers of :func:`smib_rhs` (inputs and set points at this step)."""
+
+    omega0: float
+    H: float
+    Kd: float
+    xmd: float
+    Tm: float
+    Vref: float
+    V_inf: float
+    pe0: float
+    vs_external: float
+    has_pss: bool
+    pss_speed_input: bool
+    pss_lagged: bool
+
+
+@jitable
+def smib_rhs(
+    mk: MachineKernel,
+    nk: LineKernel,
+    ek: ST1AParams,
+    gk: ThesisGovernorParams,
+    pk: Any,
+    s: SmibScalars,
+    x: Any,
+    dx: Any,
+) -> tuple[float, float, float, float, float, float, float]:
+    """The plant's right-hand side: writes dx/dt of state ``x`` into ``dx``; returns the
+    output signals ``(Pe, Qe, Te, Vt, Efd, Ifd, Vs)``.
+
+    ``x`` and ``dx`` are lists (interpreted) or float arrays (compiled, :func:`smib_rk4`
+    under :func:`sim_hil.jit.njit`); ``ek``, ``gk``, ``pk`` the parameter dataclasses or
+    their :func:`sim_hil.jit.mirror`. This one function is the model in both cases.
+    """
+    w0 = s.omega0
+    delta = x[0]
+    omega = x[1]
+    lam_d = x[2]
+    lam_q = x[3]
+    lam_f = x[4]
+    lam_kd = x[5]
+    lam_kq = x[6]
+    i_ad = x[7]
+    i_aq = x[8]
+    i_bd = x[9]
+    i_bq = x[10]
+    i_d, i_q, i_f, i_kd, i_kq = machine_currents(mk, lam_d, lam_q, lam_f, lam_kd, lam_kq)
+    ifd = s.xmd * i_f
+    xp = x[17:23]
+    vs_cpss = p_u6 = p_w = p_z = p_y1 = 0.0
+    if s.has_pss:
+        p_u6 = xp[0] if s.pss_lagged else w0 * omega
+        vs_cpss, p_w, p_z, p_y1 = pss1a_signals(pk, xp, p_u6)
+    vs = vs_cpss + s.vs_external
+    xe = x[11:16]
+    v5, v_i, y1, y2, va = st1a_regulator(ek, xe, xe[0], s.Vref, vs, ifd)  # T_R > 0
+    vb_d = s.V_inf * math.sin(delta)
+    vb_q = s.V_inf * math.cos(delta)
+    y_d = mk.Nd[0][0]
+    y_q = mk.Nq[0][0]
+    # The ceiling needs V_T, and V_T depends (weakly, through dλ_f/dt) on E_FD: solve with
+    # the unlimited E_FD first and, only if the ceiling binds, once more with the limited
+    # value (the second pass changes V_T by ~1e-3 of the E_FD step, so one pass suffices).
+    dlam_f, dlam_kd, dlam_kq, h_d, h_q = machine_stator_source(
+        mk, omega, lam_d, lam_q, i_d, i_q, i_f, i_kd, i_kq, v5
+    )
+    e_d, e_q, di_ad, di_aq, di_bd, di_bq = network_evaluate(
+        nk, w0, omega, y_d, y_q, h_d, h_q, i_d, i_q, i_ad, i_aq, i_bd, i_bq, vb_d, vb_q
+    )
+    vt = math.sqrt(e_d * e_d + e_q * e_q)
+    efd = st1a_ceiling(ek, v5, vt, ifd)
+    if efd != v5:
+        dlam_f, dlam_kd, dlam_kq, h_d, h_q = machine_stator_source(
+            mk, omega, lam_d, lam_q, i_d, i_q, i_f, i_kd, i_kq, efd
+        )
+        e_d, e_q, di_ad, di_aq, di_bd, di_bq = network_evaluate(
+            nk, w0, omega, y_d, y_q, h_d, h_q, i_d, i_q, i_ad, i_aq, i_bd, i_bq, vb_d, vb_q
+        )
+        vt = math.sqrt(e_d * e_d + e_q * e_q)
+    dlam_d, dlam_q = machine_stator_derivatives(mk, omega, lam_d, lam_q, i_d, i_q, e_d, e_q)
+    te = lam_d * i_q - lam_q * i_d
+    pe = e_d * i_d + e_q * i_q
+    qe = e_q * i_d - e_d * i_q
+    delta_dot = w0 * omega
+    g, dxg = governor_evaluate(gk, x[16], delta_dot)
+    domega = (s.Tm + g + s.Kd * delta_dot - te) / (2.0 * s.H)
+    d_vc, d_ll1, d_ll2, d_va, d_xf = st1a_derivatives(ek, xe, vt, v_i, y1, y2, va)
+    dx[0] = delta_dot
+    dx[1] = domega
+    dx[2] = dlam_d
+    dx[3] = dlam_q
+    dx[4] = dlam_f
+    dx[5] = dlam_kd
+    dx[6] = dlam_kq
+    dx[7] = di_ad
+    dx[8] = di_aq
+    dx[9] = di_bd
+    dx[10] = di_bq
+    dx[11] = d_vc
+    dx[12] = d_ll1
+    dx[13] = d_ll2
+    dx[14] = d_va
+    dx[15] = d_xf
+    dx[16] = dxg
+    if s.has_pss:
+        vsi = delta_dot if s.pss_speed_input else pe - s.pe0
+        d6, dw, da1, da2, dl1, dl2 = pss1a_derivatives(pk, xp, vsi, p_u6, p_w, p_z, p_y1)
+        dx[17] = d6
+        dx[18] = dw
+        dx[19] = da1
+        dx[20] = da2
+        dx[21] = dl1
+        dx[22] = dl2
+    return pe, qe, te, vt, efd, ifd, vs
+
+
+@jitable
+def smib_rk4(
+    mk: MachineKernel,
+    nk: LineKernel,
+    ek: ST1AParams,
+    gk: ThesisGovernorParams,
+    pk: Any,
+    s: SmibScalars,
+    x: Any,
+    n: int,
+    h: float,
+    k1: Any,
+    k2: Any,
+    k3: Any,
+    k4: Any,
+    xt: Any,
+    out: Any,
+) -> int:
+    """``n`` classical RK4 steps of ``h`` seconds on ``x`` (in place), inputs held.
+
+    ``k1`` … ``k4`` and ``xt`` are work space of ``x``'s length; ``out`` (7 values) gets the
+    output signals of :func:`smib_rhs` at the final state. Returns −1, or the index of the
+    step after which a state was not finite (``x`` then holds that step's states).
+    """
+    m = len(x)
+    hh = 0.5 * h
+    h6 = h / 6.0
+    for k in range(n):
+        smib_rhs(mk, nk, ek, gk, pk, s, x, k1)
+        for i in range(m):
+            xt[i] = x[i] + hh * k1[i]
+        smib_rhs(mk, nk, ek, gk, pk, s, xt, k2)
+        for i in range(m):
+            xt[i] = x[i] + hh * k2[i]
+        smib_rhs(mk, nk, ek, gk, pk, s, xt, k3)
+        for i in range(m):
+            xt[i] = x[i] + h * k3[i]
+        smib_rhs(mk, nk, ek, gk, pk, s, xt, k4)
+        total = 0.0
+        for i in range(m):
+            c = k2[i]
+            d = k3[i]
+            v = x[i] + h6 * (k1[i] + c + c + d + d + k4[i])
+            x[i] = v
+            total += v
+        # NaN and inf propagate through the sum; one check per step is enough
+        if not math.isfinite(total):
+            return k
+    pe, qe, te, vt, efd, ifd, vs = smib_rhs(mk, nk, ek, gk, pk, s, x, k1)
+    out[0] = pe
+    out[1] = qe
+    out[2] = te
+    out[3] = vt
+    out[4] = efd
+    out[5] = ifd
+    out[6] = vs
+    return -1

@@ -200,7 +200,9 @@ def test_deadline_interrupts_a_python_loop() -> None:
 
 
 def test_point_over_its_budget_is_recorded_as_timeout() -> None:
-    spec = SweepSpec.build(SHORT, [{"P": 0.9}], ["none", "apss"], 3, timeout_s=0.5)
+    # 1 ms: no point can finish in it (building the plant alone takes longer), however fast
+    # the plant is (with the compiled plant this point takes ~0.3 s, under the 0.5 s it had)
+    spec = SweepSpec.build(SHORT, [{"P": 0.9}], ["none", "apss"], 3, timeout_s=0.001)
     rec = evaluate_point(spec.tasks()[0])
     assert rec["status"] == "timeout"
     assert [r["status"] for r in rec["runs"]][-1] == "timeout"

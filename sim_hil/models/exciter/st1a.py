@@ -41,6 +41,7 @@ from sim_hil.blocks import (
     washout_derivative,
     washout_output,
 )
+from sim_hil.jit import jitable, mirror_type
 
 STATE_NAMES: tuple[str, ...] = ("v_c", "x_ll1", "x_ll2", "v_a", "x_f")
 
@@ -133,6 +134,9 @@ class ST1AParams:
 THESIS_ST1A = ST1AParams()
 """ST1A data of thesis B.5."""
 
+ST1AParamsMirror = mirror_type(ST1AParams, __name__)
+"""ST1AParams as a named tuple of floats, for a compiled kernel (:func:`sim_hil.jit.mirror`)."""
+
 
 class ST1A:
     """ST1A exciter on float states (see module docstring for the block diagram)."""
@@ -170,40 +174,17 @@ class ST1A:
             Signal before the V_T-dependent ceiling, the inputs of the two lead-lags and of
             the regulator lag, and V_A (input of the rate feedback), for :meth:`derivatives`.
         """
-        p = self.params
-        vc = x[0] if p.TR > 0.0 else vt
-        if p.TA > 0.0:
-            va = clamp(x[3], p.VAMIN, p.VAMAX)
-            vf = (p.KF / p.TF) * washout_output(x[4], va) if p.KF > 0.0 else 0.0
-            v_i = clamp(vref - vc - vf + vs, p.VIMIN, p.VIMAX)
-            y1 = lead_lag_output(x[1], v_i, p.TC, p.TB)
-            y2 = lead_lag_output(x[2], y1, p.TC1, p.TB1)
-        else:
-            v_i = clamp(vref - vc + vs, p.VIMIN, p.VIMAX)
-            y1 = lead_lag_output(x[1], v_i, p.TC, p.TB)
-            y2 = lead_lag_output(x[2], y1, p.TC1, p.TB1)
-            va = clamp(p.KA * y2, p.VAMIN, p.VAMAX)
-        v5 = va - p.KLR * max(ifd - p.ILR, 0.0) if p.KLR > 0.0 else va
-        return clamp(v5, p.VUEL, p.VOEL), v_i, y1, y2, va
+        return st1a_regulator(self.params, x, vt, vref, vs, ifd)
 
     def ceiling(self, v5: float, vt: float, ifd: float) -> float:
         """``E_FD = clamp(V_5, V_T V_RMIN, V_T V_RMAX − K_C I_FD)``, pu."""
-        p = self.params
-        return clamp(v5, vt * p.VRMIN, vt * p.VRMAX - p.KC * ifd)
+        return st1a_ceiling(self.params, v5, vt, ifd)
 
     def derivatives(
         self, x: Sequence[float], vt: float, v_i: float, y1: float, y2: float, va: float
     ) -> tuple[float, float, float, float, float]:
         """State derivatives (pu/s) in state order, from :meth:`regulator`'s signals."""
-        p = self.params
-        d_vc = (vt - x[0]) / p.TR if p.TR > 0.0 else 0.0
-        d_ll1 = lead_lag_derivative(x[1], v_i, p.TB) if p.TB > 0.0 else 0.0
-        d_ll2 = lead_lag_derivative(x[2], y1, p.TB1) if p.TB1 > 0.0 else 0.0
-        d_va = (
-            nonwindup_lag_derivative(x[3], y2, p.KA, p.TA, p.VAMIN, p.VAMAX) if p.TA > 0.0 else 0.0
-        )
-        d_xf = washout_derivative(x[4], va, p.TF) if p.KF > 0.0 else 0.0
-        return d_vc, d_ll1, d_ll2, d_va, d_xf
+        return st1a_derivatives(self.params, x, vt, v_i, y1, y2, va)
 
     def steady_state(self, efd: float, ifd: float, vt: float) -> tuple[list[float], float]:
         """States and V_REF (pu) that hold ``E_FD = efd`` with V_S = 0 and all derivatives 0.
@@ -233,3 +214,43 @@ class ST1A:
         vref = vt + y
         # rate-feedback state tracks V_A so V_F = 0
         return [vt, y, y, va, va], vref
+
+
+@jitable
+def st1a_regulator(
+    p: ST1AParams, x: Sequence[float], vt: float, vref: float, vs: float, ifd: float
+) -> tuple[float, float, float, float, float]:
+    """:meth:`ST1A.regulator` on data ``p`` (the dataclass, or its :func:`~sim_hil.jit.mirror`)."""
+    vc = x[0] if p.TR > 0.0 else vt
+    if p.TA > 0.0:
+        va = clamp(x[3], p.VAMIN, p.VAMAX)
+        vf = (p.KF / p.TF) * washout_output(x[4], va) if p.KF > 0.0 else 0.0
+        v_i = clamp(vref - vc - vf + vs, p.VIMIN, p.VIMAX)
+        y1 = lead_lag_output(x[1], v_i, p.TC, p.TB)
+        y2 = lead_lag_output(x[2], y1, p.TC1, p.TB1)
+    else:
+        v_i = clamp(vref - vc + vs, p.VIMIN, p.VIMAX)
+        y1 = lead_lag_output(x[1], v_i, p.TC, p.TB)
+        y2 = lead_lag_output(x[2], y1, p.TC1, p.TB1)
+        va = clamp(p.KA * y2, p.VAMIN, p.VAMAX)
+    v5 = va - p.KLR * max(ifd - p.ILR, 0.0) if p.KLR > 0.0 else va
+    return clamp(v5, p.VUEL, p.VOEL), v_i, y1, y2, va
+
+
+@jitable
+def st1a_ceiling(p: ST1AParams, v5: float, vt: float, ifd: float) -> float:
+    """:meth:`ST1A.ceiling` on data ``p``."""
+    return clamp(v5, vt * p.VRMIN, vt * p.VRMAX - p.KC * ifd)
+
+
+@jitable
+def st1a_derivatives(
+    p: ST1AParams, x: Sequence[float], vt: float, v_i: float, y1: float, y2: float, va: float
+) -> tuple[float, float, float, float, float]:
+    """:meth:`ST1A.derivatives` on data ``p``."""
+    d_vc = (vt - x[0]) / p.TR if p.TR > 0.0 else 0.0
+    d_ll1 = lead_lag_derivative(x[1], v_i, p.TB) if p.TB > 0.0 else 0.0
+    d_ll2 = lead_lag_derivative(x[2], y1, p.TB1) if p.TB1 > 0.0 else 0.0
+    d_va = nonwindup_lag_derivative(x[3], y2, p.KA, p.TA, p.VAMIN, p.VAMAX) if p.TA > 0.0 else 0.0
+    d_xf = washout_derivative(x[4], va, p.TF) if p.KF > 0.0 else 0.0
+    return d_vc, d_ll1, d_ll2, d_va, d_xf

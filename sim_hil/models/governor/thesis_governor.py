@@ -18,6 +18,7 @@ from dataclasses import dataclass, fields
 
 from firmware_py.errors import ConfigError
 from sim_hil.blocks import lag_derivative
+from sim_hil.jit import jitable, mirror_type
 
 STATE_NAMES: tuple[str, ...] = ("x_g",)
 
@@ -52,6 +53,9 @@ class ThesisGovernorParams:
 THESIS_GOVERNOR = ThesisGovernorParams()
 """Governor data of thesis B.5."""
 
+ThesisGovernorParamsMirror = mirror_type(ThesisGovernorParams, __name__)
+"""The governor data as a named tuple of floats (:func:`sim_hil.jit.mirror`)."""
+
 
 class ThesisGovernor:
     """Eq. B.8 governor on a float state."""
@@ -63,5 +67,10 @@ class ThesisGovernor:
 
     def evaluate(self, x_g: float, delta_dot: float) -> tuple[float, float]:
         """Governor torque ``g`` (pu) and ``dx_g/dt`` (pu/s) for ``delta_dot`` in rad/s."""
-        p = self.params
-        return p.a * delta_dot + x_g, lag_derivative(x_g, delta_dot, p.b, p.Tg)
+        return governor_evaluate(self.params, x_g, delta_dot)
+
+
+@jitable
+def governor_evaluate(p: ThesisGovernorParams, x_g: float, delta_dot: float) -> tuple[float, float]:
+    """:meth:`ThesisGovernor.evaluate` on data ``p`` (the dataclass or its mirror)."""
+    return p.a * delta_dot + x_g, lag_derivative(x_g, delta_dot, p.b, p.Tg)

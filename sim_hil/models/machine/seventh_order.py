@@ -44,10 +44,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
+from typing import NamedTuple
 
 import numpy as np
 
 from firmware_py.errors import ConfigError
+from sim_hil.jit import jitable
 
 OMEGA0 = 2.0 * math.pi * 60.0
 """Rated electrical angular frequency, rad/s (60 Hz system)."""
@@ -161,19 +163,16 @@ class SeventhOrderMachine:
         self.xd_pp = 1.0 / self.Nd[0][0]
         self.xq_pp = 1.0 / self.Nq[0][0]
         self.ef_per_efd = p.rf / p.xmd
+        self.k = MachineKernel(
+            self.Nd, self.Nq, self.ef_per_efd, p.ra, p.rf, p.rkd, p.rkq, p.omega0
+        )
+        """The numbers of the right-hand side, for the module functions (and a compiled kernel)."""
 
     def currents(
         self, lam_d: float, lam_q: float, lam_f: float, lam_kd: float, lam_kq: float
     ) -> tuple[float, float, float, float, float]:
         """Winding currents ``(i_d, i_q, i_f, i_kd, i_kq)`` in pu from the flux linkages."""
-        (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = self.Nd
-        (b00, b01), (b10, b11) = self.Nq
-        i_d = -(a00 * lam_d + a01 * lam_f + a02 * lam_kd)
-        i_f = a10 * lam_d + a11 * lam_f + a12 * lam_kd
-        i_kd = a20 * lam_d + a21 * lam_f + a22 * lam_kd
-        i_q = -(b00 * lam_q + b01 * lam_kq)
-        i_kq = b10 * lam_q + b11 * lam_kq
-        return i_d, i_q, i_f, i_kd, i_kq
+        return machine_currents(self.k, lam_d, lam_q, lam_f, lam_kd, lam_kq)
 
     def stator_source(
         self,
@@ -196,17 +195,7 @@ class SeventhOrderMachine:
             ``di_d/dt = ω0 (h_d − e_d/x''_d)`` and ``di_q/dt = ω0 (h_q − e_q/x''_q)``
             for terminal voltage ``e`` (pu).
         """
-        p = self.params
-        w0 = p.omega0
-        Nd0 = self.Nd[0]
-        Nq0 = self.Nq[0]
-        dlam_f = w0 * (self.ef_per_efd * efd - p.rf * i_f)
-        dlam_kd = -w0 * p.rkd * i_kd
-        dlam_kq = -w0 * p.rkq * i_kq
-        sp = 1.0 + omega
-        h_d = -Nd0[0] * (p.ra * i_d + sp * lam_q) - (Nd0[1] * dlam_f + Nd0[2] * dlam_kd) / w0
-        h_q = -Nq0[0] * (p.ra * i_q - sp * lam_d) - Nq0[1] * dlam_kq / w0
-        return dlam_f, dlam_kd, dlam_kq, h_d, h_q
+        return machine_stator_source(self.k, omega, lam_d, lam_q, i_d, i_q, i_f, i_kd, i_kq, efd)
 
     def stator_derivatives(
         self,
@@ -219,12 +208,7 @@ class SeventhOrderMachine:
         e_q: float,
     ) -> tuple[float, float]:
         """``(dλ_d/dt, dλ_q/dt)`` in pu/s for terminal voltage ``(e_d, e_q)`` (eqs. B.3-B.4)."""
-        p = self.params
-        sp = 1.0 + omega
-        return (
-            p.omega0 * (e_d + p.ra * i_d + sp * lam_q),
-            p.omega0 * (e_q + p.ra * i_q - sp * lam_d),
-        )
+        return machine_stator_derivatives(self.k, omega, lam_d, lam_q, i_d, i_q, e_d, e_q)
 
     def steady_state(
         self, e_d: float, e_q: float, i_d: float, i_q: float
@@ -248,3 +232,76 @@ class SeventhOrderMachine:
         lam_kq = -p.xmq * i_q
         te = lam_d * i_q - lam_q * i_d
         return (lam_d, lam_q, lam_f, lam_kd, lam_kq), p.xmd * i_f, te
+
+
+class MachineKernel(NamedTuple):
+    """What :func:`machine_currents` and the other right-hand-side functions need."""
+
+    Nd: tuple[tuple[float, ...], ...]
+    Nq: tuple[tuple[float, ...], ...]
+    ef_per_efd: float
+    ra: float
+    rf: float
+    rkd: float
+    rkq: float
+    omega0: float
+
+
+@jitable
+def machine_currents(
+    k: MachineKernel, lam_d: float, lam_q: float, lam_f: float, lam_kd: float, lam_kq: float
+) -> tuple[float, float, float, float, float]:
+    """Winding currents ``(i_d, i_q, i_f, i_kd, i_kq)`` in pu from the flux linkages."""
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = k.Nd
+    (b00, b01), (b10, b11) = k.Nq
+    i_d = -(a00 * lam_d + a01 * lam_f + a02 * lam_kd)
+    i_f = a10 * lam_d + a11 * lam_f + a12 * lam_kd
+    i_kd = a20 * lam_d + a21 * lam_f + a22 * lam_kd
+    i_q = -(b00 * lam_q + b01 * lam_kq)
+    i_kq = b10 * lam_q + b11 * lam_kq
+    return i_d, i_q, i_f, i_kd, i_kq
+
+
+@jitable
+def machine_stator_source(
+    k: MachineKernel,
+    omega: float,
+    lam_d: float,
+    lam_q: float,
+    i_d: float,
+    i_q: float,
+    i_f: float,
+    i_kd: float,
+    i_kq: float,
+    efd: float,
+) -> tuple[float, float, float, float, float]:
+    """:meth:`SeventhOrderMachine.stator_source` on a :class:`MachineKernel`."""
+    w0 = k.omega0
+    Nd0 = k.Nd[0]
+    Nq0 = k.Nq[0]
+    dlam_f = w0 * (k.ef_per_efd * efd - k.rf * i_f)
+    dlam_kd = -w0 * k.rkd * i_kd
+    dlam_kq = -w0 * k.rkq * i_kq
+    sp = 1.0 + omega
+    h_d = -Nd0[0] * (k.ra * i_d + sp * lam_q) - (Nd0[1] * dlam_f + Nd0[2] * dlam_kd) / w0
+    h_q = -Nq0[0] * (k.ra * i_q - sp * lam_d) - Nq0[1] * dlam_kq / w0
+    return dlam_f, dlam_kd, dlam_kq, h_d, h_q
+
+
+@jitable
+def machine_stator_derivatives(
+    k: MachineKernel,
+    omega: float,
+    lam_d: float,
+    lam_q: float,
+    i_d: float,
+    i_q: float,
+    e_d: float,
+    e_q: float,
+) -> tuple[float, float]:
+    """``(dλ_d/dt, dλ_q/dt)`` in pu/s for terminal voltage ``(e_d, e_q)`` (eqs. B.3-B.4)."""
+    sp = 1.0 + omega
+    return (
+        k.omega0 * (e_d + k.ra * i_d + sp * lam_q),
+        k.omega0 * (e_q + k.ra * i_q - sp * lam_d),
+    )

@@ -38,8 +38,10 @@ import cmath
 import math
 from dataclasses import dataclass
 from enum import IntEnum
+from typing import NamedTuple
 
 from firmware_py.errors import ConfigError
+from sim_hil.jit import jitable
 
 STATE_NAMES: tuple[str, ...] = ("i_a_d", "i_a_q", "i_b_d", "i_b_q")
 
@@ -168,47 +170,17 @@ class TwoLineNetwork:
         (e_d, e_q, di_ad, di_aq, di_bd, di_bq):
             Terminal voltage (pu) and slot derivatives (pu/s).
         """
+        return network_evaluate(
+            self.kernel(), omega0, omega, y_d, y_q, h_d, h_q, i_md, i_mq, i_ad, i_aq, i_bd, i_bq,
+            vb_d, vb_q,
+        )  # fmt: skip
+
+    def kernel(self) -> LineKernel:
+        """The numbers of :func:`network_evaluate` for the present topology and fault."""
         p = self.params
-        sp = 1.0 + omega
-        r = p.r_line
-        x = p.x_line
-        topo = self.topology
-        if topo == LineTopology.LINE1_OPEN:
-            w_d = vb_d + r * i_md - sp * x * i_mq
-            w_q = vb_q + r * i_mq + sp * x * i_md
-            e_d = (h_d + w_d / x) / (y_d + 1.0 / x)
-            e_q = (h_q + w_q / x) / (y_q + 1.0 / x)
-            return e_d, e_q, 0.0, 0.0, 0.0, 0.0
-        # line 2 (the slack branch, T -> B) carries i_m - i_a
-        i2d = i_md - i_ad
-        i2q = i_mq - i_aq
-        w2d = vb_d + r * i2d - sp * x * i2q
-        w2q = vb_q + r * i2q + sp * x * i2d
-        if topo == LineTopology.NORMAL:
-            ra_, xa = r, x
-            fa_d, fa_q = vb_d, vb_q
-        else:
-            alpha = self.fault.location
-            ra_, xa = alpha * r, alpha * x
-            rf = self.fault.resistance
-            fa_d = rf * (i_ad - i_bd)
-            fa_q = rf * (i_aq - i_bq)
-        wad = fa_d + ra_ * i_ad - sp * xa * i_aq
-        waq = fa_q + ra_ * i_aq + sp * xa * i_ad
-        s = 1.0 / xa + 1.0 / x
-        e_d = (h_d + wad / xa + w2d / x) / (y_d + s)
-        e_q = (h_q + waq / xa + w2q / x) / (y_q + s)
-        k = omega0 / xa
-        di_ad = k * (e_d - wad)
-        di_aq = k * (e_q - waq)
-        if topo == LineTopology.NORMAL:
-            return e_d, e_q, di_ad, di_aq, di_ad, di_aq
-        xb = (1.0 - self.fault.location) * x
-        rb = (1.0 - self.fault.location) * r
-        kb = omega0 / xb
-        di_bd = kb * (fa_d - vb_d - rb * i_bd + sp * xb * i_bq)
-        di_bq = kb * (fa_q - vb_q - rb * i_bq - sp * xb * i_bd)
-        return e_d, e_q, di_ad, di_aq, di_bd, di_bq
+        return LineKernel(
+            p.r_line, p.x_line, int(self.topology), self.fault.location, self.fault.resistance
+        )
 
     def open_line1_flux_jump(
         self, i_ad: float, i_aq: float, xd_pp: float, xq_pp: float
@@ -220,6 +192,81 @@ class TwoLineNetwork:
         """
         x2 = self.params.x_line
         return x2 * xd_pp / (xd_pp + x2) * i_ad, x2 * xq_pp / (xq_pp + x2) * i_aq
+
+
+class LineKernel(NamedTuple):
+    """What :func:`network_evaluate` needs: line data, topology (an int) and the fault."""
+
+    r_line: float
+    x_line: float
+    topology: int
+    location: float
+    resistance: float
+
+
+_NORMAL = int(LineTopology.NORMAL)
+_LINE1_OPEN = int(LineTopology.LINE1_OPEN)
+
+
+@jitable
+def network_evaluate(
+    k: LineKernel,
+    omega0: float,
+    omega: float,
+    y_d: float,
+    y_q: float,
+    h_d: float,
+    h_q: float,
+    i_md: float,
+    i_mq: float,
+    i_ad: float,
+    i_aq: float,
+    i_bd: float,
+    i_bq: float,
+    vb_d: float,
+    vb_q: float,
+) -> tuple[float, float, float, float, float, float]:
+    """:meth:`TwoLineNetwork.evaluate` on a :class:`LineKernel`."""
+    sp = 1.0 + omega
+    r = k.r_line
+    x = k.x_line
+    topo = k.topology
+    if topo == _LINE1_OPEN:
+        w_d = vb_d + r * i_md - sp * x * i_mq
+        w_q = vb_q + r * i_mq + sp * x * i_md
+        e_d = (h_d + w_d / x) / (y_d + 1.0 / x)
+        e_q = (h_q + w_q / x) / (y_q + 1.0 / x)
+        return e_d, e_q, 0.0, 0.0, 0.0, 0.0
+    # line 2 (the slack branch, T -> B) carries i_m - i_a
+    i2d = i_md - i_ad
+    i2q = i_mq - i_aq
+    w2d = vb_d + r * i2d - sp * x * i2q
+    w2q = vb_q + r * i2q + sp * x * i2d
+    if topo == _NORMAL:
+        ra_, xa = r, x
+        fa_d, fa_q = vb_d, vb_q
+    else:
+        alpha = k.location
+        ra_, xa = alpha * r, alpha * x
+        rf = k.resistance
+        fa_d = rf * (i_ad - i_bd)
+        fa_q = rf * (i_aq - i_bq)
+    wad = fa_d + ra_ * i_ad - sp * xa * i_aq
+    waq = fa_q + ra_ * i_aq + sp * xa * i_ad
+    s = 1.0 / xa + 1.0 / x
+    e_d = (h_d + wad / xa + w2d / x) / (y_d + s)
+    e_q = (h_q + waq / xa + w2q / x) / (y_q + s)
+    kk = omega0 / xa
+    di_ad = kk * (e_d - wad)
+    di_aq = kk * (e_q - waq)
+    if topo == _NORMAL:
+        return e_d, e_q, di_ad, di_aq, di_ad, di_aq
+    xb = (1.0 - k.location) * x
+    rb = (1.0 - k.location) * r
+    kb = omega0 / xb
+    di_bd = kb * (fa_d - vb_d - rb * i_bd + sp * xb * i_bq)
+    di_bq = kb * (fa_q - vb_q - rb * i_bq - sp * xb * i_bd)
+    return e_d, e_q, di_ad, di_aq, di_bd, di_bq
 
 
 def phasor_to_dq(f: complex, delta: float) -> tuple[float, float]:

@@ -41,6 +41,7 @@ from sim_hil.blocks import (
     washout_derivative,
     washout_output,
 )
+from sim_hil.jit import jitable, mirror_type
 
 STATE_NAMES: tuple[str, ...] = ("x6", "xw", "xa1", "xa2", "xl1", "xl2")
 
@@ -103,6 +104,9 @@ class PSS1AParams:
 THESIS_PSS1A = PSS1AParams()
 """PSS1A data of thesis B.5."""
 
+PSS1AParamsMirror = mirror_type(PSS1AParams, __name__)
+"""PSS1AParams as a named tuple of floats, for a compiled kernel (:func:`sim_hil.jit.mirror`)."""
+
 
 class PSS1A:
     """PSS1A on float states (see module docstring for the state equations)."""
@@ -132,32 +136,13 @@ class PSS1A:
         which lets a plant compute V_S before it knows the present input) and ``V_SI``
         when ``T6 = 0``.
         """
-        p = self.params
-        uw = p.KS * u6
-        w = washout_output(x[1], uw)
-        z = x[2] if (p.A2 > 0.0 or p.A1 > 0.0) else w
-        y1 = lead_lag_output(x[4], z, p.T1, p.T2)
-        y2 = lead_lag_output(x[5], y1, p.T3, p.T4)
-        return clamp(y2, p.VSTMIN, p.VSTMAX), w, z, y1
+        return pss1a_signals(self.params, x, u6)
 
     def derivatives(
         self, x: Sequence[float], vsi: float, u6: float, w: float, z: float, y1: float
     ) -> tuple[float, float, float, float, float, float]:
         """The six state derivatives (pu/s) from the input and :meth:`signals`' values."""
-        p = self.params
-        d6 = lag_derivative(x[0], vsi, 1.0, p.T6) if p.T6 > 0.0 else 0.0
-        dw = washout_derivative(x[1], p.KS * u6, p.T5)
-        if p.A2 > 0.0:
-            da1 = x[3]
-            da2 = (w - x[2] - p.A1 * x[3]) / p.A2
-        elif p.A1 > 0.0:
-            da1 = lag_derivative(x[2], w, 1.0, p.A1)
-            da2 = 0.0
-        else:
-            da1, da2 = 0.0, 0.0
-        dl1 = lead_lag_derivative(x[4], z, p.T2) if p.T2 > 0.0 else 0.0
-        dl2 = lead_lag_derivative(x[5], y1, p.T4) if p.T4 > 0.0 else 0.0
-        return d6, dw, da1, da2, dl1, dl2
+        return pss1a_derivatives(self.params, x, vsi, u6, w, z, y1)
 
     def evaluate(
         self, x: Sequence[float], vsi: float
@@ -170,3 +155,36 @@ class PSS1A:
     def steady_state(self, vsi0: float) -> list[float]:
         """States (pu) with all derivatives zero and V_S = 0 for a constant input ``vsi0``."""
         return [vsi0, self.params.KS * vsi0, 0.0, 0.0, 0.0, 0.0]
+
+
+@jitable
+def pss1a_signals(
+    p: PSS1AParams, x: Sequence[float], u6: float
+) -> tuple[float, float, float, float]:
+    """:meth:`PSS1A.signals` on data ``p`` (the dataclass or its mirror)."""
+    uw = p.KS * u6
+    w = washout_output(x[1], uw)
+    z = x[2] if (p.A2 > 0.0 or p.A1 > 0.0) else w
+    y1 = lead_lag_output(x[4], z, p.T1, p.T2)
+    y2 = lead_lag_output(x[5], y1, p.T3, p.T4)
+    return clamp(y2, p.VSTMIN, p.VSTMAX), w, z, y1
+
+
+@jitable
+def pss1a_derivatives(
+    p: PSS1AParams, x: Sequence[float], vsi: float, u6: float, w: float, z: float, y1: float
+) -> tuple[float, float, float, float, float, float]:
+    """:meth:`PSS1A.derivatives` on data ``p``."""
+    d6 = lag_derivative(x[0], vsi, 1.0, p.T6) if p.T6 > 0.0 else 0.0
+    dw = washout_derivative(x[1], p.KS * u6, p.T5)
+    if p.A2 > 0.0:
+        da1 = x[3]
+        da2 = (w - x[2] - p.A1 * x[3]) / p.A2
+    elif p.A1 > 0.0:
+        da1 = lag_derivative(x[2], w, 1.0, p.A1)
+        da2 = 0.0
+    else:
+        da1, da2 = 0.0, 0.0
+    dl1 = lead_lag_derivative(x[4], z, p.T2) if p.T2 > 0.0 else 0.0
+    dl2 = lead_lag_derivative(x[5], y1, p.T4) if p.T4 > 0.0 else 0.0
+    return d6, dw, da1, da2, dl1, dl2
