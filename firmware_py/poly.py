@@ -16,7 +16,6 @@ Coefficients are in ascending order: ``c = (c0, c1, c2, c3)`` means c0 + c1 x + 
 
 from __future__ import annotations
 
-import cmath
 import math
 from collections.abc import Sequence
 
@@ -127,18 +126,30 @@ def monic_cubic_roots(a1: float, a2: float, a3: float) -> tuple[complex, complex
     polished by two Newton steps), else Cardano's real root (polished) and the complex pair
     from the deflated quadratic. Accurate to ~1e-12
     relative for simple roots; a multiple root is accurate to about the square (double) or
-    cube (triple) root of machine precision, as for any method.
+    cube (triple) root of machine precision, as for any method. The arithmetic is
+    :func:`monic_cubic_roots_parts`'s; this returns its parts as complex numbers.
     """
+    r, x1, y1, x2, y2 = monic_cubic_roots_parts(a1, a2, a3)
+    return complex(r, 0.0), complex(x1, y1), complex(x2, y2)
+
+
+def monic_cubic_roots_parts(
+    a1: float, a2: float, a3: float
+) -> tuple[float, float, float, float, float]:
+    """:func:`monic_cubic_roots` in real arithmetic: ``(r, x1, y1, x2, y2)``, the roots
+    r, x1 + j y1 and x2 + j y2 (y1 = −y2 ≠ 0 for a complex pair; y1 = y2 = 0 with three real
+    roots, r first). The controller's hot path (no complex objects, which a compiled build
+    boxes); the same values as the complex arithmetic it replaced, up to the sign of a zero
+    part (tests/firmware_py/test_fast_paths.py)."""
     # Scale z = s·w so the coefficients are O(1): no underflow or overflow in p³, q².
     s = max(abs(a1), math.sqrt(abs(a2)), abs(a3) ** (1.0 / 3.0))
     if not math.isfinite(s):
-        nan = complex(math.nan, 0.0)
-        return nan, nan, nan
+        return math.nan, math.nan, 0.0, math.nan, 0.0
     if s == 0.0:
-        return complex(0.0), complex(0.0), complex(0.0)
+        return 0.0, 0.0, 0.0, 0.0, 0.0
     # divide step by step: s·s·s may underflow to 0 when s is tiny
-    w1, w2, w3 = _monic_cubic_roots_scaled(a1 / s, a2 / s / s, a3 / s / s / s)
-    return w1 * s, w2 * s, w3 * s
+    r, x1, y1, x2, y2 = _monic_cubic_roots_scaled(a1 / s, a2 / s / s, a3 / s / s / s)
+    return r * s, x1 * s, y1 * s, x2 * s, y2 * s
 
 
 def _polish(a1: float, a2: float, a3: float, r: float) -> float:
@@ -157,7 +168,9 @@ def _polish(a1: float, a2: float, a3: float, r: float) -> float:
     return r
 
 
-def _monic_cubic_roots_scaled(a1: float, a2: float, a3: float) -> tuple[complex, complex, complex]:
+def _monic_cubic_roots_scaled(
+    a1: float, a2: float, a3: float
+) -> tuple[float, float, float, float, float]:
     third = a1 / 3.0
     p = a2 - a1 * third  # depressed cubic t³ + p t + q, z = t − a1/3
     q = 2.0 * third * third * third - third * a2 + a3
@@ -168,11 +181,10 @@ def _monic_cubic_roots_scaled(a1: float, a2: float, a3: float) -> tuple[complex,
         m = 2.0 * math.sqrt(-p / 3.0)
         arg = max(-1.0, min(1.0, 3.0 * q / (p * m))) if p * m != 0.0 else 0.0
         phi = math.acos(arg) / 3.0
-        roots = [
-            _polish(a1, a2, a3, m * math.cos(phi - 2.0 * math.pi * kk / 3.0) - third)
-            for kk in range(3)
-        ]
-        return complex(roots[0]), complex(roots[1]), complex(roots[2])
+        r0 = _polish(a1, a2, a3, m * math.cos(phi) - third)
+        r1 = _polish(a1, a2, a3, m * math.cos(phi - 2.0 * math.pi / 3.0) - third)
+        r2 = _polish(a1, a2, a3, m * math.cos(phi - 2.0 * math.pi * 2 / 3.0) - third)
+        return r0, r1, 0.0, r2, 0.0
     if disc > 0.0:
         sq = math.sqrt(disc)
         w = -0.5 * q + math.copysign(sq, -q)  # no cancellation
@@ -184,8 +196,12 @@ def _monic_cubic_roots_scaled(a1: float, a2: float, a3: float) -> tuple[complex,
     # one real root and a complex pair: z³ + a1 z² + a2 z + a3 = (z − r)(z² + pp z + qq)
     pp = a1 + r
     qq = a2 + r * pp
-    sq2 = cmath.sqrt(pp * pp - 4.0 * qq)
-    return complex(r), (-pp + sq2) / 2.0, (-pp - sq2) / 2.0
+    d = pp * pp - 4.0 * qq
+    if d >= 0.0:  # the quadratic's roots are real too
+        sq2 = math.sqrt(d)
+        return r, (-pp + sq2) / 2.0, 0.0, (-pp - sq2) / 2.0, 0.0
+    sq2 = math.sqrt(-d)
+    return r, -pp / 2.0, sq2 / 2.0, -pp / 2.0, -sq2 / 2.0
 
 
 def max_root_modulus(a1: float, a2: float, a3: float) -> float:

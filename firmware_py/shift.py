@@ -37,7 +37,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from firmware_py.poly import max_root_modulus, monic_cubic_roots
+from firmware_py.poly import max_root_modulus, monic_cubic_roots_parts
 
 Poly4 = tuple[float, float, float, float]
 Shift12 = tuple[
@@ -105,11 +105,9 @@ def shift_polys3(
     if not modal:
         lam = max_root_modulus(a1, a2, a3)
         return (-a1, a1, 0.0, 0.0, -a2, 0.0, a2, 0.0, -a3, 0.0, 0.0, a3), lam, True
-    r0, z, z2 = monic_cubic_roots(a1, a2, a3)
-    if z.imag == 0.0 or z.imag != -z2.imag:
-        return _product3((r0.real, z.real, z2.real), a1, a2, a3, band, h)
-    r = r0.real
-    x, yi = z.real, z.imag
+    r, x, yi, x2, y2 = monic_cubic_roots_parts(a1, a2, a3)
+    if yi == 0.0 or yi != -y2:
+        return _product3((r, x, x2), a1, a2, a3, band, h)
     p2 = x * x + yi * yi
     p1 = -2.0 * x
     zmod = math.sqrt(p2)

@@ -13,6 +13,7 @@ Tolerances (stated per test):
 
 from __future__ import annotations
 
+import cmath
 import math
 
 import numpy as np
@@ -35,7 +36,7 @@ from firmware_py.poleshift import (
     _sylvester_inverse,
     sylvester_matrix,
 )
-from firmware_py.poly import max_root_modulus, monic_cubic_roots
+from firmware_py.poly import max_root_modulus, monic_cubic_roots, monic_cubic_roots_parts
 from sim_hil.models.arma import ArmaPlant
 
 EPS = float(np.finfo(float).eps)
@@ -202,3 +203,83 @@ def test_huge_signals_give_flag_not_exception(big: float) -> None:
         r = ctl.compute(PSS_A, PSS_B, *s5)
         assert math.isfinite(r.u) and -0.1 <= r.u <= 0.1
         assert r.flags
+
+
+def _roots_in_complex_arithmetic(a1: float, a2: float, a3: float) -> list[complex]:
+    """The arithmetic monic_cubic_roots had before 2026-12-17 (complex numbers; kept here
+    as the oracle of its real-arithmetic replacement, monic_cubic_roots_parts)."""
+    s = max(abs(a1), math.sqrt(abs(a2)), abs(a3) ** (1.0 / 3.0))
+    if s == 0.0:
+        return [0j, 0j, 0j]
+    b1, b2, b3 = a1 / s, a2 / s / s, a3 / s / s / s
+    third = b1 / 3.0
+    p = b2 - b1 * third
+    q = 2.0 * third * third * third - third * b2 + b3
+    disc = 0.25 * q * q + p * p * p / 27.0
+
+    def polish(r: float) -> float:
+        f = ((r + b1) * r + b2) * r + b3
+        for _ in range(2):
+            d = (3.0 * r + 2.0 * b1) * r + b2
+            if d == 0.0 or f == 0.0:
+                break
+            rn = r - f / d
+            fn = ((rn + b1) * rn + b2) * rn + b3
+            if not abs(fn) < abs(f):
+                break
+            r, f = rn, fn
+        return r
+
+    if disc <= 0.0 and p < 0.0:
+        m = 2.0 * math.sqrt(-p / 3.0)
+        arg = max(-1.0, min(1.0, 3.0 * q / (p * m))) if p * m != 0.0 else 0.0
+        phi = math.acos(arg) / 3.0
+        w = [complex(polish(m * math.cos(phi - 2.0 * math.pi * k / 3.0) - third)) for k in range(3)]
+    else:
+        if disc > 0.0:
+            sq = math.sqrt(disc)
+            ww = -0.5 * q + math.copysign(sq, -q)
+            c = math.copysign(abs(ww) ** (1.0 / 3.0), ww)
+            t = c - p / (3.0 * c) if c != 0.0 else 0.0
+        else:
+            t = 0.0
+        r = polish(t - third)
+        pp = b1 + r
+        qq = b2 + r * pp
+        sq2 = cmath.sqrt(pp * pp - 4.0 * qq)
+        w = [complex(r), (-pp + sq2) / 2.0, (-pp - sq2) / 2.0]
+    return [z * s for z in w]
+
+
+@settings(max_examples=400, deadline=None)
+@given(
+    st.floats(-4.0, 4.0, allow_nan=False),
+    st.floats(-6.0, 6.0, allow_nan=False),
+    st.floats(-3.0, 3.0, allow_nan=False),
+)
+def test_real_arithmetic_roots_equal_the_complex_ones(a1: float, a2: float, a3: float) -> None:
+    """monic_cubic_roots_parts gives the values of the complex arithmetic it replaced, to
+    the bit (== ignores only the sign of a zero part): the closed-loop results do not move."""
+    r, x1, y1, x2, y2 = monic_cubic_roots_parts(a1, a2, a3)
+    want = _roots_in_complex_arithmetic(a1, a2, a3)
+    assert [r, x1, y1, x2, y2] == [
+        want[0].real,
+        want[1].real,
+        want[1].imag,
+        want[2].real,
+        want[2].imag,
+    ]
+    assert want[0].imag == 0.0
+    assert monic_cubic_roots(a1, a2, a3) == (complex(r, 0.0), complex(x1, y1), complex(x2, y2))
+
+
+def test_real_arithmetic_roots_of_known_cubics() -> None:
+    # (z − 0.5)(z² − 1.6 z + 0.89): 0.5 and 0.8 ± 0.5j; (z − 1)(z − 2)(z − 3); 0
+    r, x1, y1, x2, y2 = monic_cubic_roots_parts(-2.1, 1.69, -0.445)
+    assert r == pytest.approx(0.5, abs=1e-12)
+    assert (x1, y1, x2, y2) == pytest.approx((0.8, 0.5, 0.8, -0.5), abs=1e-12)
+    v = monic_cubic_roots_parts(-6.0, 11.0, -6.0)
+    assert sorted([v[0], v[1], v[3]]) == pytest.approx([1.0, 2.0, 3.0]) and v[2] == v[4] == 0.0
+    assert monic_cubic_roots_parts(0.0, 0.0, 0.0) == (0.0,) * 5
+    v = monic_cubic_roots_parts(math.inf, 0.0, 0.0)
+    assert math.isnan(v[0]) and math.isnan(v[1]) and math.isnan(v[3])
