@@ -31,6 +31,7 @@ naming the simulated time and the state.
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
@@ -84,6 +85,8 @@ from sim_hil.models.pss.pss1a import (
     pss1a_signals,
 )
 from sim_hil.models.small_signal import numerical_jacobian
+
+_log = logging.getLogger(__name__)
 
 CONSTANT_TORQUE = ThesisGovernorParams(a=0.0, b=0.0)
 """Governor data of an operating point with ``governor: false``: no governor torque."""
@@ -298,10 +301,19 @@ class SmibPlant:
             self._work = tuple(np.zeros(m) for _ in range(5))
             self._out = np.zeros(7)
             # compile (or load from the disk cache) now, not inside a real-time step
-            self._kernel(
-                self.machine.k, self.network.kernel(), *self._data_c, self._scalars(),
-                np.array(self._x), 0, params.max_step, *self._work, self._out,
-            )  # fmt: skip
+            try:
+                self._kernel(
+                    self.machine.k, self.network.kernel(), *self._data_c, self._scalars(),
+                    np.array(self._x), 0, params.max_step, *self._work, self._out,
+                )  # fmt: skip
+            except Exception as exc:  # numba's errors have no common base class
+                if compiled:
+                    raise ConfigError(
+                        "plant.compiled", f"the compiled plant failed to build: {exc}"
+                    ) from exc
+                # an accelerator that does not work must not stop a study: run interpreted
+                _log.warning("compiled plant unavailable, running interpreted: %s", exc)
+                self._kernel = None
 
     @property
     def compiled(self) -> bool:

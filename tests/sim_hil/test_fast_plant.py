@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from firmware_py.errors import SimulationError
+from firmware_py.errors import ConfigError, SimulationError
 from sim_hil import jit
 from sim_hil.models.operating_point import THESIS_OPERATING_POINTS
 from sim_hil.models.pss.pss1a import THESIS_PSS1A, PSS1AParams
@@ -148,3 +148,23 @@ def test_compiled_true_without_numba_is_a_config_error() -> None:
     )
     assert out.returncode == 0, out.stderr
     assert "plant.compiled" in out.stdout and "FLN_APSS_JIT=0" in out.stdout, out.stdout
+
+
+def test_a_kernel_that_fails_to_build_falls_back_or_raises(
+    monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    """The default (compiled=None) runs interpreted with a warning when the kernel fails to
+    build (a broken numba or LLVM must not stop a study); compiled=True names the problem."""
+
+    def broken(*_: object) -> int:
+        raise RuntimeError("LLVM said no")
+
+    monkeypatch.setattr(jit, "njit", lambda fn: broken)
+    op = THESIS_OPERATING_POINTS["normal-load"]
+    with caplog.at_level("WARNING", logger="sim_hil.models.smib"):
+        p = SmibPlant(SmibParams(), op)
+    assert not p.compiled
+    assert "LLVM said no" in caplog.text
+    assert p.step(0.05).t == pytest.approx(0.05)
+    with pytest.raises(ConfigError, match=r"plant\.compiled.*LLVM said no"):
+        SmibPlant(SmibParams(), op, compiled=True)
