@@ -215,12 +215,18 @@ class SmibPlant:
         Initial steady state; all derivatives are zero at ``t = 0``. Its ``tie`` (when
         given) replaces ``params.network`` and ``governor=False`` replaces
         ``params.governor`` by :data:`CONSTANT_TORQUE`; :attr:`params` is the data simulated.
+    compiled:
+        Run :meth:`step` on the kernel compiled by numba (:mod:`sim_hil.jit`; the same
+        functions, bit-identical states): ``None`` (default) when numba is available, falling
+        back to interpreted with a warning if the kernel does not build; ``True`` requires it;
+        ``False`` runs interpreted.
 
     Raises
     ------
     ConfigError
         If the operating point has no power-flow solution, needs an excitation outside
-        the exciter's limits, or ``max_step`` is unstable for RK4 (the error names the field).
+        the exciter's limits, or ``max_step`` is unstable for RK4 (the error names the field);
+        ``plant.compiled`` with ``compiled=True`` and no working compiled kernel.
 
     Notes
     -----
