@@ -1,13 +1,13 @@
 /*
  * C anchor for benchmarks/plant_speed.py (issue 13): a plain-C99 port of the single-machine
- * plant's right-hand side SmibPlant._evaluate and its RK4 loop SmibPlant.step
- * (sim_hil/models/smib.py), with everything _evaluate calls:
+ * plant's right-hand side smib_rhs and its RK4 loop smib_rk4 (sim_hil/models/smib.py),
+ * with everything smib_rhs calls:
  *
- *   machine/seventh_order.py   currents, stator_source, stator_derivatives
- *   network/two_line.py        TwoLineNetwork.evaluate (all three topologies)
- *   exciter/st1a.py            regulator, ceiling, derivatives (all data-dependent branches)
- *   governor/thesis_governor.py evaluate
- *   pss/pss1a.py               signals, derivatives (speed or power input, T6 = 0 or > 0)
+ *   machine/seventh_order.py   machine_currents, machine_stator_source, machine_stator_derivatives
+ *   network/two_line.py        network_evaluate (all three topologies)
+ *   exciter/st1a.py            st1a_regulator, st1a_ceiling, st1a_derivatives (all branches)
+ *   governor/thesis_governor.py governor_evaluate
+ *   pss/pss1a.py               pss1a_signals, pss1a_derivatives (speed or power, T6 = 0 or > 0)
  *   blocks.py                  clamp, lag, lead-lag, washout, non-windup lag
  *
  * The arithmetic follows the Python source term by term and in the same order (C evaluates
@@ -164,7 +164,7 @@ static void network_evaluate(const double *p, double omega0, double omega, doubl
     out[5] = kb * (fa_q - vb_q - rb * i_bq - sp * xb * i_bd);
 }
 
-/* ------------------------------------------------------------------ smib.py _evaluate */
+/* ------------------------------------------------------------------ smib.py smib_rhs */
 static void evaluate(const double *p, const double *x, double vs_external, double *dx)
 {
     double w0 = p[P_omega0];
@@ -205,7 +205,7 @@ static void evaluate(const double *p, const double *x, double vs_external, doubl
     vs = vs_cpss + vs_external;
 
     /* ST1A.regulator(xe, xe[0], Vref, vs, ifd) */
-    vc = xe[0]; /* x[0] if T_R > 0 else the vt argument, which _evaluate passes as xe[0] */
+    vc = xe[0]; /* x[0] if T_R > 0 else the vt argument, which smib_rhs passes as xe[0] */
     if (p[P_TA] > 0.0) {
         va = clamp(xe[3], p[P_VAMIN], p[P_VAMAX]);
         vf = p[P_KF] > 0.0 ? (p[P_KF] / p[P_TF]) * washout_output(xe[4], va) : 0.0;
@@ -302,7 +302,7 @@ void smib_derivative(const double *par, const double *x, double vs, double *dx)
 }
 
 /*
- * SmibPlant.step's inner loop: nsteps classical RK4 steps of h with the external signal vs
+ * smib_rk4 (SmibPlant.step): nsteps classical RK4 steps of h with the external signal vs
  * held, state x[0..n_states-1] updated in place. Returns 0, or k + 1 if the state became
  * non-finite after step k (x then holds that state), as the Python loop checks once a step.
  */

@@ -35,7 +35,7 @@ the open-circuit terminal voltage it would produce); ``I_FD = x_md i_f`` on the 
 *positive* damping torque of −K_d ω0 ≈ 1.02 pu torque per pu speed.
 
 At fixed rotor fluxes the stator looks like the subtransient reactances ``x''_d = 1/N_d[0,0]``
-and ``x''_q = 1/N_q[0,0]`` (``N = M^{-1}``): :meth:`SeventhOrderMachine.stator_source` returns
+and ``x''_q = 1/N_q[0,0]`` (``N = M^{-1}``): :func:`machine_stator_source` returns
 the currents and the terms ``h`` of ``di/dt = ω0 (h − e/x'')`` per axis, which is all a network
 model needs to solve for the terminal voltage.
 """
@@ -174,42 +174,6 @@ class SeventhOrderMachine:
         """Winding currents ``(i_d, i_q, i_f, i_kd, i_kq)`` in pu from the flux linkages."""
         return machine_currents(self.k, lam_d, lam_q, lam_f, lam_kd, lam_kq)
 
-    def stator_source(
-        self,
-        omega: float,
-        lam_d: float,
-        lam_q: float,
-        i_d: float,
-        i_q: float,
-        i_f: float,
-        i_kd: float,
-        i_kq: float,
-        efd: float,
-    ) -> tuple[float, float, float, float, float]:
-        """Rotor flux derivatives and the stator's current-derivative source terms.
-
-        Returns
-        -------
-        (dlam_f, dlam_kd, dlam_kq, h_d, h_q):
-            Rotor flux derivatives (pu/s, eqs. B.5-B.7) and ``h`` such that
-            ``di_d/dt = ω0 (h_d − e_d/x''_d)`` and ``di_q/dt = ω0 (h_q − e_q/x''_q)``
-            for terminal voltage ``e`` (pu).
-        """
-        return machine_stator_source(self.k, omega, lam_d, lam_q, i_d, i_q, i_f, i_kd, i_kq, efd)
-
-    def stator_derivatives(
-        self,
-        omega: float,
-        lam_d: float,
-        lam_q: float,
-        i_d: float,
-        i_q: float,
-        e_d: float,
-        e_q: float,
-    ) -> tuple[float, float]:
-        """``(dλ_d/dt, dλ_q/dt)`` in pu/s for terminal voltage ``(e_d, e_q)`` (eqs. B.3-B.4)."""
-        return machine_stator_derivatives(self.k, omega, lam_d, lam_q, i_d, i_q, e_d, e_q)
-
     def steady_state(
         self, e_d: float, e_q: float, i_d: float, i_q: float
     ) -> tuple[tuple[float, float, float, float, float], float, float]:
@@ -275,7 +239,15 @@ def machine_stator_source(
     i_kq: float,
     efd: float,
 ) -> tuple[float, float, float, float, float]:
-    """:meth:`SeventhOrderMachine.stator_source` on a :class:`MachineKernel`."""
+    """Rotor flux derivatives and the stator's current-derivative source terms.
+
+    Returns
+    -------
+    (dlam_f, dlam_kd, dlam_kq, h_d, h_q):
+        Rotor flux derivatives (pu/s, eqs. B.5-B.7) and ``h`` such that
+        ``di_d/dt = ω0 (h_d − e_d/x''_d)`` and ``di_q/dt = ω0 (h_q − e_q/x''_q)``
+        for terminal voltage ``e`` (pu).
+    """
     w0 = k.omega0
     Nd0 = k.Nd[0]
     Nq0 = k.Nq[0]

@@ -131,50 +131,6 @@ class TwoLineNetwork:
         i = (e_t - v_inf) / z
         return i, i
 
-    def evaluate(
-        self,
-        omega0: float,
-        omega: float,
-        y_d: float,
-        y_q: float,
-        h_d: float,
-        h_q: float,
-        i_md: float,
-        i_mq: float,
-        i_ad: float,
-        i_aq: float,
-        i_bd: float,
-        i_bq: float,
-        vb_d: float,
-        vb_q: float,
-    ) -> tuple[float, float, float, float, float, float]:
-        """Terminal voltage and line-current derivatives for the present topology.
-
-        Parameters
-        ----------
-        omega0, omega:
-            Rated frequency (rad/s) and speed deviation (pu) of the dq frame.
-        y_d, y_q:
-            Machine inverse subtransient reactances ``1/x''_d``, ``1/x''_q`` (pu).
-        h_d, h_q:
-            Machine source terms (:meth:`SeventhOrderMachine.stator_source`).
-        i_md, i_mq:
-            Machine current (pu).
-        i_ad, i_aq, i_bd, i_bq:
-            Line-current states (slots a and b), pu.
-        vb_d, vb_q:
-            Infinite-bus voltage in dq, pu.
-
-        Returns
-        -------
-        (e_d, e_q, di_ad, di_aq, di_bd, di_bq):
-            Terminal voltage (pu) and slot derivatives (pu/s).
-        """
-        return network_evaluate(
-            self.kernel(), omega0, omega, y_d, y_q, h_d, h_q, i_md, i_mq, i_ad, i_aq, i_bd, i_bq,
-            vb_d, vb_q,
-        )  # fmt: skip
-
     def kernel(self) -> LineKernel:
         """The numbers of :func:`network_evaluate` for the present topology and fault."""
         p = self.params
@@ -226,7 +182,30 @@ def network_evaluate(
     vb_d: float,
     vb_q: float,
 ) -> tuple[float, float, float, float, float, float]:
-    """:meth:`TwoLineNetwork.evaluate` on a :class:`LineKernel`."""
+    """Terminal voltage and line-current derivatives for the present topology.
+
+    ``k`` is :meth:`TwoLineNetwork.kernel`: the line data, topology and fault.
+
+    Parameters
+    ----------
+    omega0, omega:
+        Rated frequency (rad/s) and speed deviation (pu) of the dq frame.
+    y_d, y_q:
+        Machine inverse subtransient reactances ``1/x''_d``, ``1/x''_q`` (pu).
+    h_d, h_q:
+        Machine source terms (``machine_stator_source`` of the machine module).
+    i_md, i_mq:
+        Machine current (pu).
+    i_ad, i_aq, i_bd, i_bq:
+        Line-current states (slots a and b), pu.
+    vb_d, vb_q:
+        Infinite-bus voltage in dq, pu.
+
+    Returns
+    -------
+    (e_d, e_q, di_ad, di_aq, di_bd, di_bq):
+        Terminal voltage (pu) and slot derivatives (pu/s).
+    """
     sp = 1.0 + omega
     r = k.r_line
     x = k.x_line
