@@ -207,51 +207,19 @@ def _monic_cubic_roots_scaled(
 def max_root_modulus(a1: float, a2: float, a3: float) -> float:
     """Largest |z| over the roots of z³ + a1 z² + a2 z + a3 (λ of eq. 4.21).
 
-    The same method and scaling as :func:`monic_cubic_roots` in real arithmetic only: with one
-    real root r the other two are the roots of z² + pp z + qq, a complex pair of modulus
-    |(−pp ± j√(4qq − pp²))/2| when pp² < 4qq. Agrees with ``max(abs(z) for z in
-    monic_cubic_roots(a1, a2, a3))`` to a few ulp (the same accuracy, ~1e-12 relative for
-    simple roots).
+    The roots of :func:`monic_cubic_roots_parts` before its final scaling (so no complex
+    number): agrees with ``max(abs(z) for z in monic_cubic_roots(a1, a2, a3))`` to a few ulp
+    (the same accuracy, ~1e-12 relative for simple roots).
     """
     s: float = max(abs(a1), math.sqrt(abs(a2)), abs(a3) ** (1.0 / 3.0))
     if not math.isfinite(s):
         return math.nan
     if s == 0.0:
         return 0.0
-    # divide step by step: s·s·s may underflow to 0 when s is tiny
-    a1 = a1 / s
-    a2 = a2 / s / s
-    a3 = a3 / s / s / s
-    third = a1 / 3.0
-    p = a2 - a1 * third  # depressed cubic t³ + p t + q, z = t − a1/3
-    q = 2.0 * third * third * third - third * a2 + a3
-    disc = 0.25 * q * q + p * p * p / 27.0
-    if disc <= 0.0 and p < 0.0:
-        # three real roots (trigonometric form), as in _monic_cubic_roots_scaled
-        m = 2.0 * math.sqrt(-p / 3.0)
-        arg = max(-1.0, min(1.0, 3.0 * q / (p * m))) if p * m != 0.0 else 0.0
-        phi = math.acos(arg) / 3.0
-        return s * max(
-            abs(_polish(a1, a2, a3, m * math.cos(phi - 2.0 * math.pi * kk / 3.0) - third))
-            for kk in range(3)
-        )
-    if disc > 0.0:
-        sq = math.sqrt(disc)
-        w = -0.5 * q + math.copysign(sq, -q)  # no cancellation
-        c = math.copysign(abs(w) ** (1.0 / 3.0), w)
-        t = c - p / (3.0 * c) if c != 0.0 else 0.0
-    else:
-        t = 0.0  # p ≥ 0 and disc ≤ 0: p = q = 0, a triple root
-    r = _polish(a1, a2, a3, t - third)
-    pp = a1 + r
-    qq = a2 + r * pp
-    d = pp * pp - 4.0 * qq
-    if d < 0.0:
-        pair = math.hypot(0.5 * pp, 0.5 * math.sqrt(-d))
-    else:
-        sd = math.sqrt(d)
-        pair = max(abs(0.5 * (-pp + sd)), abs(0.5 * (-pp - sd)))
-    return s * max(abs(r), pair)
+    # the moduli of the scaled roots, then the scale: |r|·s and hypot(x, y)·s are what the
+    # closed form gave before it shared _monic_cubic_roots_scaled (hypot(x, 0) = |x|)
+    r, x1, y1, x2, y2 = _monic_cubic_roots_scaled(a1 / s, a2 / s / s, a3 / s / s / s)
+    return s * max(abs(r), math.hypot(x1, y1), math.hypot(x2, y2))
 
 
 # -- any degree (the order-n path; numpy allowed) -------------------------------------------
