@@ -16,7 +16,9 @@ never imports this (``sim_hil`` is not part of the controller).
 
 from __future__ import annotations
 
+import collections
 import contextlib
+import dataclasses
 import hashlib
 import inspect
 import os
@@ -141,9 +143,6 @@ def mirror_type(cls: type, module: str) -> Any:
     numba's disk cache recognise it in another process (a class made on the fly is a new
     type each time, and the cache would compile again in every process).
     """
-    import collections
-    import dataclasses
-
     names = [f.name for f in dataclasses.fields(cls)]
     nt = collections.namedtuple(cls.__name__ + "Mirror", names, module=module)  # type: ignore[misc]
     _MIRRORS[cls] = nt

@@ -308,10 +308,7 @@ class SmibPlant:
             self._out = np.zeros(7)
             # compile (or load from the disk cache) now, not inside a real-time step
             try:
-                self._kernel(
-                    self.machine.k, self.network.kernel(), *self._data_c, self._scalars(),
-                    np.array(self._x), 0, params.max_step, *self._work, self._out,
-                )  # fmt: skip
+                self._run_compiled(np.array(self._x), 0, params.max_step)
             except Exception as exc:  # numba's errors have no common base class
                 if compiled:
                     raise ConfigError(
@@ -320,6 +317,12 @@ class SmibPlant:
                 # an accelerator that does not work must not stop a study: run interpreted
                 _log.warning("compiled plant unavailable, running interpreted: %s", exc)
                 self._kernel = None
+
+    def _run_compiled(self, xa: FloatArray, n: int, h: float) -> int:
+        """:func:`smib_rk4` compiled, on ``xa`` in place, outputs into ``self._out``."""
+        k1, k2, k3, k4, xt = self._work
+        mk, nk, sc = self.machine.k, self.network.kernel(), self._scalars()
+        return int(self._kernel(mk, nk, *self._data_c, sc, xa, n, h, k1, k2, k3, k4, xt, self._out))
 
     @property
     def compiled(self) -> bool:
@@ -437,13 +440,13 @@ class SmibPlant:
         n = max(1, math.ceil(dt / p.max_step - 1e-9))
         h = dt / n
         t0 = self.t
-        mk, nk, sc = self.machine.k, self.network.kernel(), self._scalars()
         if self._kernel is not None:
             xa = np.array(self._x)
-            bad = self._kernel(mk, nk, *self._data_c, sc, xa, n, h, *self._work, self._out)
+            bad = self._run_compiled(xa, n, h)
             x = xa.tolist()
             out = self._out.tolist()
         else:
+            mk, nk, sc = self.machine.k, self.network.kernel(), self._scalars()
             x = list(self._x)
             m = len(x)
             out = [0.0] * 7
