@@ -122,7 +122,9 @@ def test_crc_burst_is_counted_and_recovered(tmp_path: Path) -> None:
 
 
 def _assert_recovered(run: HilRun, cap: dict[str, np.ndarray]) -> None:
-    """The unit is back in APSS by itself: every command of the run's last second is APSS.
+    """The unit is out of FAILSAFE by itself: no command of the run's last second is
+    FAILSAFE (APSS, or CPSS while a degraded controller falls back: the states the exit
+    report's "not failsafe" allowed).
 
     Judged on the commands the AVR received, not on the controller's exit report: between
     the plant's last sample and the controller's SIGTERM the orchestrator saves the capture,
@@ -133,7 +135,8 @@ def _assert_recovered(run: HilRun, cap: dict[str, np.ndarray]) -> None:
     t, mode = cap["t"], cap["G1.cmd_mode"]
     last = t > t[-1] - 1.0
     assert last.sum() >= 15, t[-5:]  # about 20 commands at 20 Hz
-    assert np.all(mode[last] == float(PssMode.APSS)), (mode[last], _why(run))
+    ok = (float(PssMode.APSS), float(PssMode.CPSS))
+    assert np.all(np.isin(mode[last], ok)), (mode[last], _why(run))
 
 
 def _why(run: HilRun) -> str:
