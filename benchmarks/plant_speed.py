@@ -2,9 +2,10 @@
 
 Usage: python benchmarks/plant_speed.py [--repeat N] [--no-c]
 
-The single-machine plant runs compiled (``sim_hil.jit``: its right-hand side and RK4
-compiled by numba from the model's own source) when numba is installed, and interpreted
-otherwise; with numba the script times both, "smib" (compiled) and "smib-interpreted".
+Both plants run compiled (``sim_hil.jit``: their right-hand sides and RK4 compiled by
+numba from the models' own source) when numba is installed, and interpreted otherwise;
+with numba the script times both, "smib" / "five-machine" (compiled) and
+"smib-interpreted" / "five-machine-interpreted".
 
 Workloads (formerly the speed tests of tests/sim_hil; targets from issue 3):
 
@@ -99,9 +100,10 @@ def smib_events(p: SmibPlant) -> dict[float, Callable[[], None]]:
     return {1.0: partial(p.step_torque, 0.05), 6.0: partial(p.step_torque, -0.05)}
 
 
-def five_machine_plant() -> MultiMachinePlant:
+def five_machine_plant(compiled: bool | None = None) -> MultiMachinePlant:
     return MultiMachinePlant(
-        THESIS_MULTIMACHINE.with_cpss(G1=CPSS_LARGE, G2=CPSS_LARGE, G3=CPSS_SMALL)
+        THESIS_MULTIMACHINE.with_cpss(G1=CPSS_LARGE, G2=CPSS_LARGE, G3=CPSS_SMALL),
+        compiled=compiled,
     )
 
 
@@ -124,15 +126,15 @@ def smib(compiled: bool | None = None) -> None:
     FINAL["smib-interpreted" if compiled is False else "smib"] = p.x
 
 
-def five_machine() -> None:
-    p = five_machine_plant()
+def five_machine(compiled: bool | None = None) -> None:
+    p = five_machine_plant(compiled)
     events = five_machine_events(p)
     for k in range(round(FIVE_MACHINE_SECONDS / DT)):
         t = round(k * DT, 9)
         if t in events:
             events[t]()
         p.step(DT)
-    FINAL["five-machine"] = p.x
+    FINAL["five-machine-interpreted" if compiled is False else "five-machine"] = p.x
 
 
 Anchor = c_anchor.SmibAnchor | c_anchor.MultiMachineAnchor
@@ -191,7 +193,7 @@ def main() -> None:
     print(f"anchor (RK4, 7 states, 20 000 steps): {a:.3f} s")
     walls: dict[str, float] = {}
     print(
-        "smib: "
+        "plants: "
         + ("compiled (sim_hil.jit, numba)" if jit.available() else f"interpreted ({jit.why_not()})")
     )
     workloads: list[tuple[str, Callable[[], None], float, float]] = [
@@ -200,12 +202,16 @@ def main() -> None:
     if jit.available():
         workloads.append(("smib-interpreted", partial(smib, False), SMIB_SECONDS, 50.0))
     workloads.append(("five-machine", five_machine, FIVE_MACHINE_SECONDS, 10.0))
+    if jit.available():
+        workloads.append(
+            ("five-machine-interpreted", partial(five_machine, False), FIVE_MACHINE_SECONDS, 10.0)
+        )
     for name, fn, sim_s, target in workloads:
         walls[name] = wall = best(fn, args.repeat)
         factor = sim_s / wall
         verdict = "met" if factor >= target else "MISSED"
         print(
-            f"{name:16s} {sim_s:4.0f} s simulated in {wall:.3f} s wall: {factor:5.0f}x real "
+            f"{name:24s} {sim_s:4.0f} s simulated in {wall:.3f} s wall: {factor:5.0f}x real "
             f"time (target >= {target:.0f}x: {verdict}); wall / anchor = {wall / a:.2f}"
         )
     c_ratio(walls, args)
@@ -228,17 +234,17 @@ def c_ratio(walls: dict[str, float], args: argparse.Namespace) -> None:
         smib_port = c_anchor.SmibAnchor(smib_lib, sp)
         mm_port = c_anchor.MultiMachineAnchor(mm_lib, mp)
         smib_c = c_workload(smib_port, smib_events(sp), SMIB_SECONDS)
+        mm_c = c_workload(mm_port, five_machine_events(mp), FIVE_MACHINE_SECONDS)
         cases: list[tuple[str, Anchor, Callable[[], object], Callable[[], None], int]] = [
             ("smib", smib_port, smib_plant, *smib_c),
-            (
-                "five-machine",
-                mm_port,
-                five_machine_plant,
-                *c_workload(mm_port, five_machine_events(mp), FIVE_MACHINE_SECONDS),
-            ),
+            ("five-machine", mm_port, five_machine_plant, *mm_c),
         ]
         if "smib-interpreted" in walls:
             cases.insert(1, ("smib-interpreted", smib_port, partial(smib_plant, False), *smib_c))
+        if "five-machine-interpreted" in walls:
+            cases.append(
+                ("five-machine-interpreted", mm_port, partial(five_machine_plant, False), *mm_c)
+            )
         for name, c_port, build_plant, run, steps in cases:
             c_step = best(run, args.repeat) / (steps * C_REPEATS)
             py_step = walls[name] / steps
@@ -251,10 +257,10 @@ def c_ratio(walls: dict[str, float], args: argparse.Namespace) -> None:
                 same = f"max rel. diff {float(np.max(np.abs(c_port.x - py_x) / scale)):.1e}"
             ratio = py_step / c_step
             print(
-                f"{name:16s} per RK4 step ({steps} steps): python {py_step * 1e6:.2f} us "
+                f"{name:24s} per RK4 step ({steps} steps): python {py_step * 1e6:.2f} us "
                 f"({(py_step - setup) * 1e6:.2f} without building the plant), C port "
                 f"{c_step * 1e6:.3f} us (cc -O2, x{C_REPEATS} per sample)\n"
-                f"{'':16s} python / C = {ratio:.0f}x (issue 13 target <= 10x: "
+                f"{'':24s} python / C = {ratio:.0f}x (issue 13 target <= 10x: "
                 f"{'met' if ratio <= 10.0 else 'MISSED'}); the C port's final state against "
                 f"python's: {same}"
             )

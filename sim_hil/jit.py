@@ -27,6 +27,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
 
+import numpy as np
+
 F = TypeVar("F", bound=Callable[..., Any])
 
 _MARKED: list[Callable[..., Any]] = []
@@ -160,3 +162,25 @@ def mirror(params: Any) -> Any:
     if nt is None:
         raise TypeError(f"{type(params).__name__} has no mirror_type declaration")
     return nt(*(float(getattr(params, n)) for n in nt._fields))
+
+
+def records(items: Any) -> Any:
+    """Parameter dataclasses of one type as a NumPy structured array, one record per item.
+
+    A compiled kernel reads ``p = table[k]; p.TR`` as the model functions read a dataclass,
+    and numba passes an array by pointer, where each named tuple of :func:`mirror` is
+    converted field by field at every call (about 1.5 µs for each of the five machines'
+    twenty parameter sets). Every field must be a real number.
+    """
+    items = list(items)
+    if not items:
+        raise ValueError("records() needs at least one item")
+    cls = type(items[0])
+    if any(type(i) is not cls for i in items) or not dataclasses.is_dataclass(cls):
+        raise TypeError("records() needs dataclass instances of one type")
+    names = [f.name for f in dataclasses.fields(cls)]
+    table = np.zeros(len(items), dtype=[(n, np.float64) for n in names])
+    for k, item in enumerate(items):
+        for n in names:
+            table[k][n] = float(getattr(item, n))
+    return table

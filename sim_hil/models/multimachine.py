@@ -31,23 +31,39 @@ of the linearised plant are real: −25 s⁻¹ (the voltage transducers, 1/T_R) 
 about −33 s⁻¹ (1/T2 of the CPSS lead-lags) with them, far inside RK4's stability region at
 10 ms (|hλ| < 2.78). Accuracy sets the step: against a 1 ms reference the fault scenario's
 rotor angles agree to < 1e-4 rad. The constructor checks the step against the linearised
-plant in every topology. A non-finite state raises
+plant in every topology. A non-finite state, or a singular network matrix, raises
 :class:`~firmware_py.errors.SimulationError`.
+
+Compiled: :func:`mm_rhs` (the right-hand side) and :func:`mm_rk4` are the one definition of
+the dynamics, run by the interpreter on lists or, when numba is installed, compiled by
+:mod:`sim_hil.jit` from the same source (bit-identical states, tests/sim_hil/
+test_fast_multimachine.py); the network solution is written out in real arithmetic for
+that (see :func:`mm_rhs`). It agrees with the complex NumPy/LAPACK
+solution it replaced to ~1e-14.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Mapping, Sequence
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from firmware_py.errors import ConfigError, SimulationError
+from sim_hil import jit
 from sim_hil.blocks import FloatArray
-from sim_hil.models.exciter.st1a import ST1A
-from sim_hil.models.governor.thesis_governor import ThesisGovernor
+from sim_hil.jit import jitable
+from sim_hil.models.exciter.st1a import ST1A, st1a_ceiling, st1a_derivatives, st1a_regulator
+from sim_hil.models.governor.thesis_governor import ThesisGovernor, governor_evaluate
 from sim_hil.models.machine.fifth_order import STATE_NAMES as MACHINE_STATES
-from sim_hil.models.machine.fifth_order import ComplexArray, FifthOrderMachine, dq_to_network
+from sim_hil.models.machine.fifth_order import (
+    ComplexArray,
+    FifthOrderMachine,
+    dq_to_network,
+    fifth_order_derivatives,
+)
 from sim_hil.models.multimachine_modes import ElectromechanicalMode, electromechanical_modes
 from sim_hil.models.multimachine_params import (
     CPSS_G4,
@@ -66,11 +82,13 @@ from sim_hil.models.multimachine_params import (
     UnitParams,
 )
 from sim_hil.models.network.five_machine import FaultSpec, FiveMachineNetwork, NetworkTopology
-from sim_hil.models.pss.pss1a import PSS1A
+from sim_hil.models.pss.pss1a import PSS1A, THESIS_PSS1A, pss1a_derivatives, pss1a_signals
 from sim_hil.models.small_signal import numerical_jacobian
 from sim_hil.models.smib import PssInput
 
 N_PSS_STATES = len(PSS1A.state_names)
+
+_log = logging.getLogger(__name__)
 
 __all__ = [
     "CPSS_G4",
@@ -101,11 +119,18 @@ class MultiMachinePlant:
     params:
         Plant data.
 
+    compiled:
+        Run :meth:`step` and the derivative evaluations on the kernels compiled by numba
+        (:mod:`sim_hil.jit`; the same functions, bit-identical states): ``None`` (default)
+        when numba is available, falling back to interpreted with a warning if a kernel does
+        not build; ``True`` requires them; ``False`` runs interpreted.
+
     Raises
     ------
     ConfigError
         If the operating point needs an excitation outside the exciter limits or
-        ``max_step`` is unstable for RK4 (the error names the field).
+        ``max_step`` is unstable for RK4 (the error names the field); ``plant.compiled``
+        with ``compiled=True`` and no working compiled kernel.
 
     Examples
     --------
@@ -116,7 +141,9 @@ class MultiMachinePlant:
     True
     """
 
-    def __init__(self, params: MultiMachineParams = THESIS_MULTIMACHINE) -> None:
+    def __init__(
+        self, params: MultiMachineParams = THESIS_MULTIMACHINE, compiled: bool | None = None
+    ) -> None:
         self.params = params
         units = params.units
         self.names: tuple[str, ...] = tuple(u.name for u in units)
@@ -145,19 +172,63 @@ class MultiMachinePlant:
         self.state_names: tuple[str, ...] = tuple(names)
         self.inactive_states: tuple[str, ...] = tuple(inactive)
         """States whose block the data bypasses; :meth:`linearise` leaves them out."""
+        # the data of mm_rhs: interpreted, the dataclasses and lists; compiled, the same
+        # as structured arrays (sim_hil.jit.records) and arrays; a unit without a CPSS gets
+        # a dummy PSS1A that is never read (its o_p is -1)
+        pss_data = [u.pss if u.pss is not None else THESIS_PSS1A for u in units]
+        self._data: tuple[Any, Any, Any, Any] = (
+            tuple(self.machine.params),
+            tuple(u.exciter for u in units),
+            tuple(u.governor for u in units),
+            tuple(pss_data),
+        )
+        self._offs = [
+            [o_e, o_g, o_p, int(speed)]
+            for (o_e, o_g, o_p), speed in zip(self._offsets, self._pss_speed, strict=True)
+        ]
+        self._offs_a = np.array(self._offs, dtype=np.int64)
+        self._kernel: Any = None
+        self._rhs: Any = None
+        self._data_c: Any = (None, None)
         self._topology = NetworkTopology.NORMAL
         self._fault: FaultSpec | None = None
-        self._Y = self.network.internal_admittance(self._topology)
-        self._M = np.eye(2 * n)
-        self._I2n = np.eye(2 * n)
+        self._set_topology(NetworkTopology.NORMAL, None)
         self.vs_external = np.zeros(n)
         self.t = 0.0
-        self._pe0: list[float] = []
+        self._pe0: list[float] = [0.0] * n
+        self._currents: ComplexArray = np.zeros(n, dtype=complex)
         self.equilibrium = self._initialise()
         self._pe0 = [u.P for u in self.equilibrium.units]
+        self._pe0_a = np.array(self._pe0)
         self.Tm = np.array([u.Tm for u in self.equilibrium.units])
         self.Vref = np.array([u.Vref for u in self.equilibrium.units])
         self._x = self.equilibrium.x.copy()
+        if compiled is None or compiled:
+            self._kernel = jit.njit(mm_rk4)
+            if self._kernel is None and compiled:
+                raise ConfigError("plant.compiled", f"no compiled plant: {jit.why_not()}")
+        if self._kernel is not None:
+            self._data_c = (tuple(jit.records(group) for group in self._data), self._data_c[1])
+            m2 = 2 * n
+            self._work = (
+                np.zeros((5, len(names))),
+                np.zeros((m2, m2)),
+                np.zeros(m2),
+                np.zeros((10, n)),
+            )
+            # compile (or load from the disk cache) now, not inside a real-time step
+            try:
+                self._run_compiled(self._x.copy(), 0, params.max_step)
+                self._rhs = jit.njit(mm_rhs)
+                self._evaluate(self._x)
+            except Exception as exc:  # numba's errors have no common base class
+                self._kernel = self._rhs = None
+                if compiled:
+                    raise ConfigError(
+                        "plant.compiled", f"the compiled plant failed to build: {exc}"
+                    ) from exc
+                # an accelerator that does not work must not stop a study: run interpreted
+                _log.warning("compiled plant unavailable, running interpreted: %s", exc)
         residual = float(np.max(np.abs(self._evaluate(self._x)[0])))
         if not residual < 1e-9:
             raise SimulationError(f"initialisation left a derivative of {residual:.3e}")
@@ -204,7 +275,7 @@ class MultiMachinePlant:
 
     def _check_step_stability(self) -> None:
         h = self.params.max_step
-        saved = (self._topology, self._fault, self._Y)
+        saved = (self._topology, self._fault)
         try:
             for topo in NetworkTopology:
                 self._set_topology(topo, FaultSpec() if topo == NetworkTopology.FAULTED else None)
@@ -218,76 +289,43 @@ class MultiMachinePlant:
                         f" (amplification {float(gain.max()):.3f} > 1); use a smaller step",
                     )
         finally:
-            self._topology, self._fault, self._Y = saved
+            self._set_topology(*saved)
 
     # ----------------------------------------------------------------- dynamics
-    def _network(self, x: FloatArray) -> tuple[ComplexArray, ComplexArray, ComplexArray]:
-        """Rotor-frame stator currents, terminal voltages and EMFs ``e''`` (complex, pu)."""
-        n = self.n
-        c = np.exp(1j * x[:n])
-        Yr = self._Y * np.outer(c.conj(), c)
-        e = x[4 * n : 5 * n] + 1j * x[3 * n : 4 * n]
-        rhs = Yr @ e
-        G = Yr * self.beta
-        M = self._M
-        M[:n, :n] = -G.real
-        M[:n, n:] = -G.imag
-        M[n:, :n] = -G.imag
-        M[n:, n:] = G.real
-        M += self._I2n
-        sol = np.linalg.solve(M, np.concatenate([rhs.real, rhs.imag]))
-        i: ComplexArray = sol[:n] + 1j * sol[n:]
-        v: ComplexArray = e + self.alpha * i + self.beta * np.conj(i)
-        return i, v, e
+    def _inputs(self, compiled: bool) -> MultiMachineInputs:
+        if compiled:
+            return MultiMachineInputs(self.Tm, self.Vref, self._pe0_a, self.vs_external)
+        return MultiMachineInputs(
+            self.Tm.tolist(), self.Vref.tolist(), self._pe0, self.vs_external.tolist()
+        )
 
     def _evaluate(self, x: FloatArray) -> tuple[FloatArray, tuple[FloatArray, ...]]:
-        """Derivatives and signals ``(Pe, Qe, Te, Vt, Efd, Vs)`` (arrays) at state ``x``."""
-        n = self.n
-        mach = self.machine
-        i, v, _ = self._network(x)
-        s = v * np.conj(i)
-        pe, qe = s.real, s.imag
-        te = pe + mach.ra * (i.real**2 + i.imag**2)
-        vt = np.abs(v)
-        omega = x[n : 2 * n]
-        delta_dot = mach.omega0 * omega
-        ifd = mach.field_current(x[2 * n : 3 * n], i.real)
-        xl = x.tolist()
-        dx = [0.0] * len(xl)
-        efd, vs_tot, g = np.empty(n), np.empty(n), np.empty(n)
-        for k in range(n):
-            o_e, o_g, o_p = self._offsets[k]
-            vt_k, ifd_k, dd_k = float(vt[k]), float(ifd[k]), float(delta_dot[k])
-            vs = float(self.vs_external[k])
-            pss = self.psss[k]
-            if pss is not None:
-                xp = xl[o_p : o_p + N_PSS_STATES]
-                vsi = dd_k if self._pss_speed[k] else float(pe[k]) - self._pe0[k]
-                u6 = xp[0] if pss.params.T6 > 0.0 else vsi
-                vs_c, p_w, p_z, p_y1 = pss.signals(xp, u6)
-                dx[o_p : o_p + N_PSS_STATES] = pss.derivatives(xp, vsi, u6, p_w, p_z, p_y1)
-                vs += vs_c
-            exc = self.exciters[k]
-            xe = xl[o_e:o_g]
-            v5, v_i, y1, y2, va = exc.regulator(xe, vt_k, float(self.Vref[k]), vs, ifd_k)
-            efd[k] = exc.ceiling(v5, 1.0, ifd_k)  # simplified: limits not scaled by V_T
-            dx[o_e:o_g] = exc.derivatives(xe, vt_k, v_i, y1, y2, va)
-            g[k], dx[o_g] = self.governors[k].evaluate(xl[o_g], dd_k)
-            vs_tot[k] = vs
-        dm = mach.derivatives(
-            omega,
-            x[2 * n : 3 * n],
-            x[3 * n : 4 * n],
-            x[4 * n : 5 * n],
-            i.real,
-            i.imag,
-            efd,
-            self.Tm + g,
-            te,
-        )
-        out = np.array(dx)
-        out[: 5 * n] = np.concatenate(dm)
-        return out, (pe, qe, te, vt, efd, vs_tot)
+        """Derivatives and signals ``(Pe, Qe, Te, Vt, Efd, Vs)`` (arrays) at state ``x``.
+
+        :func:`mm_rhs`, compiled when :attr:`compiled` (the same arithmetic either way).
+        """
+        n, m = self.n, len(self.state_names)
+        if self._rhs is not None:
+            d, c = self._data_c
+            xa = np.array(x, dtype=float)
+            dx = np.zeros(m)
+            M, sol, sig = np.zeros((2 * n, 2 * n)), np.zeros(2 * n), np.zeros((10, n))
+            ok = self._rhs(*d, self._offs_a, self._inputs(True), *c, xa, dx, M, sol, sig)
+            sig_l: list[list[float]] = sig.tolist()
+        else:
+            dxl = [0.0] * m
+            Ml = [[0.0] * (2 * n) for _ in range(2 * n)]
+            sig_l = [[0.0] * n for _ in range(10)]
+            ok = mm_rhs(
+                *self._data, self._offs, self._inputs(False), *self._yl,
+                [float(v) for v in x], dxl, Ml, [0.0] * (2 * n), sig_l,
+            )  # fmt: skip
+            dx = np.array(dxl)
+        if not ok:
+            raise SimulationError(f"the network matrix is singular at t = {self.t:.4f} s")
+        self._sig = sig_l
+        self._currents = np.array(sig_l[6]) + 1j * np.array(sig_l[7])
+        return dx, tuple(np.array(row) for row in sig_l[:6])
 
     def derivative(self, x: FloatArray, vs: FloatArray | None = None) -> FloatArray:
         """``dx/dt`` at state ``x`` (shape ``(n_states,)``) with the present inputs/topology.
@@ -343,23 +381,46 @@ class MultiMachinePlant:
         self.vs_external = self._vs_vector(vs)
         steps = max(1, math.ceil(dt / self.params.max_step - 1e-9))
         h = dt / steps
-        f = self._evaluate
-        x = self._x
-        try:
-            with np.errstate(over="ignore", invalid="ignore"):  # non-finite states raise below
-                for k in range(steps):
-                    k1 = f(x)[0]
-                    k2 = f(x + (0.5 * h) * k1)[0]
-                    k3 = f(x + (0.5 * h) * k2)[0]
-                    k4 = f(x + h * k3)[0]
-                    x = x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
-                    if not math.isfinite(float(x.sum())):
-                        self._diverged(x, self.t + (k + 1) * h)
-        except (np.linalg.LinAlgError, OverflowError, FloatingPointError) as exc:
-            raise SimulationError(f"simulation diverged near t = {self.t:.4f} s: {exc}") from exc
+        m, n2 = len(self.state_names), 2 * self.n
+        if self._kernel is not None:
+            x = self._x.copy()
+            bad = self._run_compiled(x, steps, h)
+            sig: list[list[float]] = self._work[3].tolist()
+        else:
+            xl = self._x.tolist()
+            sig = [[0.0] * self.n for _ in range(10)]
+            try:
+                bad = mm_rk4(
+                    *self._data, self._offs, self._inputs(False), *self._yl, xl, steps, h,
+                    [[0.0] * m for _ in range(5)], [[0.0] * n2 for _ in range(n2)],
+                    [0.0] * n2, sig,
+                )  # fmt: skip
+            except (OverflowError, ValueError, ZeroDivisionError) as exc:
+                raise SimulationError(
+                    f"simulation diverged near t = {self.t:.4f} s: {exc}"
+                ) from exc
+            x = np.array(xl)
+        if bad <= -2:
+            raise SimulationError(
+                f"the network matrix is singular near t = {self.t + (-2 - bad) * h:.4f} s"
+            )
+        if bad >= 0:
+            self._diverged(x, self.t + (bad + 1) * h)
         self._x = x
         self.t += dt
-        return self.outputs()
+        return self._outputs(sig)
+
+    def _run_compiled(self, x: FloatArray, steps: int, h: float) -> int:
+        """:func:`mm_rk4` compiled, on ``x`` in place."""
+        d, c = self._data_c
+        return int(
+            self._kernel(*d, self._offs_a, self._inputs(True), *c, x, steps, h, *self._work)
+        )
+
+    @property
+    def compiled(self) -> bool:
+        """Whether :meth:`step` runs the compiled kernel (:mod:`sim_hil.jit`)."""
+        return self._kernel is not None
 
     def _diverged(self, x: FloatArray, t: float) -> None:
         for name, value in zip(self.state_names, x, strict=True):
@@ -372,21 +433,26 @@ class MultiMachinePlant:
     # ----------------------------------------------------------------- signals, state
     def outputs(self) -> MultiMachineOutputs:
         """Signals at the present state and time."""
-        pe, qe, te, vt, efd, vs = self._evaluate(self._x)[1]
+        self._evaluate(self._x)
+        return self._outputs(self._sig)
+
+    def _outputs(self, sig: list[list[float]]) -> MultiMachineOutputs:
+        """:class:`MultiMachineOutputs` from :func:`mm_rhs`'s signals ``sig`` at ``self._x``."""
+        pe, qe, te, vt, efd, vs = sig[:6]
         n = self.n
         x = self._x
         return MultiMachineOutputs(
             t=self.t,
             machines={
                 name: MachineOutputs(
-                    Pe=float(pe[k]),
-                    Qe=float(qe[k]),
-                    Te=float(te[k]),
+                    Pe=pe[k],
+                    Qe=qe[k],
+                    Te=te[k],
                     domega=float(x[n + k]),
-                    Vt=float(vt[k]),
+                    Vt=vt[k],
                     delta=float(x[k]),
-                    Efd=float(efd[k]),
-                    Vs=float(vs[k]),
+                    Efd=efd[k],
+                    Vs=vs[k],
                 )
                 for k, name in enumerate(self.names)
             },
@@ -404,8 +470,10 @@ class MultiMachinePlant:
 
     def bus_voltages(self) -> FloatArray:
         """Bus voltage magnitudes (pu), buses 1..8, at the present state and topology."""
-        i, _, e = self._network(self._x)
-        E = dq_to_network(e + self.beta * np.conj(i), self._x[: self.n])
+        self._evaluate(self._x)
+        n, x, i = self.n, self._x, self._currents
+        e = x[4 * n : 5 * n] + 1j * x[3 * n : 4 * n]
+        E = dq_to_network(e + self.beta * np.conj(i), x[:n])
         return np.abs(self.network.bus_voltages(E, self._topology, self._fault))
 
     @property
@@ -466,6 +534,8 @@ class MultiMachinePlant:
     def _set_topology(self, topology: NetworkTopology, fault: FaultSpec | None) -> None:
         self._topology, self._fault = topology, fault
         self._Y = self.network.internal_admittance(topology, fault)
+        self._yl: tuple[Any, Any] = (self._Y.real.tolist(), self._Y.imag.tolist())
+        self._data_c = (self._data_c[0], (self._Y.real.copy(), self._Y.imag.copy()))
 
     def apply_fault(self, location: float = 0.5, resistance: float = 0.0) -> None:
         """Three-phase fault on the switched 3-6 circuit at ``location`` (fraction from bus 3)."""
@@ -482,3 +552,273 @@ class MultiMachinePlant:
         if self._topology != NetworkTopology.LINE_OPEN:
             raise SimulationError(f"the circuit is not open (topology {self._topology.name})")
         self._set_topology(NetworkTopology.NORMAL, None)
+
+
+class MultiMachineInputs(NamedTuple):
+    """The plant-level inputs of :func:`mm_rhs`, one value per unit (lists or float arrays)."""
+
+    Tm: Any
+    """Mechanical torque set points, pu."""
+    Vref: Any
+    """AVR voltage references, pu."""
+    pe0: Any
+    """Electrical power at the operating point, pu (the CPSS's ΔP_e input is Pe − pe0)."""
+    vs: Any
+    """External supplementary signals (the digital controllers' outputs), pu."""
+
+
+@jitable
+def lu_solve(A: Any, b: Any, n: int) -> bool:
+    """Solve ``A y = b`` for ``y`` in place (``b`` becomes ``y``; ``A`` is overwritten).
+
+    LU decomposition with partial pivoting, the order of LAPACK's unblocked ``dgetf2``
+    (the choice of pivot: the first largest magnitude). ``A`` is ``n × n`` (a list of rows,
+    or a 2-D array compiled). Returns False, and leaves ``b`` undefined, if a pivot is zero.
+    """
+    for k in range(n):
+        piv = k
+        big = abs(A[k][k])
+        for i in range(k + 1, n):
+            v = abs(A[i][k])
+            if v > big:
+                big = v
+                piv = i
+        if big == 0.0:
+            return False
+        if piv != k:
+            for j in range(n):
+                t = A[k][j]
+                A[k][j] = A[piv][j]
+                A[piv][j] = t
+            t = b[k]
+            b[k] = b[piv]
+            b[piv] = t
+        rk = A[k]
+        akk = rk[k]
+        bk = b[k]
+        for i in range(k + 1, n):
+            ri = A[i]
+            f = ri[k] / akk
+            ri[k] = f
+            for j in range(k + 1, n):
+                ri[j] -= f * rk[j]
+            b[i] -= f * bk
+    for i in range(n - 1, -1, -1):
+        ri = A[i]
+        s = b[i]
+        for j in range(i + 1, n):
+            s -= ri[j] * b[j]
+        b[i] = s / ri[i]
+    return True
+
+
+@jitable
+def mm_rhs(
+    mks: Any,
+    eks: Any,
+    gks: Any,
+    pks: Any,
+    offs: Any,
+    inp: MultiMachineInputs,
+    yre: Any,
+    yim: Any,
+    x: Any,
+    dx: Any,
+    M: Any,
+    sol: Any,
+    sig: Any,
+) -> bool:
+    """The five-machine plant's right-hand side: writes dx/dt of state ``x`` into ``dx``.
+
+    Parameters
+    ----------
+    mks, eks, gks, pks:
+        Per unit, the machine, ST1A, governor and PSS1A data: tuples of the dataclasses
+        interpreted, their :func:`sim_hil.jit.records` compiled (read alike, ``mks[k].xd``);
+        a dummy PSS1A where a unit has none.
+    offs:
+        Per unit ``[o_e, o_g, o_p, speed]``: offsets of the exciter, governor and PSS1A
+        states in ``x`` (``o_p = -1``: no CPSS) and 1 if the CPSS's input is the speed.
+    inp:
+        Set points and external signals (:class:`MultiMachineInputs`).
+    yre, yim:
+        Real and imaginary parts of the present topology's Kron-reduced admittance ``Y_int``
+        (``N × N``).
+    x, dx:
+        State and its derivative (length ``n_states``).
+    M, sol, sig:
+        Work space: ``2N × 2N``, ``2N`` and ``10 × N``. On return ``sig`` rows 0-7 hold
+        ``Pe, Qe, Te, Vt, Efd, Vs`` (the total supplementary signal at the AVR) and the
+        rotor-frame stator current ``i_d, i_q`` per unit (rows 8-9 are scratch).
+
+    Returns False if the network matrix is singular (then ``dx`` is not written).
+
+    The network solution is the module docstring's: with ``c = e^{jδ}``,
+    ``Y_r,ij = Y_int,ij c̄_i c_j`` and ``β_j = j b_j``, ``b = (x''_q − x''_d)/2``, the real
+    ``2N × 2N`` system ``[[I − G_r, −G_i], [−G_i, I + G_r]] [i_d; i_q] = [Re; Im](Y_r e'')``
+    with ``G = Y_r β`` (β per column), solved by :func:`lu_solve`. The terminal voltage is
+    ``v = e'' + α i + β ī``. Everything is written out in real arithmetic, so the
+    interpreted and the compiled function round alike (bit-identical states).
+    """
+    n = len(yre)
+    cr = sig[8]
+    ci = sig[9]
+    for j in range(n):
+        cr[j] = math.cos(x[j])
+        ci[j] = math.sin(x[j])
+    for i in range(n):
+        s_re = 0.0
+        s_im = 0.0
+        Mi = M[i]
+        Mn = M[n + i]
+        for j in range(n):
+            # p = conj(c_i) c_j, y = Y_int,ij p
+            p_re = cr[i] * cr[j] + ci[i] * ci[j]
+            p_im = cr[i] * ci[j] - ci[i] * cr[j]
+            y_re = yre[i][j] * p_re - yim[i][j] * p_im
+            y_im = yre[i][j] * p_im + yim[i][j] * p_re
+            e_re = x[4 * n + j]
+            e_im = x[3 * n + j]
+            s_re += y_re * e_re - y_im * e_im
+            s_im += y_re * e_im + y_im * e_re
+            b = 0.5 * (mks[j].xqpp - mks[j].xdpp)
+            g_re = -y_im * b
+            g_im = y_re * b
+            Mi[j] = -g_re
+            Mi[n + j] = -g_im
+            Mn[j] = -g_im
+            Mn[n + j] = g_re
+        Mi[i] += 1.0
+        Mn[n + i] += 1.0
+        sol[i] = s_re
+        sol[n + i] = s_im
+    if not lu_solve(M, sol, 2 * n):
+        return False
+    for k in range(n):
+        mk = mks[k]
+        i_d = sol[k]
+        i_q = sol[n + k]
+        a_re = -mk.ra
+        a_im = -0.5 * (mk.xdpp + mk.xqpp)
+        b = 0.5 * (mk.xqpp - mk.xdpp)
+        v_re = x[4 * n + k] + (a_re * i_d - a_im * i_q) + b * i_q
+        v_im = x[3 * n + k] + (a_re * i_q + a_im * i_d) + b * i_d
+        pe = v_re * i_d + v_im * i_q
+        qe = v_im * i_d - v_re * i_q
+        te = pe + mk.ra * (i_d * i_d + i_q * i_q)
+        vt = math.sqrt(v_re * v_re + v_im * v_im)
+        omega = x[n + k]
+        eqp = x[2 * n + k]
+        ifd = eqp + (mk.xd - mk.xdp) * i_d
+        dd = mk.omega0 * omega
+        o_e = offs[k][0]
+        o_g = offs[k][1]
+        o_p = offs[k][2]
+        vs = inp.vs[k]
+        if o_p >= 0:
+            pk = pks[k]
+            xp = x[o_p : o_p + N_PSS_STATES]
+            vsi = dd if offs[k][3] != 0 else pe - inp.pe0[k]
+            u6 = xp[0] if pk.T6 > 0.0 else vsi
+            vs_c, p_w, p_z, p_y1 = pss1a_signals(pk, xp, u6)
+            d6, dw, da1, da2, dl1, dl2 = pss1a_derivatives(pk, xp, vsi, u6, p_w, p_z, p_y1)
+            dx[o_p] = d6
+            dx[o_p + 1] = dw
+            dx[o_p + 2] = da1
+            dx[o_p + 3] = da2
+            dx[o_p + 4] = dl1
+            dx[o_p + 5] = dl2
+            vs += vs_c
+        ek = eks[k]
+        xe = x[o_e:o_g]
+        v5, v_i, y1, y2, va = st1a_regulator(ek, xe, vt, inp.Vref[k], vs, ifd)
+        efd = st1a_ceiling(ek, v5, 1.0, ifd)  # simplified: limits not scaled by V_T
+        d_vc, d_ll1, d_ll2, d_va, d_xf = st1a_derivatives(ek, xe, vt, v_i, y1, y2, va)
+        dx[o_e] = d_vc
+        dx[o_e + 1] = d_ll1
+        dx[o_e + 2] = d_ll2
+        dx[o_e + 3] = d_va
+        dx[o_e + 4] = d_xf
+        g, dxg = governor_evaluate(gks[k], x[o_g], dd)
+        dx[o_g] = dxg
+        d_delta, d_omega, d_eqp, d_eqpp, d_edpp = fifth_order_derivatives(
+            mk, omega, eqp, x[3 * n + k], x[4 * n + k], i_d, i_q, efd, inp.Tm[k] + g, te
+        )
+        dx[k] = d_delta
+        dx[n + k] = d_omega
+        dx[2 * n + k] = d_eqp
+        dx[3 * n + k] = d_eqpp
+        dx[4 * n + k] = d_edpp
+        sig[0][k] = pe
+        sig[1][k] = qe
+        sig[2][k] = te
+        sig[3][k] = vt
+        sig[4][k] = efd
+        sig[5][k] = vs
+        sig[6][k] = i_d
+        sig[7][k] = i_q
+    return True
+
+
+@jitable
+def mm_rk4(
+    mks: Any,
+    eks: Any,
+    gks: Any,
+    pks: Any,
+    offs: Any,
+    inp: MultiMachineInputs,
+    yre: Any,
+    yim: Any,
+    x: Any,
+    steps: int,
+    h: float,
+    work: Any,
+    M: Any,
+    sol: Any,
+    sig: Any,
+) -> int:
+    """``steps`` classical RK4 steps of ``h`` seconds on ``x`` (in place), inputs held.
+
+    The arguments up to ``x`` are :func:`mm_rhs`'s; ``work`` (five rows of ``x``'s length),
+    ``M`` and ``sol`` are work space, and ``sig`` gets :func:`mm_rhs`'s signals at the final
+    state. Returns −1; or the index ``k`` of the step after which a state was not finite
+    (``x`` then holds that step's states); or ``−2 − k`` if the network matrix was singular
+    in step ``k`` (``k = steps`` at the final state).
+    """
+    k1 = work[0]
+    k2 = work[1]
+    k3 = work[2]
+    k4 = work[3]
+    xt = work[4]
+    m = len(x)
+    hh = 0.5 * h
+    h6 = h / 6.0
+    for k in range(steps):
+        if not mm_rhs(mks, eks, gks, pks, offs, inp, yre, yim, x, k1, M, sol, sig):
+            return -2 - k
+        for i in range(m):
+            xt[i] = x[i] + hh * k1[i]
+        if not mm_rhs(mks, eks, gks, pks, offs, inp, yre, yim, xt, k2, M, sol, sig):
+            return -2 - k
+        for i in range(m):
+            xt[i] = x[i] + hh * k2[i]
+        if not mm_rhs(mks, eks, gks, pks, offs, inp, yre, yim, xt, k3, M, sol, sig):
+            return -2 - k
+        for i in range(m):
+            xt[i] = x[i] + h * k3[i]
+        if not mm_rhs(mks, eks, gks, pks, offs, inp, yre, yim, xt, k4, M, sol, sig):
+            return -2 - k
+        total = 0.0
+        for i in range(m):
+            c = k2[i]
+            d = k3[i]
+            v = x[i] + h6 * (k1[i] + c + c + d + d + k4[i])
+            x[i] = v
+            total += v
+        # NaN and inf propagate through the sum; one check per step is enough
+        if not math.isfinite(total):
+            return k
+    if not mm_rhs(mks, eks, gks, pks, offs, inp, yre, yim, x, k1, M, sol, sig):
+        return -2 - steps
+    return -1

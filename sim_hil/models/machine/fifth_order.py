@@ -62,6 +62,7 @@ import numpy.typing as npt
 
 from firmware_py.errors import ConfigError
 from sim_hil.blocks import FloatArray
+from sim_hil.jit import jitable
 from sim_hil.models.machine.seventh_order import OMEGA0
 
 ComplexArray = npt.NDArray[np.complex128]
@@ -235,7 +236,9 @@ class FifthOrderMachine:
         Tm_total: FloatArray,
         Te: FloatArray,
     ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
-        """State derivatives ``(dδ, dω, de'_q, de''_q, de''_d)``/dt (rad/s, pu/s).
+        """State derivatives ``(dδ, dω, de'_q, de''_q, de''_d)``/dt (rad/s, pu/s), arrays.
+
+        Machine by machine, :func:`fifth_order_derivatives` (the one definition of C.1-C.5).
 
         Parameters
         ----------
@@ -250,12 +253,13 @@ class FifthOrderMachine:
         Te:
             Air-gap torque (pu).
         """
-        delta_dot = self.omega0 * omega
-        domega = (Tm_total + self.Kd * delta_dot - Te) / (2.0 * self.H)
-        deqp = (Efd - eqp - (self.xd - self.xdp) * i_d) / self.Td0p
-        deqpp = (eqp - eqpp - (self.xdp - self.xdpp) * i_d) / self.Td0pp + self.c4_coupling * deqp
-        dedpp = ((self.xq - self.xqpp) * i_q - edpp) / self.Tq0pp
-        return delta_dot, domega, deqp, deqpp, dedpp
+        args = np.broadcast_arrays(omega, eqp, eqpp, edpp, i_d, i_q, Efd, Tm_total, Te)
+        rows = [
+            fifth_order_derivatives(p, *(float(a[k]) for a in args))
+            for k, p in enumerate(self.params)
+        ]
+        d = np.array(rows, dtype=float).T
+        return d[0], d[1], d[2], d[3], d[4]
 
     def steady_state(self, V: ComplexArray, current: ComplexArray) -> MachineSteadyState:
         """States at synchronous speed for terminal phasors V and I (synchronous frame, pu).
@@ -276,3 +280,30 @@ class FifthOrderMachine:
         return MachineSteadyState(
             delta=delta, eqp=eqp, eqpp=eqpp, edpp=edpp, Efd=efd, Te=te, i_d=i_d, i_q=i_q
         )
+
+
+@jitable
+def fifth_order_derivatives(
+    p: FifthOrderMachineParams,
+    omega: float,
+    eqp: float,
+    eqpp: float,
+    edpp: float,
+    i_d: float,
+    i_q: float,
+    efd: float,
+    tm_total: float,
+    te: float,
+) -> tuple[float, float, float, float, float]:
+    """Eqs. C.1-C.5 for one machine: ``(dδ, dω, de'_q, de''_q, de''_d)``/dt (rad/s, pu/s).
+
+    ``p`` is the machine's data or its :func:`sim_hil.jit.mirror`; ``tm_total`` includes the
+    governor's ``g``; ``i_d``, ``i_q`` come from the network solution, ``efd`` from the
+    exciter, ``te`` is the air-gap torque (module docstring).
+    """
+    delta_dot = p.omega0 * omega
+    domega = (tm_total + p.Kd * delta_dot - te) / (2.0 * p.H)
+    deqp = (efd - eqp - (p.xd - p.xdp) * i_d) / p.Td0p
+    deqpp = (eqp - eqpp - (p.xdp - p.xdpp) * i_d) / p.Td0pp + p.c4_coupling * deqp
+    dedpp = ((p.xq - p.xqpp) * i_q - edpp) / p.Tq0pp
+    return delta_dot, domega, deqp, deqpp, dedpp
