@@ -19,10 +19,10 @@ from typing import Protocol
 from firmware_py.errors import ScenarioError
 from sim_hil.models.multimachine import MultiMachinePlant
 from sim_hil.models.multimachine_cases import five_machine_params
-from sim_hil.models.multimachine_params import THESIS_CPSS, MultiMachineParams
+from sim_hil.models.multimachine_params import THESIS_CPSS, MachineOutputs, MultiMachineParams
 from sim_hil.models.operating_point import OperatingPoint
 from sim_hil.models.pss.pss1a import THESIS_PSS1A, PSS1AParams
-from sim_hil.models.smib import SmibParams, SmibPlant
+from sim_hil.models.smib import SmibOutputs, SmibParams, SmibPlant
 from sim_hil.scenarios import (
     Event,
     Scenario,
@@ -157,25 +157,37 @@ class SmibAdapter:
     def __init__(self, op: OperatingPoint, pss: str = "apss") -> None:
         self.plant = SmibPlant(SmibParams(pss=THESIS_PSS1A if pss == "cpss" else None), op)
         self._pe0 = self.plant.equilibrium.Pe
+        self._last: SmibOutputs | None = None
+        """The outputs :meth:`step` returned, until an event changes them (see _outputs)."""
+
+    def _outputs(self) -> SmibOutputs:
+        # step() returns the outputs at its final state, the same numbers outputs() would
+        # compute again (one more evaluation of the plant per call); an event invalidates them
+        if self._last is None:
+            self._last = self.plant.outputs()
+        return self._last
 
     def apply(self, event: Event) -> None:
+        self._last = None
         apply_smib_event(self.plant, event)
 
     def step_torque(self, unit: str, delta_tm: float) -> None:
+        self._last = None
         self.plant.step_torque(delta_tm)
 
     def step(self, dt: float, vs: dict[str, float]) -> None:
-        self.plant.step(dt, vs.get("G1", 0.0))
+        self._last = None
+        self._last = self.plant.step(dt, vs.get("G1", 0.0))
 
     def outputs(self) -> Mapping[str, UnitSignals]:
-        return {"G1": self.plant.outputs()}
+        return {"G1": self._outputs()}
 
     def measurements(self) -> dict[str, tuple[float, float, float]]:
-        out = self.plant.outputs()
+        out = self._outputs()
         return {"G1": (out.Pe - self._pe0, out.domega, out.Vt)}
 
     def record(self) -> dict[str, float]:
-        o = self.plant.outputs()
+        o = self._outputs()
         return {
             "G1.domega": o.domega,
             "G1.pe": o.Pe,
@@ -193,29 +205,40 @@ class MultiMachineAdapter:
         self.plant: MultiMachinePlant = multimachine_plant(scenario, pss)
         self._pe0 = {u.name: u.P for u in self.plant.equilibrium.units}
         self.units = units
+        self._last: Mapping[str, MachineOutputs] | None = None
+        """The outputs :meth:`step` returned, until an event changes them (see _outputs)."""
 
     @property
     def names(self) -> tuple[str, ...]:
         return self.plant.names
 
+    def _outputs(self) -> Mapping[str, MachineOutputs]:
+        # as SmibAdapter._outputs: step()'s outputs, not one more evaluation per call
+        if self._last is None:
+            self._last = self.plant.outputs().machines
+        return self._last
+
     def apply(self, event: Event) -> None:
+        self._last = None
         apply_multimachine_event(self.plant, event)
 
     def step_torque(self, unit: str, delta_tm: float) -> None:
+        self._last = None
         self.plant.step_torque(unit, delta_tm)
 
     def step(self, dt: float, vs: dict[str, float]) -> None:
-        self.plant.step(dt, vs)
+        self._last = None
+        self._last = self.plant.step(dt, vs).machines
 
     def outputs(self) -> Mapping[str, UnitSignals]:
-        return self.plant.outputs().machines
+        return self._outputs()
 
     def measurements(self) -> dict[str, tuple[float, float, float]]:
-        out = self.plant.outputs()
+        out = self._outputs()
         return {u: (out[u].Pe - self._pe0[u], out[u].domega, out[u].Vt) for u in self.units}
 
     def record(self) -> dict[str, float]:
-        out = self.plant.outputs()
+        out = self._outputs()
         values: dict[str, float] = {}
         for name in self.plant.names:
             m = out[name]
