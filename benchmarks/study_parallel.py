@@ -10,7 +10,7 @@ after each run is printed. Ratios: serial / w2 and w1 / w2 (target, issue 13: w1
 
 Usage::
 
-    .venv/bin/python benchmarks/study_parallel.py [--rounds 2] [--scenarios all]
+    .venv/bin/python benchmarks/study_parallel.py [--rounds 2] [--scenarios all] [--seeds N]
         [--json out/study_parallel.json]
 
 The anchor is the serial run itself (same machine, same minute); the absolute seconds do
@@ -34,10 +34,11 @@ from machine import cpu_model  # benchmarks/machine.py
 CONFIGS = (("serial", "0"), ("w1", "1"), ("w2", "2"))
 
 
-def run_once(scenarios: list[str], workers: str) -> float:
+def run_once(scenarios: list[str], workers: str, seeds: int) -> float:
     cmd = [
         sys.executable, "-c", "import sys; from firmware_py.cli import main; sys.exit(main())",
         "study", "run", *scenarios, "--pss", "none,cpss,apss", "--workers", workers,
+        "--seeds", str(seeds),
     ]  # fmt: skip
     t0 = time.perf_counter()
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=3600)
@@ -53,14 +54,23 @@ def main() -> None:
     )
     ap.add_argument("--rounds", type=int, default=2, help="interleaved rounds (default 2)")
     ap.add_argument("--scenarios", nargs="+", default=["all"], help="default: all")
+    ap.add_argument(
+        "--seeds",
+        type=int,
+        default=1,
+        help="APSS commissioning seeds per scenario (default 1; the study reports over seeds)",
+    )
     ap.add_argument("--json", type=Path, help="write the timings as JSON")
     args = ap.parse_args()
-    print(f"{cpu_model()}, {os.cpu_count()} CPUs, python {platform.python_version()}")
+    print(
+        f"{cpu_model()}, {os.cpu_count()} CPUs, python {platform.python_version()}; "
+        f"pss study run {' '.join(args.scenarios)} --pss none,cpss,apss --seeds {args.seeds}"
+    )
     walls: dict[str, list[float]] = {name: [] for name, _ in CONFIGS}
     for r in range(args.rounds):
         for name, workers in CONFIGS:
             before = os.getloadavg()[0]
-            w = run_once(args.scenarios, workers)
+            w = run_once(args.scenarios, workers, args.seeds)
             walls[name].append(w)
             print(
                 f"round {r + 1} {name:6s} {w:7.1f} s  (load average {before:.2f} → "
@@ -75,7 +85,9 @@ def main() -> None:
     )
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"cpu": cpu_model(), "walls_s": walls}, indent=1))
+        args.json.write_text(
+            json.dumps({"cpu": cpu_model(), "seeds": args.seeds, "walls_s": walls}, indent=1)
+        )
 
 
 if __name__ == "__main__":

@@ -14,6 +14,7 @@ test_study_parallel.py)."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import os
 import sys
@@ -51,6 +52,25 @@ def run_one(task: RunTask) -> RunResult:
     )
 
 
+def one_blas_thread() -> contextlib.AbstractContextManager[object]:
+    """One BLAS thread in this process while the runs go on, as in each Dask worker.
+
+    The study's matrices are small: a second OpenBLAS thread gains nothing and, with the
+    other core busy, spins against it (serial ``pss study run all`` with a ``yes`` process on
+    the other core: 7.6-9.1 s, against 5.1-5.3 s with one thread, 2026-12-17). OpenBLAS reads ``OPENBLAS_NUM_THREADS`` only when
+    it loads, before a study starts, hence threadpoolctl (the studies extra); without it,
+    nothing changes.
+    """
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - threadpoolctl is in the studies extra
+        return contextlib.nullcontext()
+    limits: contextlib.AbstractContextManager[object] = threadpool_limits(
+        limits=1, user_api="blas"
+    )
+    return limits
+
+
 def worker_count(workers: int | None, runs: int) -> int:
     """Embedded workers for ``runs`` runs: ``workers`` as given (0: serial, no Dask), by
     default the cores but no more than the runs (each worker costs a start-up)."""
@@ -68,8 +88,9 @@ def execute_runs(
     scheduler, else on Dask (module docstring). A run that raises stops the study: the
     others are cancelled and its exception propagates (as in the serial loop)."""
     if scheduler is None and workers == 0:
-        for task in tasks:
-            yield task, run_one(task)
+        with one_blas_thread():
+            for task in tasks:
+                yield task, run_one(task)
         return
     from dask.distributed import as_completed
 

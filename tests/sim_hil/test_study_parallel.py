@@ -93,3 +93,31 @@ def test_worker_count() -> None:
     assert 1 <= worker_count(None, 100) <= 100
     with pytest.raises(PssError, match="--workers"):
         worker_count(-1, 3)
+
+
+def test_serial_runs_use_one_blas_thread(monkeypatch: pytest.MonkeyPatch) -> None:
+    """``--workers 0`` runs in the pss process, whose OpenBLAS loaded with its default
+    threads before any study code ran: execute_runs limits it to one, as in a worker (with
+    two threads and the other core busy, ``pss study run all`` took 1.5-1.7× longer). Fails without the limit (checked)."""
+    threadpoolctl = pytest.importorskip("threadpoolctl")
+    import sim_hil.studies.study_cli as cli
+
+    seen: list[int] = []
+
+    def blas_threads() -> list[int]:
+        info = threadpoolctl.threadpool_info()
+        return [i["num_threads"] for i in info if i["user_api"] == "blas"]
+
+    def fake_run(task: object) -> str:
+        seen.extend(blas_threads())
+        return "ran"
+
+    monkeypatch.setattr(cli, "run_one", fake_run)
+    if not threadpoolctl.threadpool_info():
+        pytest.skip("no BLAS library with a thread pool is loaded")
+    with threadpoolctl.threadpool_limits(limits=2, user_api="blas"):  # the default on 2 cores
+        out = list(cli.execute_runs([object(), object()], 0, None))  # type: ignore[list-item]
+        after = blas_threads()
+    assert [r for _, r in out] == ["ran", "ran"]
+    assert seen and set(seen) == {1}, seen
+    assert set(after) == {2}  # restored once the runs are done
