@@ -56,10 +56,10 @@ def one_blas_thread() -> contextlib.AbstractContextManager[object]:
     """One BLAS thread in this process while the runs go on, as in each Dask worker.
 
     The study's matrices are small: a second OpenBLAS thread gains nothing and, with the
-    other core busy, spins against it (serial ``pss study run all`` with a ``yes`` process on
-    the other core: 7.6-9.1 s, against 5.1-5.3 s with one thread, 2026-12-17). OpenBLAS reads ``OPENBLAS_NUM_THREADS`` only when
-    it loads, before a study starts, hence threadpoolctl (the studies extra); without it,
-    nothing changes.
+    other core busy, spins against it (serial ``pss study run all`` with a ``yes`` process
+    on the other core: 7.6-9.1 s, against 5.1-5.3 s with one thread, 2026-12-17). OpenBLAS
+    reads ``OPENBLAS_NUM_THREADS`` only when it loads, before a study starts, hence
+    threadpoolctl (the studies extra); without it, nothing changes.
     """
     try:
         from threadpoolctl import threadpool_limits

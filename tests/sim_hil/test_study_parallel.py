@@ -98,7 +98,8 @@ def test_worker_count() -> None:
 def test_serial_runs_use_one_blas_thread(monkeypatch: pytest.MonkeyPatch) -> None:
     """``--workers 0`` runs in the pss process, whose OpenBLAS loaded with its default
     threads before any study code ran: execute_runs limits it to one, as in a worker (with
-    two threads and the other core busy, ``pss study run all`` took 1.5-1.7× longer). Fails without the limit (checked)."""
+    two threads and the other core busy, ``pss study run all`` took 1.5-1.7× longer). Fails
+    without the limit (checked)."""
     threadpoolctl = pytest.importorskip("threadpoolctl")
     import sim_hil.studies.study_cli as cli
 
