@@ -154,7 +154,10 @@ def matrix_pencil(
     # stacked Hankel matrices: block c, row i, column j holds y[i + j, c]
     idx = np.arange(rows)[:, None] + np.arange(L + 1)[None, :]
     Y = np.concatenate([y[idx, c] for c in range(y.shape[1])], axis=0)
-    _, s, Vh = np.linalg.svd(Y, full_matrices=False)
+    # the right singular vectors and the singular values of Y are those of its QR factor R
+    # ((L+1) × (L+1)): the SVD of the tall Y would also form its left vectors, which the
+    # pencil does not use (2-2.3× the time for Y of 1700-6800 rows)
+    _, s, Vh = np.linalg.svd(np.linalg.qr(Y, mode="r"))
     if order is None:
         floor = max(sv_rel * float(s[0]), noise_factor * float(np.median(s)))
         order = int(np.count_nonzero(s > floor))
