@@ -305,9 +305,12 @@ class MultiMachinePlant:
         :func:`mm_rhs`, compiled when :attr:`compiled` (the same arithmetic either way).
         """
         n, m = self.n, len(self.state_names)
+        xa = np.array(x, dtype=float)
+        if not np.all(np.isfinite(xa)):
+            bad = [nm for nm, v in zip(self.state_names, xa, strict=True) if not math.isfinite(v)]
+            raise SimulationError(f"no derivative of a state that is not finite: {bad[:5]}")
         if self._rhs is not None:
             d, c = self._data_c
-            xa = np.array(x, dtype=float)
             dx = np.zeros(m)
             M, sol, sig = np.zeros((2 * n, 2 * n)), np.zeros(2 * n), np.zeros((10, n))
             ok = self._rhs(*d, self._offs_a, self._inputs(True), *c, xa, dx, M, sol, sig)
@@ -316,10 +319,13 @@ class MultiMachinePlant:
             dxl = [0.0] * m
             Ml = [[0.0] * (2 * n) for _ in range(2 * n)]
             sig_l = [[0.0] * n for _ in range(10)]
-            ok = mm_rhs(
-                *self._data, self._offs, self._inputs(False), *self._yl,
-                [float(v) for v in x], dxl, Ml, [0.0] * (2 * n), sig_l,
-            )  # fmt: skip
+            try:
+                ok = mm_rhs(
+                    *self._data, self._offs, self._inputs(False), *self._yl,
+                    xa.tolist(), dxl, Ml, [0.0] * (2 * n), sig_l,
+                )  # fmt: skip
+            except (OverflowError, ValueError, ZeroDivisionError) as exc:
+                raise SimulationError(f"no derivative at t = {self.t:.4f} s: {exc}") from exc
             dx = np.array(dxl)
         if not ok:
             raise SimulationError(f"the network matrix is singular at t = {self.t:.4f} s")

@@ -163,6 +163,9 @@ def test_divergence_names_the_state_on_both_paths(compiled: bool) -> None:
     p.set_state(x)
     with pytest.raises(SimulationError, match="diverged"):
         p.step(0.05)
+    x[0] = np.inf  # derivative() of a state that is not finite: the same error on both paths
+    with pytest.raises(SimulationError, match=r"not finite.*G1\.delta"):
+        p.derivative(x)
 
 
 def test_a_singular_network_matrix_is_a_simulation_error(monkeypatch: pytest.MonkeyPatch) -> None:
