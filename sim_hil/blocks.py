@@ -29,7 +29,8 @@ compiles them from this source (interpreted, the mark changes nothing).
 
 from __future__ import annotations
 
-from typing import TypeVar
+import math
+from typing import Any, TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -199,3 +200,24 @@ def nonwindup_lag_derivative_array(
     f = (K * u - x) / T
     held = ((x >= hi) & (f > 0.0)) | ((x <= lo) & (f < 0.0))
     return np.where(held, 0.0, f)
+
+
+@jitable
+def rk4_stage(xt: Any, x: Any, c: float, k: Any) -> None:
+    """``xt = x + c k`` element by element: a classical RK4 stage's state (lists or arrays)."""
+    for i in range(len(x)):
+        xt[i] = x[i] + c * k[i]
+
+
+@jitable
+def rk4_combine(x: Any, k1: Any, k2: Any, k3: Any, k4: Any, h6: float) -> bool:
+    """``x += h6 (k1 + 2 k2 + 2 k3 + k4)`` in place (``h6 = h/6``); False if a state is not
+    finite (NaN and inf propagate through the sum, so one check per step is enough)."""
+    total = 0.0
+    for i in range(len(x)):
+        c = k2[i]
+        d = k3[i]
+        v = x[i] + h6 * (k1[i] + c + c + d + d + k4[i])
+        x[i] = v
+        total += v
+    return math.isfinite(total)

@@ -53,7 +53,7 @@ import numpy as np
 
 from firmware_py.errors import ConfigError, SimulationError
 from sim_hil import jit
-from sim_hil.blocks import FloatArray
+from sim_hil.blocks import FloatArray, rk4_combine, rk4_stage
 from sim_hil.jit import jitable
 from sim_hil.models.exciter.st1a import ST1A, st1a_ceiling, st1a_derivatives, st1a_regulator
 from sim_hil.models.governor.thesis_governor import ThesisGovernor, governor_evaluate
@@ -797,33 +797,21 @@ def mm_rk4(
     k3 = work[2]
     k4 = work[3]
     xt = work[4]
-    m = len(x)
     hh = 0.5 * h
     h6 = h / 6.0
     for k in range(steps):
         if not mm_rhs(mks, eks, gks, pks, offs, inp, yre, yim, x, k1, M, sol, sig):
             return -2 - k
-        for i in range(m):
-            xt[i] = x[i] + hh * k1[i]
+        rk4_stage(xt, x, hh, k1)
         if not mm_rhs(mks, eks, gks, pks, offs, inp, yre, yim, xt, k2, M, sol, sig):
             return -2 - k
-        for i in range(m):
-            xt[i] = x[i] + hh * k2[i]
+        rk4_stage(xt, x, hh, k2)
         if not mm_rhs(mks, eks, gks, pks, offs, inp, yre, yim, xt, k3, M, sol, sig):
             return -2 - k
-        for i in range(m):
-            xt[i] = x[i] + h * k3[i]
+        rk4_stage(xt, x, h, k3)
         if not mm_rhs(mks, eks, gks, pks, offs, inp, yre, yim, xt, k4, M, sol, sig):
             return -2 - k
-        total = 0.0
-        for i in range(m):
-            c = k2[i]
-            d = k3[i]
-            v = x[i] + h6 * (k1[i] + c + c + d + d + k4[i])
-            x[i] = v
-            total += v
-        # NaN and inf propagate through the sum; one check per step is enough
-        if not math.isfinite(total):
+        if not rk4_combine(x, k1, k2, k3, k4, h6):
             return k
     if not mm_rhs(mks, eks, gks, pks, offs, inp, yre, yim, x, k1, M, sol, sig):
         return -2 - steps

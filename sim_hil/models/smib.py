@@ -41,7 +41,7 @@ import numpy as np
 
 from firmware_py.errors import ConfigError, SimulationError
 from sim_hil import jit
-from sim_hil.blocks import FloatArray
+from sim_hil.blocks import FloatArray, rk4_combine, rk4_stage
 from sim_hil.jit import jitable
 from sim_hil.models.exciter.st1a import (
     ST1A,
@@ -716,29 +716,17 @@ def smib_rk4(
     output signals of :func:`smib_rhs` at the final state. Returns −1, or the index of the
     step after which a state was not finite (``x`` then holds that step's states).
     """
-    m = len(x)
     hh = 0.5 * h
     h6 = h / 6.0
     for k in range(n):
         smib_rhs(mk, nk, ek, gk, pk, s, x, k1)
-        for i in range(m):
-            xt[i] = x[i] + hh * k1[i]
+        rk4_stage(xt, x, hh, k1)
         smib_rhs(mk, nk, ek, gk, pk, s, xt, k2)
-        for i in range(m):
-            xt[i] = x[i] + hh * k2[i]
+        rk4_stage(xt, x, hh, k2)
         smib_rhs(mk, nk, ek, gk, pk, s, xt, k3)
-        for i in range(m):
-            xt[i] = x[i] + h * k3[i]
+        rk4_stage(xt, x, h, k3)
         smib_rhs(mk, nk, ek, gk, pk, s, xt, k4)
-        total = 0.0
-        for i in range(m):
-            c = k2[i]
-            d = k3[i]
-            v = x[i] + h6 * (k1[i] + c + c + d + d + k4[i])
-            x[i] = v
-            total += v
-        # NaN and inf propagate through the sum; one check per step is enough
-        if not math.isfinite(total):
+        if not rk4_combine(x, k1, k2, k3, k4, h6):
             return k
     pe, qe, te, vt, efd, ifd, vs = smib_rhs(mk, nk, ek, gk, pk, s, x, k1)
     out[0] = pe
