@@ -67,8 +67,12 @@ def exact_on(
     is nearest the limits), LIMITED/UNREACHABLE bits, and ``miss`` = |u − target| (inf when
     UNREACHABLE), the quantity that ranks intervals.
     """
-    pts = [lo, *crit(k, lo, hi), hi] if hi > lo else [lo]
-    vals = [val(k, x) for x in pts]
+    # the cubic helpers called by name when they are the ones given: the compiled build then
+    # calls them natively, not through the Python call protocol (~1 µs of the step)
+    cubic = crit is critical_points and val is polyval3 and root is root_in_bracket
+    inner = (critical_points(k, lo, hi) if cubic else crit(k, lo, hi)) if hi > lo else None
+    pts = [lo] if inner is None else [lo, *inner, hi]
+    vals = [polyval3(k, x) for x in pts] if cubic else [val(k, x) for x in pts]
     reach_lo, reach_hi = min(vals), max(vals)
     feas_lo, feas_hi = max(reach_lo, u_min), min(reach_hi, u_max)
     flags = 0
@@ -112,7 +116,7 @@ def exact_on(
         alpha = pb
     else:
         shifted = [k[0] - aim, *k[1:]]
-        alpha = root(shifted, pa, pb, fa)
+        alpha = root_in_bracket(shifted, pa, pb, fa) if cubic else root(shifted, pa, pb, fa)
     return u_star, alpha, flags, miss
 
 

@@ -139,9 +139,14 @@ _STATUS: dict[int, Status] = {}
 SNAPSHOT_FORMAT = "fln-apss-controller/1"
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(init=False, slots=True)
 class StepResult:
-    """Output and status of one :meth:`Controller.step`.
+    """Output and status of one :meth:`Controller.step` (a value: read, do not assign).
+
+    Not ``frozen``: a frozen dataclass's ``__init__`` sets each field through
+    ``object.__setattr__``, and in the compiled (mypyc) build that made building this result
+    about a fifth of the whole step (4.0 against 0.15 µs for an 11-field class, the
+    hand-written ``__init__`` below being compiled).
 
     Attributes
     ----------
@@ -178,6 +183,32 @@ class StepResult:
     error: float
     arma: tuple[float, ...]
     u_cpss: float
+
+    def __init__(
+        self,
+        cycle: int,
+        u: float,
+        state: ControllerState,
+        mode: OutputMode,
+        flags: Status,
+        y: float,
+        alpha: float,
+        lam: float,
+        error: float,
+        arma: tuple[float, ...],
+        u_cpss: float,
+    ) -> None:
+        self.cycle = cycle
+        self.u = u
+        self.state = state
+        self.mode = mode
+        self.flags = flags
+        self.y = y
+        self.alpha = alpha
+        self.lam = lam
+        self.error = error
+        self.arma = arma
+        self.u_cpss = u_cpss
 
 
 class Prbs15:
@@ -243,6 +274,19 @@ class Controller:
         self._washout = washout(config.washout_s, h)
         self._du_max = config.rate_limit * h
         self._du_failsafe = config.failsafe_rate * h
+        # the numbers of the configuration that step() reads, as attributes of this class
+        # (as in PoleShiftController: the configuration is fixed, and not compiled)
+        self._input_limit = config.input_limit
+        self._max_invalid = config.max_invalid
+        self._recovery_samples = config.recovery_samples
+        self._warmup_samples = config.warmup_samples
+        self._warmup_cpss = config.warmup_output is WarmupOutput.CPSS
+        self._reference_after = config.pole_shift.reference_after
+        self._hold_on_gate = config.pole_shift.hold_on_gate
+        self._dither_amplitude = config.commissioning.dither_amplitude
+        self._dither_bit_periods = config.commissioning.dither_bit_periods
+        self._u_min = config.u_min
+        self._u_max = config.u_max
         self.mode = config.mode
         self.cycle = 0
         self._primed = False
@@ -333,7 +377,6 @@ class Controller:
         y_ref:
             Output reference y_r(t+1); 0 for a PSS; a non-number is replaced by 0 and flagged.
         """
-        cfg = self.config
         self.cycle += 1
         flags = 0
         if type(measurement) is float:  # the common case, checked first for speed
@@ -346,7 +389,7 @@ class Controller:
             flags |= _INVALID_INPUT
         if not math.isfinite(x):
             flags |= _NONFINITE_INPUT
-        elif abs(x) > cfg.input_limit:
+        elif abs(x) > self._input_limit:
             flags |= _INPUT_OUT_OF_RANGE
         if type(y_ref) is float:
             ref = y_ref
@@ -378,9 +421,9 @@ class Controller:
         raw = self._raw
 
         # Fail-safe reasons that this object owns.
-        if self._n_invalid > cfg.max_invalid:
+        if self._n_invalid > self._max_invalid:
             self._set_failsafe(_INPUT_LOST, True)
-        elif self._n_valid >= cfg.recovery_samples:
+        elif self._n_valid >= self._recovery_samples:
             self._set_failsafe(_INPUT_LOST | _IDENT_DIVERGED, False)
 
         y = self._washout.step(raw) if self._washout is not None else raw
@@ -419,7 +462,7 @@ class Controller:
 
         # Output law.
         alpha = math.nan
-        warm = ident.updates >= cfg.warmup_samples
+        warm = ident.updates >= self._warmup_samples
         if self._failsafe:
             state, target = ControllerState.FAILSAFE, 0.0
             flags |= self._failsafe
@@ -433,11 +476,11 @@ class Controller:
             elif self.mode is OutputMode.CPSS:
                 target = u_cpss
             elif not warm:
-                target = u_cpss if cfg.warmup_output is WarmupOutput.CPSS else 0.0
+                target = u_cpss if self._warmup_cpss else 0.0
             elif self._external_degrade:
                 target, flags = u_cpss, flags | _FALLBACK_CPSS
             else:
-                if ref != 0.0 and ident.updates < cfg.pole_shift.reference_after:
+                if ref != 0.0 and ident.updates < self._reference_after:
                     ref = 0.0  # pole_shift.reference_after: the model is too young
                 if n3:
                     ps_u, alpha, _, _, _, _, pf = self._ps3.compute_values(
@@ -473,16 +516,16 @@ class Controller:
                         flags |= _NO_STABLE_F
                     state = ControllerState.DEGRADED
                     target, flags = u_cpss, flags | _FALLBACK_CPSS
-                elif flags & _IDENT_GATED and cfg.pole_shift.hold_on_gate:
+                elif flags & _IDENT_GATED and self._hold_on_gate:
                     target = uh[0]  # the sample is an outlier to the model: hold u(t−1)
                 else:
                     target = ps_u
 
         if self._commissioning and not self._failsafe:
             if self._dither_left <= 0:
-                amp = cfg.commissioning.dither_amplitude
+                amp = self._dither_amplitude
                 self._dither_bit = amp if self._prbs.next_bit() else -amp
-                self._dither_left = cfg.commissioning.dither_bit_periods
+                self._dither_left = self._dither_bit_periods
             self._dither_left -= 1
             target += self._dither_bit
             flags |= _DITHER
@@ -493,7 +536,7 @@ class Controller:
             flags |= _OUTPUT_NONFINITE
             self.counters["output_nonfinite"] += 1
             target = 0.0
-        u = min(cfg.u_max, max(cfg.u_min, target))
+        u = min(self._u_max, max(self._u_min, target))
         if u != target:
             flags |= _OUTPUT_LIMITED
         du_max = self._du_failsafe if self._failsafe else self._du_max

@@ -329,6 +329,24 @@ class PoleShiftController:
         self._predictive = config.criterion == "predictive"
         self._guard = math.isfinite(config.f_root_max)
         self._unguarded = config.no_stable_f == "unguarded"
+        # the numbers of the configuration that every period reads, as attributes of this
+        # class: the configuration dataclass is not compiled, and each of its reads from the
+        # compiled step is a generic attribute lookup (the configuration is fixed here)
+        self._max_condition = config.max_condition
+        self._modal_band_hz = config.modal_band_hz
+        self._feedforward = config.reference_feedforward
+        self._b1_min = config.b1_min
+        self._sigma = config.sigma
+        self._alpha_cap = config.alpha_cap
+        self._effort_weight = config.effort_weight
+        self._increment_weight = config.increment_weight
+        self._alpha_min_ratio = config.alpha_min_ratio
+        self._alpha_fallback = config.alpha_fallback
+        self._use_newton = config.optimizer == "newton"
+        self._alpha_slew = config.alpha_slew
+        self._f_root_max = config.f_root_max
+        self._horizon_start = config.horizon_start
+        self._horizon_end = config.horizon
         self._alpha_prev = math.nan
         self._last: tuple[Triple, Triple, float, Shift12] | None = None  # a, b, α, L
 
@@ -372,7 +390,6 @@ class PoleShiftController:
 
         The controller's hot path: no result object, flags as an int of :class:`PsFlag` bits.
         """
-        cfg = self.config
         flags = 0
         a1, a2, a3 = a
         b1, b2, b3 = b
@@ -397,11 +414,11 @@ class PoleShiftController:
             abs(m15) + abs(m25) + abs(m35) + abs(m45) + abs(m55),
         )
         cond = norm_m * norm_inv
-        if not (math.isfinite(cond) and cond <= cfg.max_condition):
+        if not (math.isfinite(cond) and cond <= self._max_condition):
             return self._safe(_ILL)
 
         # L(α) of the shift (eq. 4.11; module firmware_py.shift) and λ of eq. 4.21
-        L, rho, moved = shift_polys3(a1, a2, a3, self._modal, cfg.modal_band_hz, self.period_s)
+        L, rho, moved = shift_polys3(a1, a2, a3, self._modal, self._modal_band_hz, self.period_s)
         if not moved:
             flags |= _NO_MODE
         l10, l11, l12, l13, l20, l21, l22, l23, l30, l31, l32, l33 = L
@@ -415,9 +432,9 @@ class PoleShiftController:
             r1 * l12 + r2 * l22 + r3 * l32,
             r1 * l13 + r2 * l23 + r3 * l33,
         ]
-        if cfg.reference_feedforward and y_ref != 0.0:
+        if self._feedforward and y_ref != 0.0:
             b_sum = b1 + b2 + b3
-            if abs(b_sum) > cfg.b1_min:
+            if abs(b_sum) > self._b1_min:
                 # H y_r with H = T(α)|z=1 / B(1), T(1) = 1 + Σ_j (a_j + L_j(α))
                 h = y_ref / b_sum
                 k[0] += h * (1.0 + a1 + a2 + a3 + l10 + l20 + l30)
@@ -428,29 +445,29 @@ class PoleShiftController:
                 flags |= _NO_FF
 
         alpha_s = min(
-            (1.0 - cfg.sigma) / rho if rho > 0.0 else math.inf, cfg.alpha_cap, ALPHA_CEILING
+            (1.0 - self._sigma) / rho if rho > 0.0 else math.inf, self._alpha_cap, ALPHA_CEILING
         )
         # Xᵀβ of eq. 4.17 = b2 u(t−1) + b3 u(t−2) − a1 y(t) − a2 y(t−1) − a3 y(t−2)
         c = b2 * u1 + b3 * u2 - a1 * y0 - a2 * y1 - a3 * y2
-        u_mv = (y_ref - c) / b1 if abs(b1) >= cfg.b1_min else math.nan
-        rho_u, rho_d = cfg.effort_weight, cfg.increment_weight
+        u_mv = (y_ref - c) / b1 if abs(b1) >= self._b1_min else math.nan
+        rho_u, rho_d = self._effort_weight, self._increment_weight
         # the criterion's target u_t and curvature D (J = D (u − u_t)² + const)
         if self._predictive:
             s_ff, s_sf, s_ss = self._horizon(a1, a2, a3, b1, b2, b3, y0, y1, y2, u1, u2, y_ref)
-            small = s_ss < cfg.b1_min * cfg.b1_min
+            small = s_ss < self._b1_min * self._b1_min
             if not small:
                 target = (rho_d * u1 - s_sf) / (s_ss + rho_u + rho_d)
         else:
-            small = abs(b1) < cfg.b1_min
+            small = abs(b1) < self._b1_min
             if not small:
                 bb = b1 * b1
                 target = (bb * u_mv + rho_d * u1) / (bb + rho_u + rho_d)
 
-        lo = cfg.alpha_min_ratio * alpha_s
+        lo = self._alpha_min_ratio * alpha_s
         prev = self._alpha_prev
         if small:
             flags |= _B1_SMALL
-            alpha = max(lo, min(alpha_s, cfg.alpha_fallback))
+            alpha = max(lo, min(alpha_s, self._alpha_fallback))
             u = polyval3(k, alpha)
             if u > self.u_max or u < self.u_min:
                 u = min(self.u_max, max(self.u_min, u))
@@ -459,11 +476,11 @@ class PoleShiftController:
                 if not self._unguarded:
                     return self._safe(flags | _NO_STABLE_F)
                 flags |= _F_UNGUARDED
-        elif cfg.optimizer == "newton":
+        elif self._use_newton:
             u, alpha, f = self._newton(k, b1, c, y_ref, alpha_s, u1)
             flags |= f
         else:
-            wlo, whi = alpha_window(lo, alpha_s, prev, cfg.alpha_slew)
+            wlo, whi = alpha_window(lo, alpha_s, prev, self._alpha_slew)
             u, alpha, f, _ = exact_on(k, target, wlo, whi, prev, self.u_min, self.u_max)
             if self._guard and not f & _UNREACHABLE and not self._f_stable(inv, L, alpha):
                 g = self._guard_polys(inv, L)
@@ -507,7 +524,7 @@ class PoleShiftController:
         """Σ (f_j − y_r)², Σ s_j (f_j − y_r) and Σ s_j² over j = N1 … N2 (module docstring):
         f_j the free response ŷ(t+j) with u(t+i) = 0 for i ≥ 0, s_j the response to a unit
         u(t) = u(t+1) = … held, both by running the model forward."""
-        n1, n2 = self.config.horizon_start, self.config.horizon
+        n1, n2 = self._horizon_start, self._horizon_end
         bsum = b1 + b2 + b3
         s_ff = s_sf = s_ss = 0.0
         fa, fb, fc = y2, y1, y0  # f_{j−3}, f_{j−2}, f_{j−1} (the measured past at j = 1)
@@ -530,7 +547,7 @@ class PoleShiftController:
     def _guard_polys(self, inv: Inverse25, L: Shift12) -> list[list[float]]:
         """g1..g3 > 0 ⇔ both roots of F = 1 + f1 z⁻¹ + f2 z⁻² lie within radius ρ_F:
         ρ² − f2 > 0 and ρ ± f1 + f2/ρ > 0 (Jury's test on F(ρ w)), as cubics in α."""
-        rf = self.config.f_root_max
+        rf = self._f_root_max
         m11, m12, m13 = inv[0], inv[1], inv[2]
         m21, m22, m23 = inv[5], inv[6], inv[7]
         f1 = [m11 * L[d] + m12 * L[4 + d] + m13 * L[8 + d] for d in range(4)]
@@ -542,7 +559,7 @@ class PoleShiftController:
 
     def _f_stable(self, inv: Inverse25, L: Shift12, alpha: float) -> bool:
         """Whether F(α) has both roots strictly within radius ``f_root_max`` (Jury's test)."""
-        rf = self.config.f_root_max
+        rf = self._f_root_max
         x2 = alpha * alpha
         x3 = x2 * alpha
         lv1 = L[0] + L[1] * alpha + L[2] * x2 + L[3] * x3
