@@ -11,9 +11,10 @@ derivative absolute). Achieved (gcc 12, x86-64, glibc, NumPy with OpenBLAS):
 
 - single machine: bit-identical, every state at every 50 ms sample, in every test here (the
   port follows the Python arithmetic term by term, built without FMA contraction);
-- five machines: not bit-identical (NumPy's complex products, BLAS ``Y_r @ e''`` and LAPACK
-  ``solve`` round in their own order), 1.1e-13 of the state's range at worst over the 15 s
-  fault workload, 5e-14 relative on the right-hand side.
+- five machines: not bit-identical (the port was written from the NumPy plant and keeps its
+  order of the complex products; the plant's ``mm_rhs`` writes them out in its own order),
+  8.6e-14 of the state's range at worst over the 15 s fault workload (1.1e-13 against the
+  NumPy/LAPACK plant before it), 5e-14 relative on the right-hand side.
 
 Each comparison sees a 1e-7 pu error in one torque reference (the ``sees_a_wrong`` tests).
 """
