@@ -194,6 +194,22 @@ def _sylvester_inverse(
 ) -> Inverse25 | None:
     """M⁻¹ of eq. 4.11 in plain floats, row by row; ``None`` when M is singular or overflows.
 
+    :func:`_sylvester_inverse_parts` without its flag (the hot path calls that one).
+    """
+    ok, inv = _sylvester_inverse_parts(a1, a2, a3, b1, b2, b3)
+    return inv if ok else None
+
+
+_NAN25: Inverse25 = (math.nan,) * 25
+
+
+def _sylvester_inverse_parts(
+    a1: float, a2: float, a3: float, b1: float, b2: float, b3: float
+) -> tuple[bool, Inverse25]:
+    """``(True, M⁻¹)`` of eq. 4.11 in plain floats, row by row; ``(False, NaNs)`` when M is
+    singular or overflows. A fixed-size tuple of floats and no ``None``: the compiled build
+    then passes it unboxed (an optional tuple is 25 float objects and a tuple per call).
+
     Block elimination on M's structure: with the unknowns split as f = [f1, f2] and
     g = [g0, g1, g2] and the equations as rows 1-2 and 3-5,
 
@@ -226,7 +242,7 @@ def _sylvester_inverse(
     c13 = s21 * s32 - s22 * s31
     det = s11 * c11 + s12 * c12 + s13 * c13
     if not (det != 0.0 and math.isfinite(det)):
-        return None
+        return False, _NAN25
     inv_det = 1.0 / det
     # S⁻¹ = adj(S)/det, adj(S)_ij = c_ji
     t11 = c11 * inv_det
@@ -250,7 +266,7 @@ def _sylvester_inverse(
     l31 = -(t31 * r11 + t32 * r21 + t33 * r31)
     l32 = -(t31 * a1 + t32 * a2 + t33 * a3)
     # rows f1, f2: A⁻¹ − Q L (A⁻¹ = [[1, 0], [−a1, 1]]) and −Q S⁻¹
-    return (
+    return True, (
         1.0 - b1 * l11, -b1 * l12, -b1 * t11, -b1 * t12, -b1 * t13,
         -a1 - e * l11 - b1 * l21, 1.0 - e * l12 - b1 * l22,
         -(e * t11 + b1 * t21), -(e * t12 + b1 * t22), -(e * t13 + b1 * t23),
@@ -397,10 +413,11 @@ class PoleShiftController:
         if not math.isfinite(a1 + a2 + a3 + b1 + b2 + b3 + y0 + y1 + y2 + u1 + u2 + y_ref):
             return self._safe(_NONFINITE)
         if abs(a1) <= _A_MAX and abs(a2) <= _A_MAX and abs(a3) <= _A_MAX:
-            inv = _sylvester_inverse(a1, a2, a3, b1, b2, b3)
+            ok, inv = _sylvester_inverse_parts(a1, a2, a3, b1, b2, b3)
         else:
-            inv = _lu_inverse(a1, a2, a3, b1, b2, b3)
-        if inv is None:
+            lu = _lu_inverse(a1, a2, a3, b1, b2, b3)
+            ok, inv = (False, _NAN25) if lu is None else (True, lu)
+        if not ok:
             return self._safe(_ILL)
         (m11, m12, m13, m14, m15, m21, m22, m23, m24, m25, m31, m32, m33, m34, m35,
          m41, m42, m43, m44, m45, m51, m52, m53, m54, m55) = inv  # fmt: skip
