@@ -279,6 +279,13 @@ def test_record_monitor_and_command_end_to_end_on_a_tls_site(tls: Tls, tmp_path:
             capture_output=True, text=True, timeout=60,
         )  # fmt: skip
         _wait(lambda: '"command"' in out.read_text(), "the command event recorded", 60.0)
+        # the two commands take about a second, i.e. about 20 fast samples: the recording ran
+        # on until it held 20 (it once held 18 when stopped right after the event)
+        _wait(
+            lambda: out.read_text().count('"pss/lab/1/telemetry/fast"') >= 20,
+            "20 fast samples recorded",
+            60.0,
+        )
         rec.send_signal(signal.SIGINT)  # pss record stops on Ctrl-C and closes its file
         rec_out, rec_err = rec.communicate(timeout=60)
         mon_out, mon_err = mon.communicate(timeout=60)
