@@ -196,7 +196,6 @@ class MultiMachinePlant:
         self.vs_external = np.zeros(n)
         self.t = 0.0
         self._pe0: list[float] = [0.0] * n
-        self._currents: ComplexArray = np.zeros(n, dtype=complex)
         self.equilibrium = self._initialise()
         self._pe0 = [u.P for u in self.equilibrium.units]
         self._pe0_a = np.array(self._pe0)
@@ -312,7 +311,7 @@ class MultiMachinePlant:
         if self._rhs is not None:
             d, c = self._data_c
             dx = np.zeros(m)
-            M, sol, sig = np.zeros((2 * n, 2 * n)), np.zeros(2 * n), np.zeros((10, n))
+            _, M, sol, sig = self._work  # step() reads sig only after its own kernel run
             ok = self._rhs(*d, self._offs_a, self._inputs(True), *c, xa, dx, M, sol, sig)
             sig_l: list[list[float]] = sig.tolist()
         else:
@@ -330,7 +329,6 @@ class MultiMachinePlant:
         if not ok:
             raise SimulationError(f"the network matrix is singular at t = {self.t:.4f} s")
         self._sig = sig_l
-        self._currents = np.array(sig_l[6]) + 1j * np.array(sig_l[7])
         return dx, tuple(np.array(row) for row in sig_l[:6])
 
     def derivative(self, x: FloatArray, vs: FloatArray | None = None) -> FloatArray:
@@ -474,10 +472,16 @@ class MultiMachinePlant:
         values = self._evaluate(z)[1]
         return dict(zip(("Pe", "Qe", "Te", "Vt", "Efd", "Vs"), values, strict=True))
 
+    def _stator_currents(self) -> ComplexArray:
+        """Rotor-frame stator currents ``i_d + j i_q`` (pu) of the last :meth:`_evaluate`."""
+        sig = self._sig
+        currents: ComplexArray = np.array(sig[6]) + 1j * np.array(sig[7])
+        return currents
+
     def bus_voltages(self) -> FloatArray:
         """Bus voltage magnitudes (pu), buses 1..8, at the present state and topology."""
         self._evaluate(self._x)
-        n, x, i = self.n, self._x, self._currents
+        n, x, i = self.n, self._x, self._stator_currents()
         e = x[4 * n : 5 * n] + 1j * x[3 * n : 4 * n]
         E = dq_to_network(e + self.beta * np.conj(i), x[:n])
         return np.abs(self.network.bus_voltages(E, self._topology, self._fault))

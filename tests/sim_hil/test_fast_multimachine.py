@@ -133,7 +133,7 @@ def test_network_currents_equal_the_complex_lapack_solution(compiled: bool, even
         x[2 * n : 5 * n] *= rng.uniform(0.8, 1.2, 3 * n)
         p.derivative(x)
         want = _numpy_currents(p, x)
-        got = p._currents
+        got = p._stator_currents()
         assert np.max(np.abs(got - want)) <= REL * np.max(np.abs(want)), (got, want)
 
 
