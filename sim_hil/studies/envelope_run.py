@@ -3,9 +3,10 @@
 Execution (:func:`run_sweep`): every operating point is one independent Dask task
 (:func:`~sim_hil.studies.envelope_point.evaluate_point`). By default the sweep starts an
 embedded ``LocalCluster``: ``workers`` processes (default: the machine's cores) with one
-thread each, BLAS pinned to one thread in every worker (``OMP_NUM_THREADS`` and friends
-set before the worker starts), scheduler, workers and nannies bound to 127.0.0.1, no
-dashboard (``dashboard=True``: on 127.0.0.1, a free port). ``scheduler`` (an address such
+thread each, forked from a forkserver (:data:`WORKER_START_METHOD`), BLAS pinned to one
+thread in every worker (``OMP_NUM_THREADS`` and friends set before the worker starts),
+scheduler, workers and nannies bound to 127.0.0.1, no dashboard (``dashboard=True``: on
+127.0.0.1, a free port). ``scheduler`` (an address such
 as ``tcp://127.0.0.1:8786``) submits to an existing cluster instead (start its workers
 with ``dask worker ADDRESS --nthreads 1``, from an environment with this project
 installed).
@@ -53,6 +54,13 @@ BLAS_ENV = {
     "NUMEXPR_NUM_THREADS": "1",
 }
 """Set in every embedded worker before it starts (one BLAS thread per worker process)."""
+WORKER_START_METHOD = "forkserver"
+"""How the embedded cluster starts its worker processes: forked from a forkserver (Dask's
+default is ``spawn``). A spawned worker runs the interpreter's whole shutdown when the cluster
+closes (numba's and LLVM's teardown): closing took 0.3-0.6 s, forked 0.04-0.08 s (four
+``pss study run all`` timelines each, 2026-12-18). The forkserver is a single-threaded
+process that this one starts with its first cluster; it stays (idle, for the next cluster)
+until this process exits."""
 DASK_LOGGERS = ("distributed", "dask", "tornado", "asyncio", "bokeh")
 
 
@@ -218,6 +226,7 @@ def dask_client(
     workers: int | None, scheduler: str | None, dashboard: bool = False
 ) -> Iterator[Any]:
     """A ``distributed.Client`` on the embedded cluster or on ``scheduler`` (module doc)."""
+    import dask
     from dask.distributed import Client, LocalCluster
 
     if scheduler is not None:
@@ -228,26 +237,36 @@ def dask_client(
     if n < 1:
         raise ConfigError("--workers", f"must be >= 1, got {n}")
     scratch = tempfile.TemporaryDirectory(prefix="pss-envelope-dask-")
-    cluster = LocalCluster(  # type: ignore[no-untyped-call]
-        n_workers=n,
-        threads_per_worker=1,
-        processes=True,
-        host="127.0.0.1",
-        dashboard_address="127.0.0.1:0" if dashboard else None,
-        worker_dashboard_address=None,
-        # without a dashboard the scheduler still serves /health on its HTTP port (default
-        # 8787, on `host`): a free port instead, so two sweeps do not meet there
-        scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
-        silence_logs=logging.ERROR,
-        env=dict(BLAS_ENV),
-        local_directory=scratch.name,
+    start = dask.config.set(
+        {
+            "distributed.worker.multiprocessing-method": WORKER_START_METHOD,
+            # in os.environ when the first worker starts, so the forkserver has them before
+            # anything loads a BLAS (Nanny's `env` is applied only after the fork)
+            "distributed.nanny.pre-spawn-environ": {
+                **dask.config.get("distributed.nanny.pre-spawn-environ", default={}),
+                **BLAS_ENV,
+            },
+        }
     )
-    try:
+    with start, contextlib.ExitStack() as stack:
+        stack.callback(scratch.cleanup)
+        cluster = LocalCluster(  # type: ignore[no-untyped-call]
+            n_workers=n,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address="127.0.0.1:0" if dashboard else None,
+            worker_dashboard_address=None,
+            # without a dashboard the scheduler still serves /health on its HTTP port
+            # (default 8787, on `host`): a free port instead, so two sweeps do not meet there
+            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+            silence_logs=logging.ERROR,
+            env=dict(BLAS_ENV),
+            local_directory=scratch.name,
+        )
+        stack.callback(cluster.close)
         with Client(cluster) as client:  # type: ignore[no-untyped-call]
             yield client
-    finally:
-        cluster.close()
-        scratch.cleanup()
 
 
 ProgressHook = Callable[[int, int, dict[str, Any]], None]

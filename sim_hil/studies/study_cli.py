@@ -5,7 +5,8 @@ Execution: every run (scenario × stabiliser × APSS seed) is independent. With 
 N`` (default: the machine's cores) they are Dask tasks on the embedded ``LocalCluster`` of
 ``pss study envelope`` (:func:`~sim_hil.studies.envelope_run.dask_client`: one thread and one
 BLAS thread per worker process, bound to 127.0.0.1), or with ``--scheduler ADDRESS`` on an
-existing cluster; ``--workers 0`` runs them one after the other in this process (no Dask).
+existing cluster, submitted longest first (:func:`cost_rank`); ``--workers 0`` runs them one
+after the other in this process (no Dask).
 Progress lines come as runs finish; the tables, JSON, figures and exports are in the serial
 order whatever the execution, and each run's result does not depend on where it ran (a run
 is a deterministic function of its scenario, stabiliser and seed: tests/sim_hil/
@@ -81,6 +82,15 @@ def worker_count(workers: int | None, runs: int) -> int:
     return workers
 
 
+def cost_rank(task: RunTask) -> tuple[bool, bool, float]:
+    """A run's expected cost, coarsely, for submitting the longest runs first (so that the
+    workers' last runs end close together): APSS runs (commissioning, a pole shift per
+    period) before the others, five machines before one, then the longer scenario. Measured
+    per run in ``pss study run all`` (2026-12-18, serial): five-machine APSS 0.30-0.47 s,
+    single-machine APSS 0.17-0.19 s, five machines without 0.05-0.13 s, one 0.02-0.03 s."""
+    return (task.pss == "apss", task.scenario.system == "five-machine", task.scenario.duration_s)
+
+
 def execute_runs(
     tasks: list[RunTask], workers: int | None, scheduler: str | None
 ) -> Iterator[tuple[RunTask, RunResult]]:
@@ -103,10 +113,11 @@ def execute_runs(
         dask_client(max(1, n), scheduler) as client,
     ):
         tag = f"{os.getpid()}-{time.time_ns()}"
+        ordered = sorted(tasks, key=cost_rank, reverse=True)  # Dask runs them in this order
         futures = client.map(
-            run_one, tasks, key=[f"study-run-{tag}-{t.index}" for t in tasks], pure=False
+            run_one, ordered, key=[f"study-run-{tag}-{t.index}" for t in ordered], pure=False
         )
-        by_key = {f.key: t for f, t in zip(futures, tasks, strict=True)}
+        by_key = {f.key: t for f, t in zip(futures, ordered, strict=True)}
         try:
             for fut in as_completed(futures):  # type: ignore[no-untyped-call]
                 yield by_key[fut.key], fut.result()

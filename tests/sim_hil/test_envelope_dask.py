@@ -64,6 +64,19 @@ def _dask_offload_thread() -> None:
     _offload_executor.submit(lambda: None).result()
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _stop_the_forkserver() -> Iterator[None]:
+    """The embedded clusters fork their workers from a forkserver that this process starts
+    (WORKER_START_METHOD) and that would otherwise stay until the suite exits: stopped after
+    this module (a private method of the standard library's forkserver, CPython 3.11-3.14)."""
+    yield
+    from multiprocessing import forkserver
+
+    stop = getattr(forkserver._forkserver, "_stop", None)
+    if stop is not None:
+        stop()
+
+
 def _comparable(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     out = []
     for r in rows:
@@ -273,6 +286,28 @@ def test_a_failing_task_is_recorded_and_the_others_go_on(tmp_path: Path) -> None
     assert sorted(by) == [0, 1, 2, 3]
     assert by[2]["status"] == "error" and "worker-side failure" in by[2]["error"]
     assert all(by[i]["status"] == "ok" for i in (0, 1, 3))
+
+
+def _worker_start() -> dict[str, Any]:
+    import numpy  # noqa: F401  (loads the BLAS)
+    import threadpoolctl
+
+    blas = [i["num_threads"] for i in threadpoolctl.threadpool_info() if i["user_api"] == "blas"]
+    return {"ppid": os.getppid(), "blas_threads": blas}
+
+
+def test_workers_are_forked_from_a_forkserver_with_one_blas_thread() -> None:
+    """The embedded workers are forked from a forkserver, not spawned by this process
+    (WORKER_START_METHOD: a spawned worker's interpreter shutdown made closing a cluster
+    0.3-0.6 s), and the BLAS each one loads has one thread, as when spawned."""
+    pytest.importorskip("threadpoolctl")
+    with dask_client(2, None) as client:
+        seen = client.run(_worker_start)
+    assert len(seen) == 2
+    parents = {v["ppid"] for v in seen.values()}
+    assert len(parents) == 1 and os.getpid() not in parents  # one forkserver, not this process
+    for v in seen.values():
+        assert v["blas_threads"] and set(v["blas_threads"]) == {1}, v
 
 
 def test_worker_output_goes_to_the_log_not_the_terminal(

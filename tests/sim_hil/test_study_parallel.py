@@ -18,7 +18,8 @@ from typing import Any
 import pytest
 
 from firmware_py.errors import PssError
-from sim_hil.studies.study_cli import worker_count
+from sim_hil.scenarios import resolve
+from sim_hil.studies.study_cli import RunTask, cost_rank, worker_count
 
 ROOT = Path(__file__).resolve().parents[2]
 PSS = [sys.executable, "-c", "import sys; from firmware_py.cli import main; sys.exit(main())"]
@@ -93,6 +94,25 @@ def test_worker_count() -> None:
     assert 1 <= worker_count(None, 100) <= 100
     with pytest.raises(PssError, match="--workers"):
         worker_count(-1, 3)
+
+
+def test_dask_gets_the_longest_runs_first() -> None:
+    """Submitted in cost_rank order, longest first: five-machine APSS runs, then
+    single-machine APSS runs, then the runs without an adaptive stabiliser."""
+    tasks = [
+        RunTask(i, sc, k, "speed", 60.0)
+        for i, (sc, k) in enumerate(
+            (sc, k) for sc in resolve("all") for k in ("none", "cpss", "apss")
+        )
+    ]
+    ordered = sorted(tasks, key=cost_rank, reverse=True)
+    kinds = [(t.pss == "apss", t.scenario.system == "five-machine") for t in ordered]
+    n_mm_apss = sum(a and m for a, m in kinds)
+    n_apss = sum(a for a, _ in kinds)
+    assert n_mm_apss > 0 and n_apss > n_mm_apss
+    assert all(a and m for a, m in kinds[:n_mm_apss])
+    assert all(a and not m for a, m in kinds[n_mm_apss:n_apss])
+    assert not any(a for a, _ in kinds[n_apss:])
 
 
 def test_serial_runs_use_one_blas_thread(monkeypatch: pytest.MonkeyPatch) -> None:
