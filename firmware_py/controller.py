@@ -30,7 +30,7 @@ import json
 import math
 import numbers
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Final
 
 import numpy as np
 
@@ -100,38 +100,42 @@ class Status(enum.IntFlag):
 
 
 # Plain ints for the hot path: IntFlag arithmetic costs about a microsecond per operation.
-_BAD_REFERENCE = int(Status.BAD_REFERENCE)
-_EXTERNAL_DEGRADE = int(Status.EXTERNAL_DEGRADE)
-_FALLBACK_CPSS = int(Status.FALLBACK_CPSS)
-_HELD_SAMPLE = int(Status.HELD_SAMPLE)
-_IDENT_DIVERGED = int(Status.IDENT_DIVERGED)
-_IDENT_SKIPPED = int(Status.IDENT_SKIPPED)
-_INPUT_LOST = int(Status.INPUT_LOST)
-_INPUT_OUT_OF_RANGE = int(Status.INPUT_OUT_OF_RANGE)
-_INVALID_INPUT = int(Status.INVALID_INPUT)
-_NONFINITE_INPUT = int(Status.NONFINITE_INPUT)
-_OUTPUT_LIMITED = int(Status.OUTPUT_LIMITED)
-_OUTPUT_NONFINITE = int(Status.OUTPUT_NONFINITE)
-_PS_B1_SMALL = int(Status.PS_B1_SMALL)
-_EXTERNAL_FAILSAFE = int(Status.EXTERNAL_FAILSAFE)
-_IDENT_LOW_EXCITATION = int(Status.IDENT_LOW_EXCITATION)
-_PS_ILL_CONDITIONED = int(Status.PS_ILL_CONDITIONED)
-_PS_NONFINITE = int(Status.PS_NONFINITE)
-_RATE_LIMITED = int(Status.RATE_LIMITED)
-_INPUT_BAD = _INVALID_INPUT | _NONFINITE_INPUT | _INPUT_OUT_OF_RANGE
-_PS_B1 = int(PsFlag.B1_SMALL)
-_PS_LIMITED = int(PsFlag.LIMITED | PsFlag.UNREACHABLE)
-_PS_ILL = int(PsFlag.ILL_CONDITIONED)
-_PS_NONFINITE = int(PsFlag.NONFINITE)
-_PS_NO_STABLE_F = int(PsFlag.NO_STABLE_F)
-_PS_NO_MODE = int(PsFlag.NO_MODE)
-_PS_UNUSABLE = _PS_ILL | _PS_NONFINITE | _PS_NO_STABLE_F
-_DITHER = int(Status.DITHER)
-_NO_STABLE_F = int(Status.PS_NO_STABLE_F)
-_NO_MODE = int(Status.PS_NO_MODE)
-_IDENT_GATED = int(Status.IDENT_GATED)
-_PS_F_UNGUARDED = int(PsFlag.F_UNGUARDED)
-_F_UNGUARDED = int(Status.PS_F_UNGUARDED)
+# Final: the compiled build reads them as constants, not from the module's dictionary, and
+# mypy refuses a second assignment (a pole-shift flag once shadowed a status bit here).
+# Status bits:
+_BAD_REFERENCE: Final = int(Status.BAD_REFERENCE)
+_EXTERNAL_DEGRADE: Final = int(Status.EXTERNAL_DEGRADE)
+_FALLBACK_CPSS: Final = int(Status.FALLBACK_CPSS)
+_HELD_SAMPLE: Final = int(Status.HELD_SAMPLE)
+_IDENT_DIVERGED: Final = int(Status.IDENT_DIVERGED)
+_IDENT_SKIPPED: Final = int(Status.IDENT_SKIPPED)
+_INPUT_LOST: Final = int(Status.INPUT_LOST)
+_INPUT_OUT_OF_RANGE: Final = int(Status.INPUT_OUT_OF_RANGE)
+_INVALID_INPUT: Final = int(Status.INVALID_INPUT)
+_NONFINITE_INPUT: Final = int(Status.NONFINITE_INPUT)
+_OUTPUT_LIMITED: Final = int(Status.OUTPUT_LIMITED)
+_OUTPUT_NONFINITE: Final = int(Status.OUTPUT_NONFINITE)
+_PS_B1_SMALL: Final = int(Status.PS_B1_SMALL)
+_EXTERNAL_FAILSAFE: Final = int(Status.EXTERNAL_FAILSAFE)
+_IDENT_LOW_EXCITATION: Final = int(Status.IDENT_LOW_EXCITATION)
+_PS_ILL_CONDITIONED: Final = int(Status.PS_ILL_CONDITIONED)
+_PS_NONFINITE: Final = int(Status.PS_NONFINITE)
+_RATE_LIMITED: Final = int(Status.RATE_LIMITED)
+_INPUT_BAD: Final = _INVALID_INPUT | _NONFINITE_INPUT | _INPUT_OUT_OF_RANGE
+_DITHER: Final = int(Status.DITHER)
+_NO_STABLE_F: Final = int(Status.PS_NO_STABLE_F)
+_NO_MODE: Final = int(Status.PS_NO_MODE)
+_IDENT_GATED: Final = int(Status.IDENT_GATED)
+_F_UNGUARDED: Final = int(Status.PS_F_UNGUARDED)
+# Pole-shift result bits (PsFlag):
+_PSF_B1: Final = int(PsFlag.B1_SMALL)
+_PSF_LIMITED: Final = int(PsFlag.LIMITED | PsFlag.UNREACHABLE)
+_PSF_ILL: Final = int(PsFlag.ILL_CONDITIONED)
+_PSF_NONFINITE: Final = int(PsFlag.NONFINITE)
+_PSF_NO_STABLE_F: Final = int(PsFlag.NO_STABLE_F)
+_PSF_NO_MODE: Final = int(PsFlag.NO_MODE)
+_PSF_UNUSABLE: Final = _PSF_ILL | _PSF_NONFINITE | _PSF_NO_STABLE_F
+_PSF_F_UNGUARDED: Final = int(PsFlag.F_UNGUARDED)
 
 _STATUS: dict[int, Status] = {}
 """Status(flags) by flags value (at most 2¹⁸ entries: the bits of :class:`Status`)."""
@@ -498,21 +502,21 @@ class Controller:
                     ps_u, alpha, _, _, _, _, pf = self._psn.compute_values(
                         arma[:n], arma[n:], yh, uh, ref
                     )
-                if pf & _PS_B1:
+                if pf & _PSF_B1:
                     flags |= _PS_B1_SMALL
-                if pf & _PS_NO_MODE:
+                if pf & _PSF_NO_MODE:
                     flags |= _NO_MODE
-                if pf & _PS_F_UNGUARDED:
+                if pf & _PSF_F_UNGUARDED:
                     flags |= _F_UNGUARDED
-                if pf & _PS_LIMITED:
+                if pf & _PSF_LIMITED:
                     flags |= _OUTPUT_LIMITED
-                if pf & _PS_UNUSABLE:
+                if pf & _PSF_UNUSABLE:
                     self.counters["ps_unusable"] += 1
-                    if pf & _PS_ILL:
+                    if pf & _PSF_ILL:
                         flags |= _PS_ILL_CONDITIONED
-                    if pf & _PS_NONFINITE:
+                    if pf & _PSF_NONFINITE:
                         flags |= _PS_NONFINITE
-                    if pf & _PS_NO_STABLE_F:
+                    if pf & _PSF_NO_STABLE_F:
                         flags |= _NO_STABLE_F
                     state = ControllerState.DEGRADED
                     target, flags = u_cpss, flags | _FALLBACK_CPSS

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ from hypothesis import strategies as st
 from firmware_py.config import ControllerConfig, IdentifierConfig, OutputMode
 from firmware_py.controller import Controller, ControllerState, Status
 from firmware_py.errors import SnapshotError
+from firmware_py.poleshift import PsFlag
 from sim_hil.models.arma import ArmaPlant
 from tests.firmware_py.test_identifier import PSS_A, PSS_B
 
@@ -93,6 +95,40 @@ def test_all_zero_history_gives_finite_flagged_output() -> None:
     # a = b = 0: M of eq. 4.11 singular → CPSS fallback, DEGRADED, flagged
     assert r.flags & Status.PS_ILL_CONDITIONED
     assert r.state is ControllerState.DEGRADED
+
+
+class _FlaggingPoleShift:
+    """Stands in for the order-3 pole shift: every result carries the flags given."""
+
+    def __init__(self, pf: int) -> None:
+        self.pf = pf
+
+    def compute_values(self, *_: object) -> tuple[float, float, float, float, float, float, int]:
+        return 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, self.pf
+
+
+@pytest.mark.skipif(
+    os.environ.get("PSS_EXPECT_COMPILED", "") == "1",
+    reason="replaces an attribute of a compiled (native) class, which the build does not allow",
+)
+@pytest.mark.parametrize(
+    "pf, status",
+    [
+        (PsFlag.ILL_CONDITIONED, Status.PS_ILL_CONDITIONED),
+        (PsFlag.NONFINITE, Status.PS_NONFINITE),
+        (PsFlag.NO_STABLE_F, Status.PS_NO_STABLE_F),
+    ],
+)
+def test_an_unusable_pole_shift_reports_its_own_reason(pf: PsFlag, status: Status) -> None:
+    """Each reason for an unusable pole-shift result gives its own status bit (and only the
+    fallback's, not an input fault's); a non-finite one was reported as INPUT_OUT_OF_RANGE."""
+    ctl, plant = _warm_controller()
+    ctl._ps3 = _FlaggingPoleShift(int(pf))  # type: ignore[assignment]
+    r = ctl.step(plant.output)
+    assert r.state is ControllerState.DEGRADED
+    assert r.flags & status and r.flags & Status.FALLBACK_CPSS
+    input_faults = Status.INVALID_INPUT | Status.NONFINITE_INPUT | Status.INPUT_OUT_OF_RANGE
+    assert not r.flags & input_faults, repr(r.flags)
 
 
 def test_invalid_samples_never_update_identifier() -> None:
