@@ -18,12 +18,13 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Callable, Sequence
+from typing import Final
 
 from firmware_py.poly import critical_points, polyval3, real_roots_in, root_in_bracket
 
-LIMITED = 8
+LIMITED: Final = 8
 """The optimum lay outside [u_min, u_max]; the limit is the output (PsFlag.LIMITED)."""
-UNREACHABLE = 16
+UNREACHABLE: Final = 16
 """No α of the set reaches the limits: u is the nearer limit (PsFlag.UNREACHABLE)."""
 
 CritFn = Callable[[Sequence[float], float, float], list[float]]
@@ -73,7 +74,12 @@ def exact_on(
     inner = (critical_points(k, lo, hi) if cubic else crit(k, lo, hi)) if hi > lo else None
     pts = [lo] if inner is None else [lo, *inner, hi]
     vals = [polyval3(k, x) for x in pts] if cubic else [val(k, x) for x in pts]
-    reach_lo, reach_hi = min(vals), max(vals)
+    reach_lo = reach_hi = vals[0]  # min(vals), max(vals), as a loop the compiled build runs
+    for v in vals:  # natively (the same comparisons: a value replaces only if < or >)
+        if v < reach_lo:
+            reach_lo = v
+        if v > reach_hi:
+            reach_hi = v
     feas_lo, feas_hi = max(reach_lo, u_min), min(reach_hi, u_max)
     flags = 0
     if feas_lo <= feas_hi:

@@ -42,6 +42,7 @@ from firmware_py.identifier import FlnIdentifier
 from firmware_py.identifier_n import FlnIdentifierN
 from firmware_py.poleshift import PoleShiftController, PsFlag
 from firmware_py.poleshift_n import PoleShiftControllerN
+from firmware_py.poly import finite
 
 
 class ControllerState(enum.Enum):
@@ -127,6 +128,13 @@ _NO_STABLE_F: Final = int(Status.PS_NO_STABLE_F)
 _NO_MODE: Final = int(Status.PS_NO_MODE)
 _IDENT_GATED: Final = int(Status.IDENT_GATED)
 _F_UNGUARDED: Final = int(Status.PS_F_UNGUARDED)
+# States and modes, as constants (a compiled step reads an Enum member as two lookups):
+_WARMUP: Final = ControllerState.WARMUP
+_ACTIVE: Final = ControllerState.ACTIVE
+_DEGRADED: Final = ControllerState.DEGRADED
+_FAILSAFE: Final = ControllerState.FAILSAFE
+_MODE_OFF: Final = OutputMode.OFF
+_MODE_CPSS: Final = OutputMode.CPSS
 # Pole-shift result bits (PsFlag):
 _PSF_B1: Final = int(PsFlag.B1_SMALL)
 _PSF_LIMITED: Final = int(PsFlag.LIMITED | PsFlag.UNREACHABLE)
@@ -137,7 +145,7 @@ _PSF_NO_MODE: Final = int(PsFlag.NO_MODE)
 _PSF_UNUSABLE: Final = _PSF_ILL | _PSF_NONFINITE | _PSF_NO_STABLE_F
 _PSF_F_UNGUARDED: Final = int(PsFlag.F_UNGUARDED)
 
-_STATUS: dict[int, Status] = {}
+_STATUS: Final[dict[int, Status]] = {}
 """Status(flags) by flags value (at most 2¹⁸ entries: the bits of :class:`Status`)."""
 
 SNAPSHOT_FORMAT = "fln-apss-controller/1"
@@ -391,7 +399,7 @@ class Controller:
             x, flags = math.nan, _INVALID_INPUT
         if not valid:
             flags |= _INVALID_INPUT
-        if not math.isfinite(x):
+        if not finite(x):
             flags |= _NONFINITE_INPUT
         elif abs(x) > self._input_limit:
             flags |= _INPUT_OUT_OF_RANGE
@@ -401,7 +409,7 @@ class Controller:
             ref = float(y_ref)
         else:
             ref = math.nan
-        if not math.isfinite(ref):
+        if not finite(ref):
             ref, flags = 0.0, flags | _BAD_REFERENCE
 
         ok = not flags & _INPUT_BAD
@@ -453,7 +461,8 @@ class Controller:
                     np.array(yh[1:]), np.array(uh), y
                 )
             if frozen:
-                flags |= _IDENT_GATED if ident.last_gated else _IDENT_LOW_EXCITATION
+                gated = self._ident3.last_gated if n3 else self._identn.last_gated
+                flags |= _IDENT_GATED if gated else _IDENT_LOW_EXCITATION
             if diverged:
                 flags |= _IDENT_DIVERGED
                 self.counters["ident_diverged"] += 1
@@ -462,29 +471,36 @@ class Controller:
                 self._set_failsafe(_IDENT_DIVERGED, True)
         else:
             flags |= _IDENT_SKIPPED
-        arma = ident.arma()
+        # through the typed attribute on the order-3 path: a native call in the compiled build
+        # (the union-typed self.identifier is a generic attribute lookup and call)
+        arma: tuple[float, ...]
+        if n3:
+            arma, updates, lam = self._ident3.arma(), self._ident3.updates, self._ident3.lam
+        else:
+            arma, updates, lam = self._identn.arma(), self._identn.updates, self._identn.lam
 
         # Output law.
         alpha = math.nan
-        warm = ident.updates >= self._warmup_samples
+        warm = updates >= self._warmup_samples
         if self._failsafe:
-            state, target = ControllerState.FAILSAFE, 0.0
+            state, target = _FAILSAFE, 0.0
             flags |= self._failsafe
         else:
-            state = ControllerState.ACTIVE if warm else ControllerState.WARMUP
+            state = _ACTIVE if warm else _WARMUP
             if self._external_degrade:
-                state = ControllerState.DEGRADED
+                state = _DEGRADED
                 flags |= _EXTERNAL_DEGRADE
-            if self.mode is OutputMode.OFF:
+            mode = self.mode
+            if mode is _MODE_OFF:
                 target = 0.0
-            elif self.mode is OutputMode.CPSS:
+            elif mode is _MODE_CPSS:
                 target = u_cpss
             elif not warm:
                 target = u_cpss if self._warmup_cpss else 0.0
             elif self._external_degrade:
                 target, flags = u_cpss, flags | _FALLBACK_CPSS
             else:
-                if ref != 0.0 and ident.updates < self._reference_after:
+                if ref != 0.0 and updates < self._reference_after:
                     ref = 0.0  # pole_shift.reference_after: the model is too young
                 if n3:
                     ps_u, alpha, _, _, _, _, pf = self._ps3.compute_values(
@@ -518,7 +534,7 @@ class Controller:
                         flags |= _PS_NONFINITE
                     if pf & _PSF_NO_STABLE_F:
                         flags |= _NO_STABLE_F
-                    state = ControllerState.DEGRADED
+                    state = _DEGRADED
                     target, flags = u_cpss, flags | _FALLBACK_CPSS
                 elif flags & _IDENT_GATED and self._hold_on_gate:
                     target = uh[0]  # the sample is an outlier to the model: hold u(t−1)
@@ -536,7 +552,7 @@ class Controller:
 
         # Clamp, rate limit, finite guard.
         u_prev = uh[0]
-        if not math.isfinite(target):
+        if not finite(target):
             flags |= _OUTPUT_NONFINITE
             self.counters["output_nonfinite"] += 1
             target = 0.0
@@ -548,7 +564,7 @@ class Controller:
             u, flags = u_prev + du_max, flags | _RATE_LIMITED
         elif u_prev - u > du_max:
             u, flags = u_prev - du_max, flags | _RATE_LIMITED
-        if not math.isfinite(u):  # unreachable while u_prev is finite; kept as the last guard
+        if not finite(u):  # unreachable while u_prev is finite; kept as the last guard
             u, flags = 0.0, flags | _OUTPUT_NONFINITE
         if n3:
             uh[2], uh[1], uh[0] = uh[1], uh[0], u
@@ -559,7 +575,7 @@ class Controller:
         if status is None:  # IntFlag(...) costs ~0.3 µs; a dozen combinations occur in practice
             status = _STATUS[flags] = Status(flags)
         return StepResult(
-            self.cycle, u, state, self.mode, status, y, alpha, ident.lam, error, arma, u_cpss
+            self.cycle, u, state, self.mode, status, y, alpha, lam, error, arma, u_cpss
         )
 
     # -- snapshot ----------------------------------------------------------------------------

@@ -55,15 +55,17 @@ class DigitalPSS1A:
         sections.append(lead_lag(config.T3, config.T4, h, p))
         self.sections = sections
         self.saturated = False
+        self._vst_min = config.VSTMIN  # read at every step: a compiled class's own attribute
+        self._vst_max = config.VSTMAX
 
     def step(self, dp: float) -> float:
         """Advance one period with input ΔP (pu); returns Vs (pu), clamped."""
         x = dp
         for s in self.sections:
             x = s.step(x)
-        cfg = self.config
-        self.saturated = not cfg.VSTMIN <= x <= cfg.VSTMAX
-        return min(cfg.VSTMAX, max(cfg.VSTMIN, x))
+        lo, hi = self._vst_min, self._vst_max
+        self.saturated = not lo <= x <= hi
+        return min(hi, max(lo, x))
 
     def reset(self, dp: float = 0.0) -> None:
         """Steady state for a constant input ΔP (the washout makes the output 0)."""

@@ -72,13 +72,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, cast
+from typing import Any, Final, cast
 
 import numpy as np
 import numpy.typing as npt
 
 from firmware_py.config import IdentifierConfig
 from firmware_py.errors import SnapshotError
+from firmware_py.poly import finite
 
 FloatArray = npt.NDArray[np.float64]
 Arma = tuple[float, float, float, float, float, float]
@@ -107,9 +108,12 @@ PROJECTOR: FloatArray = _T @ np.linalg.solve(_T.T @ _T, _T.T)
 
 # TᵀT is block diagonal with two copies of K3 = [[2, −1, 0], [−1, 3, −1], [0, −1, 2]] (the
 # y and u columns of T touch disjoint rows). Its Cholesky factor K3 = R3ᵀ R3:
-_R11, _R12 = math.sqrt(2.0), -1.0 / math.sqrt(2.0)
-_R22, _R23 = math.sqrt(2.5), -1.0 / math.sqrt(2.5)
-_R33 = math.sqrt(1.6)
+# (Final: constants to the compiled build, not reads of the module's dictionary)
+_R11: Final = math.sqrt(2.0)
+_R12: Final = -1.0 / math.sqrt(2.0)
+_R22: Final = math.sqrt(2.5)
+_R23: Final = -1.0 / math.sqrt(2.5)
+_R33: Final = math.sqrt(1.6)
 _R = np.zeros((N_ARMA, N_ARMA))
 for _o in (0, 3):
     _R[_o, _o], _R[_o, _o + 1] = _R11, _R12
@@ -227,6 +231,13 @@ class FlnIdentifier:
         self._gate_a = 1.0 / config.innovation_window
         self._gate_floor = config.excitation_min
         self._gate_max = config.innovation_gate_max
+        # the rest of what every update reads, as attributes (a compiled class reads its own
+        # natively; the configuration dataclass is not compiled)
+        self._excitation_min = config.excitation_min
+        self._lambda0 = config.lambda0
+        self._sigma0 = config.sigma0
+        self._lambda_min = config.lambda_min
+        self._lambda_max = config.lambda_max
         self.gated = 0
         """Updates skipped by the innovation gate since construction."""
         self.last_gated = False
@@ -322,7 +333,6 @@ class FlnIdentifier:
         excitation: float,
     ) -> tuple[float, float, bool, bool]:
         """The update law of the class Notes on (c, S) with z = Wᵀφ; unrolled for speed."""
-        cfg = self.config
         c1, c2, c3, c4, c5, c6 = self._c
         e = y - (c1 * z1 + c2 * z2 + c3 * z3 + c4 * z4 + c5 * z5 + c6 * z6)
         ms = self._ms
@@ -340,10 +350,11 @@ class FlnIdentifier:
             return e, self.lam, False, True
         self._skips = 0
         self.last_gated = False
-        if excitation < cfg.excitation_min:
+        if excitation < self._excitation_min:
             return e, self.lam, False, True
-        lam = min(cfg.lambda0 * self.lam + (1.0 - cfg.lambda0), 1.0 - e * e / cfg.sigma0)
-        lam = min(max(lam, cfg.lambda_min), cfg.lambda_max)
+        lam0 = self._lambda0
+        lam = min(lam0 * self.lam + (1.0 - lam0), 1.0 - e * e / self._sigma0)
+        lam = min(max(lam, self._lambda_min), self._lambda_max)
         (
             s11, s12, s13, s14, s15, s16, s22, s23, s24, s25, s26,
             s33, s34, s35, s36, s44, s45, s46, s55, s56, s66,
@@ -356,7 +367,7 @@ class FlnIdentifier:
         v5 = s15 * z1 + s25 * z2 + s35 * z3 + s45 * z4 + s55 * z5 + s56 * z6
         v6 = s16 * z1 + s26 * z2 + s36 * z3 + s46 * z4 + s56 * z5 + s66 * z6
         den = lam + (z1 * v1 + z2 * v2 + z3 * v3 + z4 * v4 + z5 * v5 + z6 * v6)
-        if not (den > 0.0 and math.isfinite(den)):
+        if not (den > 0.0 and finite(den)):
             return e, self.lam, True, False
         # gain G = S z / den; c ← c + G e (eq. 2.25)
         g1 = v1 / den
@@ -433,7 +444,7 @@ class FlnIdentifier:
             + n34 + n35 + n36 + n45 + n46 + n56
         )  # fmt: skip
         if not (
-            math.isfinite(trace + theta_sq + off)
+            finite(trace + theta_sq + off)
             and 0.0 < trace <= self._p_trace_max
             and theta_sq <= self._theta_sq_max
         ):

@@ -79,20 +79,20 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass
-from typing import cast
+from typing import Final, cast
 
 import numpy as np
 import numpy.typing as npt
 
 from firmware_py.alpha_opt import admissible_cubic, alpha_window, best_over, exact_on
 from firmware_py.config import PoleShiftConfig
-from firmware_py.poly import polyval3, real_roots_in
+from firmware_py.poly import finite, polyval3, real_roots_in
 from firmware_py.shift import Shift12, shift_polys3
 
 FloatArray = npt.NDArray[np.float64]
 Triple = tuple[float, float, float]
 
-ALPHA_CEILING = 100.0
+ALPHA_CEILING: Final = 100.0
 """Hard bound on |α| whatever λ and ``alpha_cap`` say: with A ≈ 1 (λ → 0) eq. 4.21 allows any
 α, but L(α) and u(α) grow as α³ and nothing useful lies out there."""
 
@@ -125,15 +125,16 @@ class PsFlag(enum.IntFlag):
 
 
 # Plain ints for the hot path (IntFlag arithmetic costs about a microsecond per operation).
-_ILL = int(PsFlag.ILL_CONDITIONED)
-_B1_SMALL = int(PsFlag.B1_SMALL)
-_NONFINITE = int(PsFlag.NONFINITE)
-_LIMITED = int(PsFlag.LIMITED)
-_UNREACHABLE = int(PsFlag.UNREACHABLE)
-_NO_FF = int(PsFlag.NO_FEEDFORWARD)
-_NO_MODE = int(PsFlag.NO_MODE)
-_NO_STABLE_F = int(PsFlag.NO_STABLE_F)
-_F_UNGUARDED = int(PsFlag.F_UNGUARDED)
+# Final: constants to the compiled build, not reads of the module's dictionary.
+_ILL: Final = int(PsFlag.ILL_CONDITIONED)
+_B1_SMALL: Final = int(PsFlag.B1_SMALL)
+_NONFINITE: Final = int(PsFlag.NONFINITE)
+_LIMITED: Final = int(PsFlag.LIMITED)
+_UNREACHABLE: Final = int(PsFlag.UNREACHABLE)
+_NO_FF: Final = int(PsFlag.NO_FEEDFORWARD)
+_NO_MODE: Final = int(PsFlag.NO_MODE)
+_NO_STABLE_F: Final = int(PsFlag.NO_STABLE_F)
+_F_UNGUARDED: Final = int(PsFlag.F_UNGUARDED)
 
 
 @dataclass(frozen=True, slots=True)
@@ -200,7 +201,7 @@ def _sylvester_inverse(
     return inv if ok else None
 
 
-_NAN25: Inverse25 = (math.nan,) * 25
+_NAN25: Inverse25 = (math.nan,) * 25  # not Final: mypyc 2.4 leaves a Final RTuple from `*` unset
 
 
 def _sylvester_inverse_parts(
@@ -241,7 +242,7 @@ def _sylvester_inverse_parts(
     c12 = s23 * s31 - s21 * s33
     c13 = s21 * s32 - s22 * s31
     det = s11 * c11 + s12 * c12 + s13 * c13
-    if not (det != 0.0 and math.isfinite(det)):
+    if not (det != 0.0 and finite(det)):
         return False, _NAN25
     inv_det = 1.0 / det
     # S⁻¹ = adj(S)/det, adj(S)_ij = c_ji
@@ -276,7 +277,7 @@ def _sylvester_inverse_parts(
     )  # fmt: skip
 
 
-_A_MAX = 8.0
+_A_MAX: Final = 8.0
 """Largest |a_i| for which :func:`_sylvester_inverse` is used; beyond it, LAPACK's pivoted LU.
 
 Measured against exact rational inverses (1500 random M with cond₁ < 1e8): for max|a_i| < 10
@@ -364,7 +365,12 @@ class PoleShiftController:
         self._horizon_start = config.horizon_start
         self._horizon_end = config.horizon
         self._alpha_prev = math.nan
-        self._last: tuple[Triple, Triple, float, Shift12] | None = None  # a, b, α, L
+        # a, b, α, L of the last successful computation (_has_last): not an Optional, which the
+        # compiled build would store as 18 boxed floats in 4 tuples at every period
+        self._last: tuple[Triple, Triple, float, Shift12] = (
+            (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, (0.0,) * 12
+        )
+        self._has_last = False
 
     def reset(self) -> None:
         """Forget the previous α (the slew window and tie-breaking start afresh)."""
@@ -410,7 +416,7 @@ class PoleShiftController:
         a1, a2, a3 = a
         b1, b2, b3 = b
         # one sum: any NaN or ±inf (or an overflow) makes it non-finite
-        if not math.isfinite(a1 + a2 + a3 + b1 + b2 + b3 + y0 + y1 + y2 + u1 + u2 + y_ref):
+        if not finite(a1 + a2 + a3 + b1 + b2 + b3 + y0 + y1 + y2 + u1 + u2 + y_ref):
             return self._safe(_NONFINITE)
         if abs(a1) <= _A_MAX and abs(a2) <= _A_MAX and abs(a3) <= _A_MAX:
             ok, inv = _sylvester_inverse_parts(a1, a2, a3, b1, b2, b3)
@@ -423,15 +429,14 @@ class PoleShiftController:
          m41, m42, m43, m44, m45, m51, m52, m53, m54, m55) = inv  # fmt: skip
         # 1-norm condition number; M's column sums are 1 + Σ|a| (columns 1-2) and Σ|b|
         norm_m = max(1.0 + abs(a1) + abs(a2) + abs(a3), abs(b1) + abs(b2) + abs(b3))
-        norm_inv = max(
-            abs(m11) + abs(m21) + abs(m31) + abs(m41) + abs(m51),
-            abs(m12) + abs(m22) + abs(m32) + abs(m42) + abs(m52),
-            abs(m13) + abs(m23) + abs(m33) + abs(m43) + abs(m53),
-            abs(m14) + abs(m24) + abs(m34) + abs(m44) + abs(m54),
-            abs(m15) + abs(m25) + abs(m35) + abs(m45) + abs(m55),
-        )
+        # the largest column sum, two at a time (the compiled build's max is native for two)
+        norm_inv = abs(m11) + abs(m21) + abs(m31) + abs(m41) + abs(m51)
+        norm_inv = max(norm_inv, abs(m12) + abs(m22) + abs(m32) + abs(m42) + abs(m52))
+        norm_inv = max(norm_inv, abs(m13) + abs(m23) + abs(m33) + abs(m43) + abs(m53))
+        norm_inv = max(norm_inv, abs(m14) + abs(m24) + abs(m34) + abs(m44) + abs(m54))
+        norm_inv = max(norm_inv, abs(m15) + abs(m25) + abs(m35) + abs(m45) + abs(m55))
         cond = norm_m * norm_inv
-        if not (math.isfinite(cond) and cond <= self._max_condition):
+        if not (finite(cond) and cond <= self._max_condition):
             return self._safe(_ILL)
 
         # L(α) of the shift (eq. 4.11; module firmware_py.shift) and λ of eq. 4.21
@@ -462,7 +467,8 @@ class PoleShiftController:
                 flags |= _NO_FF
 
         alpha_s = min(
-            (1.0 - self._sigma) / rho if rho > 0.0 else math.inf, self._alpha_cap, ALPHA_CEILING
+            min((1.0 - self._sigma) / rho if rho > 0.0 else math.inf, self._alpha_cap),
+            ALPHA_CEILING,
         )
         # Xᵀβ of eq. 4.17 = b2 u(t−1) + b3 u(t−2) − a1 y(t) − a2 y(t−1) − a3 y(t−2)
         c = b2 * u1 + b3 * u2 - a1 * y0 - a2 * y1 - a3 * y2
@@ -517,10 +523,11 @@ class PoleShiftController:
         else:
             d = c + b1 * u - y_ref
             J = d * d  # a product, not **: an overflow gives inf instead of raising
-        if not (math.isfinite(u) and math.isfinite(alpha) and math.isfinite(J)):
+        if not (finite(u) and finite(alpha) and finite(J)):
             return self._safe(flags | _NONFINITE)
         self._alpha_prev = alpha
         self._last = (a, b, alpha, L)
+        self._has_last = True
         return u, alpha, alpha_s, rho, J, u_mv, flags
 
     def _horizon(
@@ -589,7 +596,7 @@ class PoleShiftController:
     @property
     def last_w(self) -> tuple[float, float, float, float, float]:
         """w = [f1, f2, g0, g1, g2] of the last successful computation (zeros before one)."""
-        if self._last is None:
+        if not self._has_last:
             return (0.0, 0.0, 0.0, 0.0, 0.0)
         a, b, alpha, L = self._last
         lv = [polyval3(L[4 * j : 4 * j + 4], alpha) for j in range(3)]

@@ -18,11 +18,21 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Final
 
-ROOT_XTOL = 1e-13
+ROOT_XTOL: Final = 1e-13
 """Absolute tolerance on a root's position (the bracket width at which iteration stops)."""
 
-_MAX_ITER = 100
+_MAX_ITER: Final = 100
+
+
+def finite(x: float) -> bool:
+    """``math.isfinite(x)``: x − x is +0.0 for every finite double and NaN for ±inf and NaN.
+
+    The compiled build has no native ``math.isfinite`` (each call was a lookup of the
+    function in the ``math`` module, a boxed float and a Python call); this compiles to one
+    subtraction and one comparison. Exact: IEEE 754 gives x − x = +0 for finite x."""
+    return x - x == 0.0
 
 
 def polyval3(c: Sequence[float], x: float) -> float:
@@ -37,7 +47,7 @@ def _dpolyval3(c: Sequence[float], x: float) -> float:
 def critical_points(c: Sequence[float], lo: float, hi: float) -> list[float]:
     """Real roots of the derivative c1 + 2 c2 x + 3 c3 x² strictly inside (lo, hi), sorted."""
     qa, qb, qc = 3.0 * c[3], 2.0 * c[2], c[1]
-    scale = max(abs(qa), abs(qb), abs(qc))
+    scale = max(max(abs(qa), abs(qb)), abs(qc))  # nested: the compiled build's native max
     if scale == 0.0:
         return []
     if abs(qa) <= 1e-14 * scale:
@@ -97,7 +107,7 @@ def real_roots_in(c: Sequence[float], lo: float, hi: float) -> list[float]:
         return []
     pts = [lo, *critical_points(c, lo, hi), hi]
     vals = [polyval3(c, x) for x in pts]
-    scale = max(abs(c[0]), abs(c[1]), abs(c[2]), abs(c[3]))
+    scale = max(max(max(abs(c[0]), abs(c[1])), abs(c[2])), abs(c[3]))
     if scale == 0.0:
         return []
     roots: list[float] = []
@@ -142,14 +152,20 @@ def monic_cubic_roots_parts(
     boxes); the same values as the complex arithmetic it replaced, up to the sign of a zero
     part (tests/firmware_py/test_fast_paths.py)."""
     # Scale z = s·w so the coefficients are O(1): no underflow or overflow in p³, q².
-    s = max(abs(a1), math.sqrt(abs(a2)), abs(a3) ** (1.0 / 3.0))
-    if not math.isfinite(s):
+    s = _cubic_scale(a1, a2, a3)
+    if not finite(s):
         return math.nan, math.nan, 0.0, math.nan, 0.0
     if s == 0.0:
         return 0.0, 0.0, 0.0, 0.0, 0.0
     # divide step by step: s·s·s may underflow to 0 when s is tiny
     r, x1, y1, x2, y2 = _monic_cubic_roots_scaled(a1 / s, a2 / s / s, a3 / s / s / s)
     return r * s, x1 * s, y1 * s, x2 * s, y2 * s
+
+
+def _cubic_scale(a1: float, a2: float, a3: float) -> float:
+    """max(|a1|, √|a2|, ∛|a3|): the roots' scale. ``math.pow`` is ``**`` for a base ≥ 0 (the
+    same C ``pow``), typed float, so the compiled build calls it natively."""
+    return max(max(abs(a1), math.sqrt(abs(a2))), math.pow(abs(a3), 1.0 / 3.0))
 
 
 def _polish(a1: float, a2: float, a3: float, r: float) -> float:
@@ -188,7 +204,7 @@ def _monic_cubic_roots_scaled(
     if disc > 0.0:
         sq = math.sqrt(disc)
         w = -0.5 * q + math.copysign(sq, -q)  # no cancellation
-        c = math.copysign(abs(w) ** (1.0 / 3.0), w)
+        c = math.copysign(math.pow(abs(w), 1.0 / 3.0), w)
         t = c - p / (3.0 * c) if c != 0.0 else 0.0
     else:
         t = 0.0  # p ≥ 0 and disc ≤ 0: p = q = 0, a triple root
@@ -211,15 +227,15 @@ def max_root_modulus(a1: float, a2: float, a3: float) -> float:
     number): agrees with ``max(abs(z) for z in monic_cubic_roots(a1, a2, a3))`` to a few ulp
     (the same accuracy, ~1e-12 relative for simple roots).
     """
-    s: float = max(abs(a1), math.sqrt(abs(a2)), abs(a3) ** (1.0 / 3.0))
-    if not math.isfinite(s):
+    s = _cubic_scale(a1, a2, a3)
+    if not finite(s):
         return math.nan
     if s == 0.0:
         return 0.0
     # the moduli of the scaled roots, then the scale: |r|·s and hypot(x, y)·s are what the
     # closed form gave before it shared _monic_cubic_roots_scaled (hypot(x, 0) = |x|)
     r, x1, y1, x2, y2 = _monic_cubic_roots_scaled(a1 / s, a2 / s / s, a3 / s / s / s)
-    return s * max(abs(r), math.hypot(x1, y1), math.hypot(x2, y2))
+    return s * max(max(abs(r), math.hypot(x1, y1)), math.hypot(x2, y2))
 
 
 # -- any degree (the order-n path; numpy allowed) -------------------------------------------

@@ -34,6 +34,7 @@ from __future__ import annotations
 import cmath
 import math
 from collections.abc import Sequence
+from typing import Final
 
 import numpy as np
 
@@ -44,11 +45,11 @@ Shift12 = tuple[
     float, float, float, float, float, float, float, float, float, float, float, float
 ]  # fmt: skip
 
-_TWO_PI = 2.0 * math.pi
-_ZERO12: Shift12 = (0.0,) * 12
+_TWO_PI: Final = 2.0 * math.pi
+_ZERO12: Shift12 = (0.0,) * 12  # not Final: mypyc 2.4 leaves a Final RTuple from `*` unset
 
 
-UNIT_EDGE = 1.0 - 1e-9
+UNIT_EDGE: Final = 1.0 - 1e-9
 """|p| from which a pole counts as on or outside the unit circle (moves under 'modal'). Not
 1.0: the closed-form roots (order 3) and numpy's eigenvalues (order n) put a pole that lies
 exactly on the circle (e.g. A = 1 + z⁻¹ + z⁻² + z⁻³: −1 and ±j) a few 1e-16 either side."""
