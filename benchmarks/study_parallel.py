@@ -2,11 +2,13 @@
 
 Each configuration runs ``pss study run SCENARIOS --pss none,cpss,apss`` as its own
 process (``--workers 0``: in the process, no Dask; ``--workers 1`` and ``--workers 2``: the
-embedded cluster), timed from start to exit, so cluster start-up and the workers' imports
-count. The rounds are interleaved (serial, 1, 2, serial, 1, 2, …) so that a change of the
-machine's other load falls on every configuration alike; the load average before and
-after each run is printed. Ratios: serial / w2 and w1 / w2 (target, issue 13: w1 / w2
-≥ 1.7; "no slower than the serial run today" under a busy other core: serial / w2 ≥ 1).
+embedded cluster; no ``--workers``: the default, the idle cores and serial below two),
+timed from start to exit, so cluster start-up and the workers' imports count. The rounds
+are interleaved (serial, 1, 2, default, serial, …) so that a change of the machine's other
+load falls on every configuration alike; the load average before and after each run is
+printed. Ratios: serial / w2, w1 / w2 (target, issue 13: w1 / w2 ≥ 1.7) and serial /
+default ("no slower than the serial run today" under a busy other core: ≥ 1 within the
+default's 0.2 s measurement of the idle cores).
 
 Usage::
 
@@ -31,14 +33,19 @@ from pathlib import Path
 
 from machine import cpu_model  # benchmarks/machine.py
 
-CONFIGS = (("serial", "0"), ("w1", "1"), ("w2", "2"))
+CONFIGS: tuple[tuple[str, str | None], ...] = (
+    ("serial", "0"),
+    ("w1", "1"),
+    ("w2", "2"),
+    ("default", None),  # no --workers: the idle cores, serial below two (worker_count)
+)
 
 
-def run_once(scenarios: list[str], workers: str, seeds: int) -> float:
+def run_once(scenarios: list[str], workers: str | None, seeds: int) -> float:
     cmd = [
         sys.executable, "-c", "import sys; from firmware_py.cli import main; sys.exit(main())",
-        "study", "run", *scenarios, "--pss", "none,cpss,apss", "--workers", workers,
-        "--seeds", str(seeds),
+        "study", "run", *scenarios, "--pss", "none,cpss,apss", "--seeds", str(seeds),
+        *(["--workers", workers] if workers is not None else []),
     ]  # fmt: skip
     t0 = time.perf_counter()
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=3600)
@@ -80,8 +87,9 @@ def main() -> None:
     med = {k: statistics.median(v) for k, v in walls.items()}
     print(
         f"median: serial {med['serial']:.1f} s, 1 worker {med['w1']:.1f} s, "
-        f"2 workers {med['w2']:.1f} s; w1/w2 {med['w1'] / med['w2']:.2f}×, "
-        f"serial/w2 {med['serial'] / med['w2']:.2f}×"
+        f"2 workers {med['w2']:.1f} s, default {med['default']:.1f} s; "
+        f"w1/w2 {med['w1'] / med['w2']:.2f}×, serial/w2 {med['serial'] / med['w2']:.2f}×, "
+        f"serial/default {med['serial'] / med['default']:.2f}×"
     )
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -140,8 +140,8 @@ def _add_study_parsers(sub: Any) -> None:
         default=None,
         metavar="N",
         help="spread the runs over an embedded Dask cluster of N worker processes "
-        "(default: the cores, at most one per run; 0: one after the other in this process, "
-        "no Dask)",
+        "(default: the idle cores, measured over 0.2 s, at most one per run, and serial when "
+        "that is fewer than two; 0: one after the other in this process, no Dask)",
     )
     run.add_argument(
         "--scheduler",

@@ -21,7 +21,7 @@ import os
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -72,14 +72,49 @@ def one_blas_thread() -> contextlib.AbstractContextManager[object]:
     return limits
 
 
-def worker_count(workers: int | None, runs: int) -> int:
-    """Embedded workers for ``runs`` runs: ``workers`` as given (0: serial, no Dask), by
-    default the cores but no more than the runs (each worker costs a start-up)."""
-    if workers is None:
-        return max(1, min(runs, os.cpu_count() or 1))
-    if workers < 0:
-        raise PssError(f"--workers must be ≥ 0, got {workers}")
-    return workers
+def idle_cores(window_s: float = 0.2) -> float | None:
+    """How many CPUs were idle over the next ``window_s`` seconds (``/proc/stat``: idle and
+    iowait time over all time, times the CPU count); None where that cannot be read."""
+
+    def sample() -> tuple[int, int]:
+        with open("/proc/stat", encoding="ascii") as f:
+            fields = f.readline().split()
+        if not fields or fields[0] != "cpu" or len(fields) < 5:
+            raise ValueError("/proc/stat: no aggregate cpu line")
+        v = [int(x) for x in fields[1:9]]  # user nice system idle iowait irq softirq steal
+        return v[3] + v[4], sum(v)
+
+    try:
+        idle0, total0 = sample()
+        time.sleep(window_s)
+        idle1, total1 = sample()
+    except (OSError, ValueError):
+        return None
+    if total1 <= total0:
+        return None
+    return (idle1 - idle0) / (total1 - total0) * (os.cpu_count() or 1)
+
+
+def worker_count(
+    workers: int | None, runs: int, idle: Callable[[], float | None] = idle_cores
+) -> int:
+    """Embedded workers for ``runs`` runs: ``workers`` as given (0: serial, no Dask).
+
+    By default the idle cores (``idle()``, rounded; all of them where it is unknown), no
+    more than the runs, and 0 (serial) when that leaves fewer than two: one Dask worker is
+    slower than the loop in this process (its start-up and transfers: ``pss study run all``
+    6.5-10.3 s on one worker against 4.8-5.6 s serial, 2026-12-18), and so are two workers on
+    one free core (6.8-7.2 s against 4.8-5.1 s serial with the other core busy)."""
+    if workers is not None:
+        if workers < 0:
+            raise PssError(f"--workers must be ≥ 0, got {workers}")
+        return workers
+    n = min(runs, os.cpu_count() or 1)
+    if n >= 2:
+        free = idle()
+        if free is not None:
+            n = min(n, int(free + 0.5))
+    return n if n >= 2 else 0
 
 
 def cost_rank(task: RunTask) -> tuple[bool, bool, float]:
@@ -182,15 +217,19 @@ def run_scenarios(args: argparse.Namespace) -> int:
     t0 = time.monotonic()
     workers = getattr(args, "workers", 0)
     scheduler = getattr(args, "scheduler", None)
-    n_workers = worker_count(workers, total)
+    n_workers = 0 if scheduler is not None else worker_count(workers, total)
     if scheduler is not None:
         where = f"on the Dask cluster at {scheduler}"
     elif n_workers == 0:
         where = "one after the other in this process"
+        if workers is None:  # the default chose it (worker_count)
+            cores = os.cpu_count() or 1
+            why = "one run" if total < 2 else f"fewer than 2 of the {cores} cores idle"
+            where += f" ({why}; --workers N for N Dask workers)"
     else:
         where = f"on {n_workers} embedded Dask worker process(es)"
     print(f"running {where}", file=sys.stderr, flush=True)
-    for task, res in execute_runs(tasks, workers, scheduler):
+    for task, res in execute_runs(tasks, n_workers, scheduler):
         done[task.index] = res
         print(
             progress_line(len(done), total, res, time.monotonic() - t0)

@@ -9,9 +9,12 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import subprocess
 import sys
 import textwrap
+import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +22,7 @@ import pytest
 
 from firmware_py.errors import PssError
 from sim_hil.scenarios import resolve
-from sim_hil.studies.study_cli import RunTask, cost_rank, worker_count
+from sim_hil.studies.study_cli import RunTask, cost_rank, idle_cores, worker_count
 
 ROOT = Path(__file__).resolve().parents[2]
 PSS = [sys.executable, "-c", "import sys; from firmware_py.cli import main; sys.exit(main())"]
@@ -87,13 +90,37 @@ def test_a_run_that_fails_in_a_worker_fails_the_study() -> None:
     assert p.stdout.startswith("raised") and "fancy" in p.stdout
 
 
-def test_worker_count() -> None:
+def test_worker_count(monkeypatch: pytest.MonkeyPatch) -> None:
     assert worker_count(0, 10) == 0
     assert worker_count(3, 1) == 3  # as asked
-    assert worker_count(None, 1) == 1  # default: no more workers than runs
-    assert 1 <= worker_count(None, 100) <= 100
     with pytest.raises(PssError, match="--workers"):
         worker_count(-1, 3)
+    monkeypatch.setattr(os, "cpu_count", lambda: 4)
+    assert worker_count(None, 100, idle=lambda: 3.9) == 4  # default: the idle cores
+    assert worker_count(None, 100, idle=lambda: 2.4) == 2
+    assert worker_count(None, 3, idle=lambda: 4.0) == 3  # no more workers than runs
+    assert worker_count(None, 100, idle=lambda: None) == 4  # unknown: all cores
+    # fewer than two: serial (one Dask worker, or two on one free core, is slower)
+    assert worker_count(None, 100, idle=lambda: 1.4) == 0
+    assert worker_count(None, 1, idle=lambda: 4.0) == 0
+    monkeypatch.setattr(os, "cpu_count", lambda: 1)
+    assert worker_count(None, 100, idle=lambda: 1.0) == 0
+
+
+def test_idle_cores_reads_this_machine() -> None:
+    """Against a busy-wait in this process: at least one core is not idle over the window."""
+    cores = os.cpu_count() or 1
+    measured: list[float | None] = []
+    measure = threading.Thread(target=lambda: measured.append(idle_cores(0.3)))
+    measure.start()
+    t_end = time.monotonic() + 0.35
+    while time.monotonic() < t_end:  # this thread keeps one core busy meanwhile
+        pass
+    measure.join()
+    (idle,) = measured
+    if idle is None:
+        pytest.skip("/proc/stat is not readable here")
+    assert 0.0 <= idle <= cores - 0.5
 
 
 def test_dask_gets_the_longest_runs_first() -> None:
