@@ -8,7 +8,7 @@ are interleaved (serial, 1, 2, default, serial, …) so that a change of the mac
 load falls on every configuration alike; the load average before and after each run is
 printed. Ratios: serial / w2, w1 / w2 (target, issue 13: w1 / w2 ≥ 1.7) and serial /
 default ("no slower than the serial run today" under a busy other core: ≥ 1 within the
-default's 0.2 s measurement of the idle cores).
+default's 0.1 s measurement of the idle cores).
 
 Usage::
 

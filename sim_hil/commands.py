@@ -140,7 +140,7 @@ def _add_study_parsers(sub: Any) -> None:
         default=None,
         metavar="N",
         help="spread the runs over an embedded Dask cluster of N worker processes "
-        "(default: the idle cores, measured over 0.2 s, at most one per run, and serial when "
+        "(default: the idle cores, measured over 0.1 s, at most one per run, and serial when "
         "that is fewer than two; 0: one after the other in this process, no Dask)",
     )
     run.add_argument(

@@ -72,9 +72,11 @@ def one_blas_thread() -> contextlib.AbstractContextManager[object]:
     return limits
 
 
-def idle_cores(window_s: float = 0.2) -> float | None:
+def idle_cores(window_s: float = 0.1) -> float | None:
     """How many CPUs were idle over the next ``window_s`` seconds (``/proc/stat``: idle and
-    iowait time over all time, times the CPU count); None where that cannot be read."""
+    iowait time over all time, times the CPU count); None where that cannot be read. The
+    counters tick at 100 Hz per CPU: over 0.1 s on two CPUs, 20 ticks, which tells one busy
+    core from none (the count is rounded)."""
 
     def sample() -> tuple[int, int]:
         with open("/proc/stat", encoding="ascii") as f:
