@@ -8,7 +8,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from firmware_py.poly import max_root_modulus, monic_cubic_roots, polyval3, real_roots_in
+from firmware_py.poly import finite, max_root_modulus, monic_cubic_roots, polyval3, real_roots_in
 
 coef = st.floats(-10.0, 10.0, allow_nan=False)
 
@@ -78,3 +78,18 @@ def test_root_modulus_never_raises_over_the_whole_float_range(
     assert isinstance(rho, float)
     if max(abs(a1), abs(a2), abs(a3)) < 1e100:
         assert math.isfinite(rho)
+
+
+@settings(max_examples=500, deadline=None)
+@given(st.floats(allow_nan=True, allow_infinity=True, allow_subnormal=True))
+def test_finite_is_math_isfinite(x: float) -> None:
+    """poly.finite (x − x == 0.0, what the compiled step uses) is math.isfinite for every
+    double: the extremes, subnormals, signed zeros, ±inf and NaN."""
+    assert finite(x) is math.isfinite(x)
+
+
+def test_finite_at_the_edges() -> None:
+    for x in (0.0, -0.0, 5e-324, -5e-324, 1.7976931348623157e308, -1.7976931348623157e308):
+        assert finite(x)
+    for x in (math.inf, -math.inf, math.nan, -math.nan):
+        assert not finite(x)
