@@ -229,11 +229,10 @@ class FlnIdentifier:
         self._theta_sq_max = config.theta_limit**2
         self._gamma = config.innovation_gate
         self._gate_a = 1.0 / config.innovation_window
-        self._gate_floor = config.excitation_min
         self._gate_max = config.innovation_gate_max
         # the rest of what every update reads, as attributes (a compiled class reads its own
         # natively; the configuration dataclass is not compiled)
-        self._excitation_min = config.excitation_min
+        self._excitation_min = config.excitation_min  # also the innovation gate's floor
         self._lambda0 = config.lambda0
         self._sigma0 = config.sigma0
         self._lambda_min = config.lambda_min
@@ -341,7 +340,7 @@ class FlnIdentifier:
             self._ms = ms + self._gate_a * (yy - ms)
         if (
             self._gamma > 0.0
-            and e * e > self._gamma * ms + self._gate_floor
+            and e * e > self._gamma * ms + self._excitation_min
             and self._skips < self._gate_max
         ):
             self._skips += 1

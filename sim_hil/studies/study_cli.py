@@ -2,11 +2,12 @@
 then the tables, the JSON, the figures and the COMTRADE/CSV exports.
 
 Execution: every run (scenario × stabiliser × APSS seed) is independent. With ``--workers
-N`` (default: the machine's cores) they are Dask tasks on the embedded ``LocalCluster`` of
-``pss study envelope`` (:func:`~sim_hil.studies.envelope_run.dask_client`: one thread and one
-BLAS thread per worker process, bound to 127.0.0.1), or with ``--scheduler ADDRESS`` on an
-existing cluster, submitted longest first (:func:`cost_rank`); ``--workers 0`` runs them one
-after the other in this process (no Dask).
+N`` (default: the idle cores, serial below two: :func:`worker_count`) they are Dask tasks on
+the embedded ``LocalCluster`` of ``pss study envelope``
+(:func:`~sim_hil.studies.envelope_run.dask_client`: one thread and one BLAS thread per worker
+process, bound to 127.0.0.1), or with ``--scheduler ADDRESS`` on an existing cluster,
+submitted longest first (:func:`cost_rank`); ``--workers 0`` runs them one after the other in
+this process (no Dask).
 Progress lines come as runs finish; the tables, JSON, figures and exports are in the serial
 order whatever the execution, and each run's result does not depend on where it ran (a run
 is a deterministic function of its scenario, stabiliser and seed: tests/sim_hil/
