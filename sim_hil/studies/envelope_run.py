@@ -3,13 +3,14 @@
 Execution (:func:`run_sweep`): every operating point is one independent Dask task
 (:func:`~sim_hil.studies.envelope_point.evaluate_point`). By default the sweep starts an
 embedded ``LocalCluster``: ``workers`` processes (default: the machine's cores) with one
-thread each, forked from a forkserver (:data:`WORKER_START_METHOD`), BLAS pinned to one
-thread in every worker (``OMP_NUM_THREADS`` and friends set before the worker starts),
-scheduler, workers and nannies bound to 127.0.0.1, no dashboard (``dashboard=True``: on
-127.0.0.1, a free port). ``scheduler`` (an address such
-as ``tcp://127.0.0.1:8786``) submits to an existing cluster instead (start its workers
-with ``dask worker ADDRESS --nthreads 1``, from an environment with this project
-installed).
+thread each, forked from a forkserver (:data:`WORKER_START_METHOD`), without Dask's
+profiler (:data:`WORKER_PROFILE`), BLAS pinned to one thread in every worker
+(``OMP_NUM_THREADS`` and friends set before the worker starts), scheduler, workers and
+nannies bound to 127.0.0.1, no dashboard (``dashboard=True``: on 127.0.0.1, a free port).
+``scheduler`` (an address such as ``tcp://127.0.0.1:8786``) submits to an existing cluster
+instead (start its workers with ``dask worker ADDRESS --nthreads 1``, from an environment
+with this project installed; ``DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False`` turns
+their profiler off as here).
 
 Journal (``<out>/journal.jsonl``): the first line is the sweep's spec and its digest; then
 one line per finished point, appended, flushed and fsynced as each result arrives, and one
@@ -61,6 +62,14 @@ closes (numba's and LLVM's teardown): closing took 0.3-0.6 s, forked 0.04-0.08 s
 ``pss study run all`` timelines each, 2026-12-18). The forkserver is a single-threaded
 process that this one starts with its first cluster; it stays (idle, for the next cluster)
 until this process exits."""
+WORKER_PROFILE = False
+"""Whether the embedded workers run Dask's statistical profiler (Dask's default: yes, a
+sample of the task thread's stack every 10 ms, taking the GIL from the task). Off: one
+five-machine APSS run (mm-g3-step), alternated 20 times between this process and a worker,
+took 1.04-1.06× as long in the worker with the profiler and 0.95-0.98× without it (median
+of the pairs, two interleaved rounds each, 2026-12-23; ``pss study run all`` on one warm
+worker of an existing cluster: 10-15 % slower than in-process with it, the same without).
+The dashboard's profile page is then empty; the rest of the dashboard stays."""
 DASK_LOGGERS = ("distributed", "dask", "tornado", "asyncio", "bokeh")
 
 
@@ -240,6 +249,9 @@ def dask_client(
     start = dask.config.set(
         {
             "distributed.worker.multiprocessing-method": WORKER_START_METHOD,
+            # Dask's profiler takes the GIL every 10 ms to walk the task thread's stack:
+            # the runs took 4-10 % longer in a worker than in this process (WORKER_PROFILE)
+            "distributed.worker.profile.enabled": WORKER_PROFILE,
             # in os.environ when the first worker starts, so the forkserver has them before
             # anything loads a BLAS (Nanny's `env` is applied only after the fork)
             "distributed.nanny.pre-spawn-environ": {

@@ -310,6 +310,18 @@ def test_workers_are_forked_from_a_forkserver_with_one_blas_thread() -> None:
         assert v["blas_threads"] and set(v["blas_threads"]) == {1}, v
 
 
+def _worker_profiles(dask_worker: Any) -> bool:
+    return "profile" in dask_worker.periodic_callbacks
+
+
+def test_embedded_workers_run_without_dasks_profiler() -> None:
+    """WORKER_PROFILE: no 10 ms stack sampling in the embedded workers (it made the runs
+    10-15 % slower than in-process); an existing cluster keeps its own setting."""
+    with dask_client(1, None) as client:
+        seen = client.run(_worker_profiles)
+    assert list(seen.values()) == [False]
+
+
 def test_worker_output_goes_to_the_log_not_the_terminal(
     tmp_path: Path, capfd: pytest.CaptureFixture[str]
 ) -> None:

@@ -131,7 +131,7 @@ class GeneratorSchedule:
     @property
     def phasors(self) -> ComplexArray:
         """Terminal voltage phasors ``V e^{jδ}``, pu."""
-        return np.array(self.V) * np.exp(1j * np.array(self.delta))
+        return np.asarray(np.array(self.V) * np.exp(1j * np.array(self.delta)), dtype=np.complex128)
 
 
 THESIS_SCHEDULE = GeneratorSchedule()
@@ -346,7 +346,7 @@ def solve_with_generator_voltages(
     ng = params.n_generators
     Y = bus_admittance(params)
     V_load = -np.linalg.solve(Y[ng:, ng:], Y[ng:, :ng] @ V_gen)
-    V = np.concatenate([V_gen, V_load])
+    V = np.concatenate([V_gen, V_load], dtype=np.complex128)
     current = Y[:ng] @ V
     return PowerFlowSolution(V=V, I_gen=current, S_gen=V_gen * np.conj(current))
 
