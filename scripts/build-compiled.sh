@@ -33,7 +33,7 @@ if [ "${#need[@]}" -gt 0 ]; then
 fi
 # the build's own requirements (build-system.requires), in the venv: --no-build-isolation
 # is what lets the build use the venv's mypy
-"$PY" -m pip install --quiet 'setuptools>=77' wheel
+"$PY" -m pip install --quiet -c constraints.txt 'setuptools>=77' wheel
 rm -rf build/compiled-wheel build/compiled
 echo "building the compiled wheel (mypyc + gcc) ..."
 FLN_APSS_MYPYC=1 "$PY" -m pip wheel --quiet --no-build-isolation --no-deps \

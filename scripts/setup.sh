@@ -8,5 +8,6 @@ PY=${PYTHON:-python3}
 if [ ! -x .venv/bin/python ]; then
     "$PY" -m venv .venv
 fi
-.venv/bin/python -m pip install --quiet --upgrade pip
-.venv/bin/python -m pip install --quiet -e '.[studies,test,lint]'
+# constraints.txt: the versions .ci/run last passed with (its header says how to move on)
+.venv/bin/python -m pip install --quiet -c constraints.txt --upgrade pip
+.venv/bin/python -m pip install --quiet -c constraints.txt -e '.[studies,test,lint]'
