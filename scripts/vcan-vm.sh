@@ -122,7 +122,7 @@ fi
 if [ ! -x "$VENV/bin/vng" ]; then
     [ "$INSTALL" = 1 ] || die 5 "virtme-ng is not installed in $VENV (pip install virtme-ng)"
     log "installing virtme-ng into $VENV"
-    "$VENV/bin/python" -m pip install --quiet virtme-ng </dev/null \
+    "$VENV/bin/python" -m pip install --quiet -c "$ROOT/constraints.txt" virtme-ng </dev/null \
         || die 5 "pip install virtme-ng failed"
 fi
 KERNEL=$(find_kernel)

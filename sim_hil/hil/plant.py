@@ -172,8 +172,17 @@ class HilPlant:
 
     # -- commands ---------------------------------------------------------------------------
     def _drain(self, now_ns: int) -> None:
+        """Handle the frames already received. A receive that fails (the link is down:
+        ``ENETDOWN``) is counted in ``rx_errors`` and ends the drain, as in
+        :meth:`_wait_until`; the plant runs on with the commands it has (the AVR side's
+        timeout zeroes a silent unit's output)."""
         while True:
-            msg = self.bus.recv(timeout=0)
+            try:
+                msg = self.bus.recv(timeout=0)
+            except (can.CanError, OSError, ValueError) as exc:
+                self.stats["rx_errors"] += 1
+                log.debug("receive failed: %s", exc)
+                return
             if msg is None:
                 return
             self._handle(msg, now_ns)
@@ -473,7 +482,7 @@ class HilPlant:
             try:
                 self.bus.send(msg)
                 self.stats["frames_sent"] += 1
-            except can.CanError as exc:
+            except (can.CanError, OSError) as exc:
                 self.stats["tx_errors"] = self.stats.get("tx_errors", 0) + 1
                 log.debug("send failed: %s", exc)
 

@@ -195,6 +195,41 @@ def test_real_sleep_waits_in_recv_and_stamps_commands_on_arrival(
     assert sum(plant.avr["G1"].counters.values()) == 1  # through the AVR-side checks
 
 
+class _LinkDown(can.BusABC):
+    """A bus whose link goes down: every receive and send fails as SocketCAN's do
+    (``ENETDOWN``, wrapped by python-can)."""
+
+    def __init__(self) -> None:
+        super().__init__(channel="down")
+        self.down = False
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        if self.down:
+            raise can.CanOperationError("Error receiving: Network is down", 100)
+        return None, False
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if self.down:
+            raise can.CanOperationError("Failed to transmit: Network is down", 100)
+
+
+def test_the_plant_runs_through_a_link_that_is_down() -> None:
+    """The receive that fails in the drain after each plant step (not only the one in
+    the wait) is counted and the run goes on: the plant process died on it in the vcan
+    fault test (`ip link set vcan0 down`, 2026-12-23)."""
+    ft = FakeTime()
+    bus = _LinkDown()
+    plant = HilPlant(
+        scenario_from_mapping(SC), bus, PlantRunConfig(), clock_ns=ft.clock, sleep=ft.sleep
+    )
+    ft.hooks.append(lambda: setattr(bus, "down", ft.ns >= 1_500_000_000))
+    plant.run(duration_s=1.0)
+    assert plant.stats["rx_errors"] > 0 and plant.stats["tx_errors"] > 0
+    assert plant.stats["inner_steps"] == round(1.0 * PlantRunConfig().plant_rate_hz)
+    assert plant.avr["G1"].vs == 0.0  # nothing was ever commanded
+    bus.shutdown()
+
+
 def test_pss_hil_warns_about_plant_stalls_and_late_commands() -> None:
     from sim_hil.hil.hil_cli import plant_warnings
 
