@@ -140,8 +140,9 @@ def _add_study_parsers(sub: Any) -> None:
         default=None,
         metavar="N",
         help="spread the runs over an embedded Dask cluster of N worker processes "
-        "(default: the idle cores, measured over 0.1 s, at most one per run, and serial when "
-        "that is fewer than two; 0: one after the other in this process, no Dask)",
+        "(default: the idle cores, measured over 0.1 s, at most one per run; serial when "
+        "that is fewer than two or when the study is too short for Dask's ~2 s start-up to "
+        "pay; 0: one after the other in this process, no Dask)",
     )
     run.add_argument(
         "--scheduler",

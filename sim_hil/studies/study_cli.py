@@ -2,7 +2,8 @@
 then the tables, the JSON, the figures and the COMTRADE/CSV exports.
 
 Execution: every run (scenario × stabiliser × APSS seed) is independent. With ``--workers
-N`` (default: the idle cores, serial below two: :func:`worker_count`) they are Dask tasks on
+N`` (default: the idle cores, serial below two or for a short study: :func:`worker_count`)
+they are Dask tasks on
 the embedded ``LocalCluster`` of ``pss study envelope``
 (:func:`~sim_hil.studies.envelope_run.dask_client`: one thread and one BLAS thread per worker
 process, bound to 127.0.0.1), or with ``--scheduler ADDRESS`` on an existing cluster,
@@ -32,7 +33,16 @@ from sim_hil.scenarios import Scenario, resolve
 from sim_hil.studies.dispatch import PSS_KINDS, runner_for
 from sim_hil.studies.results import RunResult
 
-__all__ = ["RunTask", "execute_runs", "progress_line", "run_one", "run_scenarios", "worker_count"]
+__all__ = [
+    "RunTask",
+    "dask_pays",
+    "execute_runs",
+    "expected_work_s",
+    "progress_line",
+    "run_one",
+    "run_scenarios",
+    "worker_count",
+]
 
 
 @dataclass(frozen=True)
@@ -98,8 +108,43 @@ def idle_cores(window_s: float = 0.1) -> float | None:
     return (idle1 - idle0) / (total1 - total0) * (os.cpu_count() or 1)
 
 
+RUN_COST_S_PER_SIM_S: dict[tuple[str, bool], float] = {
+    ("five-machine", True): 5.1e-3,
+    ("five-machine", False): 3.0e-3,
+    ("smib", True): 1.8e-3,
+    ("smib", False): 1.7e-3,
+}
+"""A run's serial cost per simulated second (the scenario, plus the commissioning for an
+APSS run), by (system, APSS): medians over two serial passes of ``pss study run all``
+(2026-12-23, AMD EPYC; five machines 2.3-6.8 ms, one machine 1.4-2.8 ms per simulated
+second, post-processing included). Only :func:`expected_work_s` reads them, against
+:data:`DASK_START_S` measured on the same machine: both scale with the machine's speed."""
+DASK_START_S = 2.0
+"""What the embedded cluster costs beyond the serial loop, s: its start (scheduler and
+forked workers, 0.65-1.07 s), the workers' imports and kernel loads, the transfers and the
+close (``pss study run all`` timelines, 2 workers against serial, 2026-12-23: 1.7-2.1 s on a
+quiet stretch)."""
+DASK_GAIN_MARGIN = 1.5
+"""The default takes Dask only when the time it saves is this many times its cost."""
+
+
+def expected_work_s(tasks: list[RunTask]) -> float:
+    """The runs' serial time, estimated from :data:`RUN_COST_S_PER_SIM_S`, s."""
+    total = 0.0
+    for t in tasks:
+        apss = t.pss == "apss"
+        rate = RUN_COST_S_PER_SIM_S.get(
+            (t.scenario.system, apss), RUN_COST_S_PER_SIM_S[("five-machine", apss)]
+        )
+        total += rate * (t.scenario.duration_s + (t.commission_s if apss else 0.0))
+    return total
+
+
 def worker_count(
-    workers: int | None, runs: int, idle: Callable[[], float | None] = idle_cores
+    workers: int | None,
+    runs: int,
+    idle: Callable[[], float | None] = idle_cores,
+    work_s: float | None = None,
 ) -> int:
     """Embedded workers for ``runs`` runs: ``workers`` as given (0: serial, no Dask).
 
@@ -107,17 +152,30 @@ def worker_count(
     more than the runs, and 0 (serial) when that leaves fewer than two: one Dask worker is
     slower than the loop in this process (its start-up and transfers: ``pss study run all``
     6.5-10.3 s on one worker against 4.8-5.6 s serial, 2026-12-18), and so are two workers on
-    one free core (6.8-7.2 s against 4.8-5.1 s serial with the other core busy)."""
+    one free core (6.8-7.2 s against 4.8-5.1 s serial with the other core busy). Serial too
+    when ``work_s`` (the runs' serial time, :func:`expected_work_s`) is too short for Dask
+    to pay: N workers save ``work_s · (1 − 1/N)``, which must reach
+    ``DASK_GAIN_MARGIN · DASK_START_S`` (``pss study run all``, about 4.5 s of runs, is
+    serial on 2 cores, 1.5 s saved for 2 s paid, and on Dask from 4; with ``--seeds 5``,
+    about 17 s, on Dask from 2)."""
     if workers is not None:
         if workers < 0:
             raise PssError(f"--workers must be ≥ 0, got {workers}")
         return workers
     n = min(runs, os.cpu_count() or 1)
+    if n >= 2 and not dask_pays(work_s, n):
+        return 0  # not even on every core: no need to measure the idle ones
     if n >= 2:
         free = idle()
         if free is not None:
             n = min(n, int(free + 0.5))
-    return n if n >= 2 else 0
+    return n if n >= 2 and dask_pays(work_s, n) else 0
+
+
+def dask_pays(work_s: float | None, n: int) -> bool:
+    """Whether ``n`` workers save :data:`DASK_GAIN_MARGIN` times :data:`DASK_START_S` on
+    ``work_s`` of serial runs (None: unknown, taken as yes)."""
+    return work_s is None or work_s * (1 - 1 / n) >= DASK_GAIN_MARGIN * DASK_START_S
 
 
 def cost_rank(task: RunTask) -> tuple[bool, bool, float]:
@@ -220,14 +278,20 @@ def run_scenarios(args: argparse.Namespace) -> int:
     t0 = time.monotonic()
     workers = getattr(args, "workers", 0)
     scheduler = getattr(args, "scheduler", None)
-    n_workers = 0 if scheduler is not None else worker_count(workers, total)
+    work_s = expected_work_s(tasks)
+    n_workers = 0 if scheduler is not None else worker_count(workers, total, work_s=work_s)
     if scheduler is not None:
         where = f"on the Dask cluster at {scheduler}"
     elif n_workers == 0:
         where = "one after the other in this process"
         if workers is None:  # the default chose it (worker_count)
             cores = os.cpu_count() or 1
-            why = "one run" if total < 2 else f"fewer than 2 of the {cores} cores idle"
+            if total < 2:
+                why = "one run"
+            elif not dask_pays(work_s, min(total, cores)):
+                why = f"about {work_s:.0f} s of runs, too short to pay for Dask's start-up"
+            else:
+                why = f"too few of the {cores} cores idle for Dask to pay"
             where += f" ({why}; --workers N for N Dask workers)"
     else:
         where = f"on {n_workers} embedded Dask worker process(es)"

@@ -22,7 +22,16 @@ import pytest
 
 from firmware_py.errors import PssError
 from sim_hil.scenarios import resolve
-from sim_hil.studies.study_cli import RunTask, cost_rank, idle_cores, worker_count
+from sim_hil.studies.study_cli import (
+    DASK_GAIN_MARGIN,
+    DASK_START_S,
+    RunTask,
+    cost_rank,
+    dask_pays,
+    expected_work_s,
+    idle_cores,
+    worker_count,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 PSS = [sys.executable, "-c", "import sys; from firmware_py.cli import main; sys.exit(main())"]
@@ -105,6 +114,35 @@ def test_worker_count(monkeypatch: pytest.MonkeyPatch) -> None:
     assert worker_count(None, 1, idle=lambda: 4.0) == 0
     monkeypatch.setattr(os, "cpu_count", lambda: 1)
     assert worker_count(None, 100, idle=lambda: 1.0) == 0
+
+
+def test_the_default_runs_short_studies_serially(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Dask only where it saves DASK_GAIN_MARGIN times its start-up (DASK_START_S):
+    ``pss study run all`` is serial on two cores, on Dask on four; ``--seeds 5`` on two."""
+    monkeypatch.setattr(os, "cpu_count", lambda: 2)
+    tasks = [
+        RunTask(i, sc, k, "speed", 60.0)
+        for i, (sc, k) in enumerate(
+            (sc, k) for sc in resolve("all") for k in ("none", "cpss", "apss")
+        )
+    ]
+    work = expected_work_s(tasks)
+    assert 3.0 < work < 7.0  # 4.3-5.3 s of runs measured serially (2026-12-23)
+    seeds = [*tasks, *(t for t in tasks if t.pss == "apss" for _ in range(4))]
+    assert expected_work_s(seeds) > 3 * work
+
+    def no_measurement() -> float:
+        raise AssertionError("the idle cores were measured for a study Dask cannot speed up")
+
+    assert worker_count(None, len(tasks), idle=no_measurement, work_s=work) == 0
+    assert worker_count(None, len(seeds), idle=lambda: 2.0, work_s=expected_work_s(seeds)) == 2
+    assert worker_count(2, len(tasks), work_s=work) == 2  # as asked, whatever the work
+    monkeypatch.setattr(os, "cpu_count", lambda: 4)
+    assert worker_count(None, len(tasks), idle=lambda: 4.0, work_s=work) == 4
+    # four cores would pay, the two idle ones do not: measured, then serial
+    assert worker_count(None, len(tasks), idle=lambda: 2.0, work_s=work) == 0
+    assert dask_pays(None, 2) and dask_pays(DASK_GAIN_MARGIN * DASK_START_S * 2, 2)
+    assert not dask_pays(DASK_GAIN_MARGIN * DASK_START_S * 2 - 0.01, 2)
 
 
 def test_idle_cores_reads_this_machine() -> None:
