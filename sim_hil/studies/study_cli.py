@@ -155,9 +155,9 @@ def worker_count(
     one free core (6.8-7.2 s against 4.8-5.1 s serial with the other core busy). Serial too
     when ``work_s`` (the runs' serial time, :func:`expected_work_s`) is too short for Dask
     to pay: N workers save ``work_s · (1 − 1/N)``, which must reach
-    ``DASK_GAIN_MARGIN · DASK_START_S`` (``pss study run all``, about 4.5 s of runs, is
-    serial on 2 cores, 1.5 s saved for 2 s paid, and on Dask from 4; with ``--seeds 5``,
-    about 17 s, on Dask from 2)."""
+    ``DASK_GAIN_MARGIN · DASK_START_S`` = 3 s (``pss study run all``, about 4.5 s of runs,
+    is serial on 2 cores, 2.25 s saved, and on Dask from 4, 3.4 s; with ``--seeds 5``, about
+    17 s, on Dask from 2)."""
     if workers is not None:
         if workers < 0:
             raise PssError(f"--workers must be ≥ 0, got {workers}")
