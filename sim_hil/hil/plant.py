@@ -171,19 +171,27 @@ class HilPlant:
         self._sample_lags: list[int] = []  # ns after its instant each period's sample left
 
     # -- commands ---------------------------------------------------------------------------
+    def _recv(self, timeout: float) -> tuple[bool, can.Message | None]:
+        """``(ok, frame)`` from one receive. A receive that fails (the link is down:
+        ``ENETDOWN``) is counted in ``rx_errors`` and gives ``(False, None)``: the plant
+        runs on with the commands it has (the AVR side's timeout zeroes a silent unit)."""
+        try:
+            return True, self.bus.recv(timeout=timeout)
+        except (can.CanError, OSError, ValueError) as exc:
+            self.stats["rx_errors"] += 1
+            log.debug("receive failed: %s", exc)
+            return False, None
+
+    def _sleep_until(self, deadline_ns: int) -> None:
+        now = self._clock_ns()
+        if deadline_ns > now:
+            self._sleep((deadline_ns - now) / 1e9)
+
     def _drain(self, now_ns: int) -> None:
-        """Handle the frames already received. A receive that fails (the link is down:
-        ``ENETDOWN``) is counted in ``rx_errors`` and ends the drain, as in
-        :meth:`_wait_until`; the plant runs on with the commands it has (the AVR side's
-        timeout zeroes a silent unit's output)."""
+        """Handle the frames already received; a failed receive ends the drain."""
         while True:
-            try:
-                msg = self.bus.recv(timeout=0)
-            except (can.CanError, OSError, ValueError) as exc:
-                self.stats["rx_errors"] += 1
-                log.debug("receive failed: %s", exc)
-                return
-            if msg is None:
+            ok, msg = self._recv(0)
+            if not ok or msg is None:
                 return
             self._handle(msg, now_ns)
 
@@ -192,19 +200,12 @@ class HilPlant:
         so each command is handled and stamped when it arrives, not at the next plant step
         (the alignment and :meth:`command_timing` need the arrival times)."""
         if self._sleep is not time.sleep:
-            now = self._clock_ns()
-            if deadline_ns > now:
-                self._sleep((deadline_ns - now) / 1e9)
+            self._sleep_until(deadline_ns)
             return
         while (now := self._clock_ns()) < deadline_ns:
-            try:
-                msg = self.bus.recv(timeout=(deadline_ns - now) / 1e9)
-            except (can.CanError, OSError, ValueError) as exc:
-                self.stats["rx_errors"] += 1
-                log.debug("receive failed: %s", exc)
-                now = self._clock_ns()
-                if deadline_ns > now:
-                    self._sleep((deadline_ns - now) / 1e9)
+            ok, msg = self._recv((deadline_ns - now) / 1e9)
+            if not ok:
+                self._sleep_until(deadline_ns)
                 return
             if msg is not None:
                 self._handle(msg, self._clock_ns())
@@ -212,9 +213,7 @@ class HilPlant:
                 # recv gave up well before its timeout: python-can's socketcand client does
                 # so at once when the hub closed the connection, so sleep instead of spinning
                 self.stats["rx_early_returns"] = self.stats.get("rx_early_returns", 0) + 1
-                now = self._clock_ns()
-                if deadline_ns > now:
-                    self._sleep((deadline_ns - now) / 1e9)
+                self._sleep_until(deadline_ns)
                 return
 
     def _handle(self, msg: can.Message, now_ns: int) -> None:

@@ -316,7 +316,7 @@ def _worker_profiles(dask_worker: Any) -> bool:
 
 def test_embedded_workers_run_without_dasks_profiler() -> None:
     """WORKER_PROFILE: no 10 ms stack sampling in the embedded workers (it made the runs
-    10-15 % slower than in-process); an existing cluster keeps its own setting."""
+    4-10 % slower than in-process); an existing cluster keeps its own setting."""
     with dask_client(1, None) as client:
         seen = client.run(_worker_profiles)
     assert list(seen.values()) == [False]

@@ -116,16 +116,21 @@ def test_worker_count(monkeypatch: pytest.MonkeyPatch) -> None:
     assert worker_count(None, 100, idle=lambda: 1.0) == 0
 
 
-def test_the_default_runs_short_studies_serially(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Dask only where it saves DASK_GAIN_MARGIN times its start-up (DASK_START_S):
-    ``pss study run all`` is serial on two cores, on Dask on four; ``--seeds 5`` on two."""
-    monkeypatch.setattr(os, "cpu_count", lambda: 2)
-    tasks = [
+def _all_tasks() -> list[RunTask]:
+    """``pss study run all --pss none,cpss,apss``'s runs, in its order."""
+    return [
         RunTask(i, sc, k, "speed", 60.0)
         for i, (sc, k) in enumerate(
             (sc, k) for sc in resolve("all") for k in ("none", "cpss", "apss")
         )
     ]
+
+
+def test_the_default_runs_short_studies_serially(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Dask only where it saves DASK_GAIN_MARGIN times its start-up (DASK_START_S):
+    ``pss study run all`` is serial on two cores, on Dask on four; ``--seeds 5`` on two."""
+    monkeypatch.setattr(os, "cpu_count", lambda: 2)
+    tasks = _all_tasks()
     work = expected_work_s(tasks)
     assert 3.0 < work < 7.0  # 4.3-5.3 s of runs measured serially (2026-12-23)
     seeds = [*tasks, *(t for t in tasks if t.pss == "apss" for _ in range(4))]
@@ -164,12 +169,7 @@ def test_idle_cores_reads_this_machine() -> None:
 def test_dask_gets_the_longest_runs_first() -> None:
     """Submitted in cost_rank order, longest first: five-machine APSS runs, then
     single-machine APSS runs, then the runs without an adaptive stabiliser."""
-    tasks = [
-        RunTask(i, sc, k, "speed", 60.0)
-        for i, (sc, k) in enumerate(
-            (sc, k) for sc in resolve("all") for k in ("none", "cpss", "apss")
-        )
-    ]
+    tasks = _all_tasks()
     ordered = sorted(tasks, key=cost_rank, reverse=True)
     kinds = [(t.pss == "apss", t.scenario.system == "five-machine") for t in ordered]
     n_mm_apss = sum(a and m for a, m in kinds)
