@@ -10,8 +10,8 @@ from that network's solution at operating point #1 (C.6) so that every derivativ
 at ``t = 0``. G3 therefore starts at P = 0.8095 pu, not the tabulated (inconsistent) 1.8055.
 
 State vector: ``δ_1..δ_N, ω_1..ω_N, e'_q1..N, e''_q1..N, e''_d1..N`` and then, per unit,
-``v_c, x_ll1, x_ll2, v_a, x_f`` (ST1A), ``x_g`` (governor) and, with a CPSS, the six PSS1A
-states; names are ``"G3.omega"``, ``"G1.pss_xw"`` and so on (:attr:`MultiMachinePlant.state_names`).
+``v_c, x_ll1, x_ll2, v_a, x_f`` (ST1A), ``x_g`` (governor) and, with a fixed stabiliser, the
+six PSS1A or the 19 PSS2B states (:mod:`~sim_hil.models.pss.pss2b`); names are ``"G3.omega"``, ``"G1.pss_xw"`` and so on (:attr:`MultiMachinePlant.state_names`).
 
 Network solution (every derivative evaluation): the network with the loads is Kron-reduced
 to the machines' internal nodes behind ``r_a + j(x''_d + x''_q)/2`` (one matrix per
@@ -82,7 +82,19 @@ from sim_hil.models.multimachine_params import (
     UnitParams,
 )
 from sim_hil.models.network.five_machine import FaultSpec, FiveMachineNetwork, NetworkTopology
-from sim_hil.models.pss.pss1a import PSS1A, THESIS_PSS1A, pss1a_derivatives, pss1a_signals
+from sim_hil.models.pss.pss1a import (
+    PSS1A,
+    THESIS_PSS1A,
+    PSS1AParams,
+    pss1a_derivatives,
+    pss1a_signals,
+)
+from sim_hil.models.pss.pss2b import (
+    PSS2B,
+    PSS2BParams,
+    pss2b_output,
+    pss2b_power_derivatives,
+)
 from sim_hil.models.small_signal import numerical_jacobian
 from sim_hil.models.smib import PssInput
 
@@ -153,38 +165,50 @@ class MultiMachinePlant:
         self.network = FiveMachineNetwork(params.network, -self.alpha)
         self.exciters = [ST1A(u.exciter) for u in units]
         self.governors = [ThesisGovernor(u.governor) for u in units]
-        self.psss = [PSS1A(u.pss) if u.pss is not None else None for u in units]
+        self.psss: list[PSS1A | PSS2B | None] = [
+            PSS2B(u.pss) if isinstance(u.pss, PSS2BParams) else PSS1A(u.pss) if u.pss else None
+            for u in units
+        ]
         self._pss_speed = [u.pss_input == PssInput.SPEED for u in units]
         names = [f"{u}.{s}" for s in MACHINE_STATES for u in self.names]
         inactive: list[str] = []
         self._offsets: list[tuple[int, int, int]] = []  # exciter, governor, pss (-1: none)
+        pss2b_at: list[int] = []  # per unit, the offset of its PSS2B states (-1: none)
         for u, exc, pss in zip(self.names, self.exciters, self.psss, strict=True):
             o_e = len(names)
             names += [f"{u}.{s}" for s in exc.state_names]
             inactive += [f"{u}.{s}" for s in exc.inactive_states()]
             names.append(f"{u}.x_g")
-            o_p = -1
+            o_p = o_q = -1
             if pss is not None:
-                o_p = len(names)
+                if isinstance(pss, PSS2B):
+                    o_q = len(names)
+                else:
+                    o_p = len(names)
                 names += [f"{u}.pss_{s}" for s in pss.state_names]
                 inactive += [f"{u}.pss_{s}" for s in pss.inactive_states()]
             self._offsets.append((o_e, o_e + len(exc.state_names), o_p))
+            pss2b_at.append(o_q)
         self.state_names: tuple[str, ...] = tuple(names)
         self.inactive_states: tuple[str, ...] = tuple(inactive)
         """States whose block the data bypasses; :meth:`linearise` leaves them out."""
         # the data of mm_rhs: interpreted, the dataclasses and lists; compiled, the same
         # as structured arrays (sim_hil.jit.records) and arrays; a unit without a CPSS gets
-        # a dummy PSS1A that is never read (its o_p is -1)
-        pss_data = [u.pss if u.pss is not None else THESIS_PSS1A for u in units]
-        self._data: tuple[Any, Any, Any, Any] = (
+        # a dummy PSS1A / PSS2B that is never read (its offset is -1)
+        pss1a_data = [u.pss if isinstance(u.pss, PSS1AParams) else THESIS_PSS1A for u in units]
+        pss2b_data = [u.pss if isinstance(u.pss, PSS2BParams) else PSS2BParams() for u in units]
+        self._data: tuple[Any, Any, Any, Any, Any] = (
             tuple(self.machine.params),
             tuple(u.exciter for u in units),
             tuple(u.governor for u in units),
-            tuple(pss_data),
+            tuple(pss1a_data),
+            tuple(pss2b_data),
         )
         self._offs = [
-            [o_e, o_g, o_p, int(speed)]
-            for (o_e, o_g, o_p), speed in zip(self._offsets, self._pss_speed, strict=True)
+            [o_e, o_g, o_p, int(speed), o_q]
+            for (o_e, o_g, o_p), speed, o_q in zip(
+                self._offsets, self._pss_speed, pss2b_at, strict=True
+            )
         ]
         self._offs_a = np.array(self._offs, dtype=np.int64)
         self._kernel: Any = None
@@ -254,8 +278,10 @@ class MultiMachinePlant:
             exc_x, vref = exc.steady_state(efd, float(ifd[k]), vt)
             x += [*exc_x, 0.0]
             pss = self.psss[k]
-            if pss is not None:
+            if isinstance(pss, PSS1A):
                 x += pss.steady_state(0.0)
+            elif pss is not None:
+                x += pss.steady_state()
             units.append(
                 UnitEquilibrium(
                     name=u.name,
@@ -628,6 +654,7 @@ def mm_rhs(
     eks: Any,
     gks: Any,
     pks: Any,
+    qks: Any,
     offs: Any,
     inp: MultiMachineInputs,
     yre: Any,
@@ -642,13 +669,14 @@ def mm_rhs(
 
     Parameters
     ----------
-    mks, eks, gks, pks:
-        Per unit, the machine, ST1A, governor and PSS1A data: tuples of the dataclasses
-        interpreted, their :func:`sim_hil.jit.records` compiled (read alike, ``mks[k].xd``);
-        a dummy PSS1A where a unit has none.
+    mks, eks, gks, pks, qks:
+        Per unit, the machine, ST1A, governor, PSS1A and PSS2B data: tuples of the
+        dataclasses interpreted, their :func:`sim_hil.jit.records` compiled (read alike,
+        ``mks[k].xd``); a dummy PSS1A / PSS2B where a unit has none.
     offs:
-        Per unit ``[o_e, o_g, o_p, speed]``: offsets of the exciter, governor and PSS1A
-        states in ``x`` (``o_p = -1``: no CPSS) and 1 if the CPSS's input is the speed.
+        Per unit ``[o_e, o_g, o_p, speed, o_q]``: offsets of the exciter, governor and PSS1A
+        states in ``x`` (``o_p = -1``: no PSS1A), 1 if the PSS1A's input is the speed, and
+        the offset of the PSS2B states (``o_q = -1``: no PSS2B).
     inp:
         Set points and external signals (:class:`MultiMachineInputs`).
     yre, yim:
@@ -739,6 +767,11 @@ def mm_rhs(
             dx[o_p + 4] = dl1
             dx[o_p + 5] = dl2
             vs += vs_c
+        o_q = offs[k][4]
+        if o_q >= 0:
+            qk = qks[k]
+            vs += pss2b_output(qk, x, o_q, omega, dx)
+            pss2b_power_derivatives(qk, x, o_q, pe - inp.pe0[k], dx)
         ek = eks[k]
         xe = x[o_e:o_g]
         v5, v_i, y1, y2, va = st1a_regulator(ek, xe, vt, inp.Vref[k], vs, ifd)
@@ -776,6 +809,7 @@ def mm_rk4(
     eks: Any,
     gks: Any,
     pks: Any,
+    qks: Any,
     offs: Any,
     inp: MultiMachineInputs,
     yre: Any,
@@ -804,19 +838,19 @@ def mm_rk4(
     hh = 0.5 * h
     h6 = h / 6.0
     for k in range(steps):
-        if not mm_rhs(mks, eks, gks, pks, offs, inp, yre, yim, x, k1, M, sol, sig):
+        if not mm_rhs(mks, eks, gks, pks, qks, offs, inp, yre, yim, x, k1, M, sol, sig):
             return -2 - k
         rk4_stage(xt, x, hh, k1)
-        if not mm_rhs(mks, eks, gks, pks, offs, inp, yre, yim, xt, k2, M, sol, sig):
+        if not mm_rhs(mks, eks, gks, pks, qks, offs, inp, yre, yim, xt, k2, M, sol, sig):
             return -2 - k
         rk4_stage(xt, x, hh, k2)
-        if not mm_rhs(mks, eks, gks, pks, offs, inp, yre, yim, xt, k3, M, sol, sig):
+        if not mm_rhs(mks, eks, gks, pks, qks, offs, inp, yre, yim, xt, k3, M, sol, sig):
             return -2 - k
         rk4_stage(xt, x, h, k3)
-        if not mm_rhs(mks, eks, gks, pks, offs, inp, yre, yim, xt, k4, M, sol, sig):
+        if not mm_rhs(mks, eks, gks, pks, qks, offs, inp, yre, yim, xt, k4, M, sol, sig):
             return -2 - k
         if not rk4_combine(x, k1, k2, k3, k4, h6):
             return k
-    if not mm_rhs(mks, eks, gks, pks, offs, inp, yre, yim, x, k1, M, sol, sig):
+    if not mm_rhs(mks, eks, gks, pks, qks, offs, inp, yre, yim, x, k1, M, sol, sig):
         return -2 - steps
     return -1

@@ -22,6 +22,7 @@ from sim_hil.models.network.five_machine import (
     GeneratorSchedule,
 )
 from sim_hil.models.pss.pss1a import PSS1AParams
+from sim_hil.models.pss.pss2b import PSS2BParams
 from sim_hil.models.smib import PssInput
 
 MAX_STEP_LIMIT = 0.02
@@ -96,7 +97,7 @@ class UnitParams:
     machine: FifthOrderMachineParams
     governor: ThesisGovernorParams
     exciter: ST1AParams = THESIS_ST1A
-    pss: PSS1AParams | None = None
+    pss: PSS1AParams | PSS2BParams | None = None
     pss_input: PssInput = PssInput.POWER
 
     def __post_init__(self) -> None:
@@ -151,8 +152,9 @@ class MultiMachineParams:
         if len(set(names)) != n or not all(names):
             raise ConfigError("plant.units", f"unit names must be unique and non-empty: {names}")
 
-    def with_cpss(self, **pss: PSS1AParams | None) -> MultiMachineParams:
-        """A copy with the given CPSS per unit name, e.g. ``with_cpss(G1=CPSS_LARGE)``."""
+    def with_cpss(self, **pss: PSS1AParams | PSS2BParams | None) -> MultiMachineParams:
+        """A copy with the given fixed stabiliser per unit name, e.g.
+        ``with_cpss(G1=CPSS_LARGE)`` (a PSS1A on the unit's ``pss_input``, or a PSS2B)."""
         known = {u.name for u in self.units}
         for name in pss:
             if name not in known:

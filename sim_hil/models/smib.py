@@ -9,7 +9,8 @@ at the AVR summing junction), connected by two parallel lines with line transien
 State vector (one NumPy array at the API; Python floats inside the integrator)::
 
     δ, ω, λ_d, λ_q, λ_f, λ_kd, λ_kq | i_a_d, i_a_q, i_b_d, i_b_q | v_c, x_ll1, x_ll2, v_a, x_f
-    | x_g | x6, xw, xa1, xa2, xl1, xl2 (only with a CPSS)
+    | x_g | x6, xw, xa1, xa2, xl1, xl2 (only with a PSS1A) or the 19 PSS2B states (only
+    with a PSS2B)
 
 Integration: classical RK4 with a fixed step ``h ≤ SmibParams.max_step`` (default 2.5 ms;
 :meth:`SmibPlant.step` splits its ``dt`` into equal sub-steps no longer than that). The
@@ -84,6 +85,12 @@ from sim_hil.models.pss.pss1a import (
     pss1a_derivatives,
     pss1a_signals,
 )
+from sim_hil.models.pss.pss2b import (
+    PSS2B,
+    PSS2BParams,
+    pss2b_output,
+    pss2b_power_derivatives,
+)
 from sim_hil.models.small_signal import numerical_jacobian
 
 _log = logging.getLogger(__name__)
@@ -122,9 +129,10 @@ class SmibParams:
     machine, exciter, governor, network:
         Component data.
     pss:
-        Continuous PSS1A in the loop, or ``None`` for none.
+        Continuous fixed stabiliser in the loop: a PSS1A (on ``pss_input``), a PSS2B (on
+        Δω and ΔP_e, :mod:`sim_hil.models.pss.pss2b`), or ``None`` for none.
     pss_input:
-        The PSS1A input signal (:class:`PssInput`).
+        The PSS1A input signal (:class:`PssInput`; a PSS2B has both).
     max_step:
         Largest RK4 step, s, ``0 < max_step ≤ 0.005`` (see the module docstring); the plant
         also checks it against the linearised plant's eigenvalues when it is built.
@@ -134,7 +142,7 @@ class SmibParams:
     exciter: ST1AParams = THESIS_ST1A
     governor: ThesisGovernorParams = THESIS_GOVERNOR
     network: TwoLineNetworkParams = THESIS_NETWORK
-    pss: PSS1AParams | None = None
+    pss: PSS1AParams | PSS2BParams | None = None
     pss_input: PssInput = PssInput.SPEED
     max_step: float = 0.0025
 
@@ -156,7 +164,11 @@ class SmibParams:
                 "must be > 0 in the SMIB plant: the transducer lag breaks the algebraic loop"
                 " V_C = V_T -> E_FD -> V_T",
             )
-        if self.pss is not None and self.pss.T6 <= 0.0 and self.pss_input == PssInput.POWER:
+        if (
+            isinstance(self.pss, PSS1AParams)
+            and self.pss.T6 <= 0.0
+            and self.pss_input == PssInput.POWER
+        ):
             raise ConfigError(
                 "pss.T6",
                 "must be > 0 with a power input: the transducer lag breaks the algebraic loop"
@@ -261,7 +273,14 @@ class SmibPlant:
         self.network = TwoLineNetwork(params.network)
         self.exciter = ST1A(params.exciter)
         self.governor = ThesisGovernor(params.governor)
-        self.pss = PSS1A(params.pss) if params.pss is not None else None
+        self.pss: PSS1A | PSS2B | None = None
+        if isinstance(params.pss, PSS2BParams):
+            self.pss = PSS2B(params.pss)
+        elif params.pss is not None:
+            self.pss = PSS1A(params.pss)
+        pss1a = params.pss if isinstance(params.pss, PSS1AParams) else None
+        pss2b = params.pss if isinstance(params.pss, PSS2BParams) else None
+        self._pss1a, self._pss2b = pss1a, pss2b
         names = (
             self.machine.state_names
             + self.network.state_names
@@ -284,7 +303,7 @@ class SmibPlant:
         self.Vref = self.equilibrium.Vref
         self._pe0 = self.equilibrium.Pe
         self._pss_speed_input = params.pss_input == PssInput.SPEED
-        self._pss_lagged = params.pss is not None and params.pss.T6 > 0.0
+        self._pss_lagged = pss1a is not None and pss1a.T6 > 0.0
         residual = max(abs(d) for d in self._evaluate(self._x)[0])
         if not residual < 1e-9:
             raise SimulationError(f"initialisation left a derivative of {residual:.3e}")
@@ -296,11 +315,12 @@ class SmibPlant:
                 raise ConfigError("plant.compiled", f"no compiled plant: {jit.why_not()}")
         if self._kernel is not None:
             # the data as the compiled kernel types it (named tuples of floats); a dummy
-            # PSS1A when there is none (has_pss is then False and it is never read)
+            # PSS1A / PSS2B for the kind that is not there (its flag is False, never read)
             data = (
                 params.exciter,
                 params.governor,
-                params.pss if params.pss is not None else THESIS_PSS1A,
+                pss1a if pss1a is not None else THESIS_PSS1A,
+                pss2b if pss2b is not None else PSS2BParams(),
             )
             self._data_c = tuple(jit.mirror(d) for d in data)
             m = len(self._x)
@@ -341,9 +361,10 @@ class SmibPlant:
             self.V_inf,
             self._pe0,
             self.vs_external,
-            self.pss is not None,
+            self._pss1a is not None,
             self._pss_speed_input,
             self._pss_lagged,
+            self._pss2b is not None,
         )
 
     def _check_step_stability(self) -> None:
@@ -384,8 +405,10 @@ class SmibPlant:
         vt = abs(vt_ph)
         exc_x, vref = self.exciter.steady_state(efd, efd, vt)
         x = [delta, 0.0, *fluxes, i1_d, i1_q, i1_d, i1_q, *exc_x, 0.0]
-        if self.pss is not None:
+        if isinstance(self.pss, PSS1A):
             x += self.pss.steady_state(0.0)
+        elif self.pss is not None:
+            x += self.pss.steady_state()
         return SmibEquilibrium(
             Tm=te,
             Vref=vref,
@@ -404,8 +427,8 @@ class SmibPlant:
         dx = [0.0] * len(x)
         p = self.params
         out = smib_rhs(
-            self.machine.k, self.network.kernel(), p.exciter, p.governor, p.pss,
-            self._scalars(), x, dx,
+            self.machine.k, self.network.kernel(), p.exciter, p.governor, self._pss1a,
+            self._pss2b, self._scalars(), x, dx,
         )  # fmt: skip
         return dx, out
 
@@ -452,7 +475,7 @@ class SmibPlant:
             out = [0.0] * 7
             try:
                 bad = smib_rk4(
-                    mk, nk, p.exciter, p.governor, p.pss, sc, x, n, h,
+                    mk, nk, p.exciter, p.governor, self._pss1a, self._pss2b, sc, x, n, h,
                     [0.0] * m, [0.0] * m, [0.0] * m, [0.0] * m, [0.0] * m, out,
                 )  # fmt: skip
             except (OverflowError, ValueError) as exc:
@@ -588,8 +611,11 @@ class SmibScalars(NamedTuple):
     pe0: float
     vs_external: float
     has_pss: bool
+    """A PSS1A is in the loop (its states at 17-22)."""
     pss_speed_input: bool
     pss_lagged: bool
+    has_pss2b: bool
+    """A PSS2B is in the loop (its states at 17-35)."""
 
 
 @jitable
@@ -599,6 +625,7 @@ def smib_rhs(
     ek: ST1AParams,
     gk: ThesisGovernorParams,
     pk: Any,
+    qk: Any,
     s: SmibScalars,
     x: Any,
     dx: Any,
@@ -607,8 +634,9 @@ def smib_rhs(
     output signals ``(Pe, Qe, Te, Vt, Efd, Ifd, Vs)``.
 
     ``x`` and ``dx`` are lists (interpreted) or float arrays (compiled, :func:`smib_rk4`
-    under :func:`sim_hil.jit.njit`); ``ek``, ``gk``, ``pk`` the parameter dataclasses or
-    their :func:`sim_hil.jit.mirror`. This one function is the model in both cases.
+    under :func:`sim_hil.jit.njit`); ``ek``, ``gk``, ``pk`` (PSS1A), ``qk`` (PSS2B) the
+    parameter dataclasses or their :func:`sim_hil.jit.mirror`. This one function is the model
+    in both cases.
     """
     w0 = s.omega0
     delta = x[0]
@@ -629,6 +657,8 @@ def smib_rhs(
     if s.has_pss:
         p_u6 = xp[0] if s.pss_lagged else w0 * omega
         vs_cpss, p_w, p_z, p_y1 = pss1a_signals(pk, xp, p_u6)
+    elif s.has_pss2b:
+        vs_cpss = pss2b_output(qk, x, 17, omega, dx)
     vs = vs_cpss + s.vs_external
     xe = x[11:16]
     v5, v_i, y1, y2, va = st1a_regulator(ek, xe, xe[0], s.Vref, vs, ifd)  # T_R > 0
@@ -689,6 +719,8 @@ def smib_rhs(
         dx[20] = da2
         dx[21] = dl1
         dx[22] = dl2
+    elif s.has_pss2b:
+        pss2b_power_derivatives(qk, x, 17, pe - s.pe0, dx)
     return pe, qe, te, vt, efd, ifd, vs
 
 
@@ -699,6 +731,7 @@ def smib_rk4(
     ek: ST1AParams,
     gk: ThesisGovernorParams,
     pk: Any,
+    qk: Any,
     s: SmibScalars,
     x: Any,
     n: int,
@@ -719,16 +752,16 @@ def smib_rk4(
     hh = 0.5 * h
     h6 = h / 6.0
     for k in range(n):
-        smib_rhs(mk, nk, ek, gk, pk, s, x, k1)
+        smib_rhs(mk, nk, ek, gk, pk, qk, s, x, k1)
         rk4_stage(xt, x, hh, k1)
-        smib_rhs(mk, nk, ek, gk, pk, s, xt, k2)
+        smib_rhs(mk, nk, ek, gk, pk, qk, s, xt, k2)
         rk4_stage(xt, x, hh, k2)
-        smib_rhs(mk, nk, ek, gk, pk, s, xt, k3)
+        smib_rhs(mk, nk, ek, gk, pk, qk, s, xt, k3)
         rk4_stage(xt, x, h, k3)
-        smib_rhs(mk, nk, ek, gk, pk, s, xt, k4)
+        smib_rhs(mk, nk, ek, gk, pk, qk, s, xt, k4)
         if not rk4_combine(x, k1, k2, k3, k4, h6):
             return k
-    pe, qe, te, vt, efd, ifd, vs = smib_rhs(mk, nk, ek, gk, pk, s, x, k1)
+    pe, qe, te, vt, efd, ifd, vs = smib_rhs(mk, nk, ek, gk, pk, qk, s, x, k1)
     out[0] = pe
     out[1] = qe
     out[2] = te

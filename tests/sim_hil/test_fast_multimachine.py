@@ -34,6 +34,7 @@ from sim_hil.models.multimachine import (
     mm_rk4,
 )
 from sim_hil.models.pss.pss1a import PSS1AParams
+from sim_hil.models.pss.pss2b import PSS2BParams, for_machine
 from sim_hil.models.smib import PssInput
 
 needs_numba = pytest.mark.skipif(not jit.available(), reason=f"no compiled plant: {jit.why_not()}")
@@ -78,6 +79,14 @@ CASES: dict[str, tuple[Callable[[], MultiMachineParams], Callable[..., None]]] =
     ),
     "no CPSS, fault and steps": (lambda: THESIS_MULTIMACHINE, _fault),
     "speed input with T6, C.4 coupling": (_mixed, _fault),
+    "PSS2B on G3 and G5 beside a PSS1A on G1, fault and steps": (
+        lambda: THESIS_MULTIMACHINE.with_cpss(
+            G1=CPSS_LARGE,
+            G3=for_machine(PSS2BParams(KS1=5.0, T1=0.2, T2=0.04, T10=0.1, T11=0.05), 2.0),
+            G5=for_machine(PSS2BParams(KS1=2.0, M=4, T8=0.4, T6=0.02, TW4=5.0), 4.0),
+        ),
+        _fault,
+    ),
 }
 
 

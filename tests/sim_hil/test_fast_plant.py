@@ -20,6 +20,7 @@ from firmware_py.errors import ConfigError, SimulationError
 from sim_hil import jit
 from sim_hil.models.operating_point import THESIS_OPERATING_POINTS
 from sim_hil.models.pss.pss1a import THESIS_PSS1A, PSS1AParams
+from sim_hil.models.pss.pss2b import PSS2BParams
 from sim_hil.models.smib import CONSTANT_TORQUE, PssInput, SmibParams, SmibPlant, smib_rk4
 
 needs_numba = pytest.mark.skipif(not jit.available(), reason=f"no compiled plant: {jit.why_not()}")
@@ -50,6 +51,12 @@ CASES: dict[str, tuple[SmibParams, str, Callable[[SmibPlant, float], None]]] = {
         _torque,
     ),
     "no PSS, fault, line open and reclosed": (SmibParams(), "fault", _fault),
+    "PSS2B (both branches, ramp filter, T10/T11), torque and V_ref steps": (
+        SmibParams(pss=PSS2BParams(KS1=8.0, T10=0.1, T11=0.05, T6=0.02, TW4=4.0)),
+        "normal-load",
+        _torque,
+    ),
+    "PSS2B without the ramp filter, fault": (SmibParams(pss=PSS2BParams(M=0)), "fault", _fault),
     "PSS1A on power with T6, fault": (
         SmibParams(pss=PSS1AParams(T6=0.02), pss_input=PssInput.POWER),
         "fault",
