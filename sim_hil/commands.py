@@ -111,7 +111,11 @@ def _add_study_parsers(sub: Any) -> None:
     run.add_argument(
         "--pss",
         default="none,cpss,apss",
-        help="comma-separated subset of none,cpss,apss (default all three)",
+        help=(
+            "comma-separated subset of none,cpss,pss1a-tuned,pss2b,apss (default"
+            " none,cpss,apss); pss1a-tuned and pss2b are tuned at the scenario's operating"
+            " point and their settings printed (docs/studies.md, 'Fixed stabilisers')"
+        ),
     )
     run.add_argument(
         "--input",

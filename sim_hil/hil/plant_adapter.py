@@ -8,12 +8,15 @@ the signals per unit name (the single machine is unit ``G1``).
 
 The stabiliser choice ``pss`` (``none``, ``cpss``, ``apss``; see
 :mod:`sim_hil.studies.runner`) decides only which units carry the continuous CPSS inside
-the plant; the APSS is outside, its Vs handed to :meth:`PlantAdapter.step`.
+the plant; the APSS is outside, its Vs handed to :meth:`PlantAdapter.step`. A tuned fixed
+stabiliser (``pss1a-tuned``, ``pss2b``) is passed in as ``fixed`` (unit → parameters and
+input), tuned by :mod:`sim_hil.studies.stabilisers`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import replace
 from typing import Protocol
 
 from firmware_py.errors import ScenarioError
@@ -22,7 +25,8 @@ from sim_hil.models.multimachine_cases import five_machine_params
 from sim_hil.models.multimachine_params import THESIS_CPSS, MachineOutputs, MultiMachineParams
 from sim_hil.models.operating_point import OperatingPoint
 from sim_hil.models.pss.pss1a import THESIS_PSS1A, PSS1AParams
-from sim_hil.models.smib import SmibOutputs, SmibParams, SmibPlant
+from sim_hil.models.pss.pss2b import PSS2BParams
+from sim_hil.models.smib import PssInput, SmibOutputs, SmibParams, SmibPlant
 from sim_hil.scenarios import (
     Event,
     Scenario,
@@ -107,15 +111,31 @@ def apply_smib_event(plant: SmibPlant, ev: Event) -> None:
         raise ScenarioError(f"event kind {ev.kind!r} not supported by the single machine")
 
 
-def multimachine_plant(scenario: Scenario, pss: str) -> MultiMachinePlant:
+FixedStabilisers = Mapping[str, tuple[PSS1AParams | PSS2BParams, PssInput]]
+"""Unit → a fixed stabiliser and the input its plant feeds it (a tuned PSS1A or a PSS2B:
+:mod:`sim_hil.studies.stabilisers`)."""
+
+
+def multimachine_plant(
+    scenario: Scenario, pss: str, fixed: FixedStabilisers | None = None
+) -> MultiMachinePlant:
     """The five machines of ``scenario`` with the CPSS units of stabiliser choice ``pss``.
 
-    ``none``: no CPSS; ``cpss``: CPSS on ``pss_units`` and ``fixed_cpss_units``; ``apss``:
-    CPSS on ``fixed_cpss_units`` only. The operating point is case 1 of C.6 with the
-    scenario's ``load_scale`` and ``line_out`` (:mod:`sim_hil.models.multimachine_cases`);
-    bad fields raise ScenarioError, a case without a power-flow solution ConfigError.
+    ``none``: no CPSS; ``cpss``: CPSS on ``pss_units`` and ``fixed_cpss_units``; ``apss``
+    (and any other choice): CPSS on ``fixed_cpss_units`` only. ``fixed`` then puts its
+    stabilisers on its units (a tuned fixed stabiliser on ``pss_units``). The operating point
+    is case 1 of C.6 with the scenario's ``load_scale`` and ``line_out``
+    (:mod:`sim_hil.models.multimachine_cases`); bad fields raise ScenarioError, a case
+    without a power-flow solution ConfigError.
     """
-    return MultiMachinePlant(five_machine_case(scenario).with_cpss(**cpss_of(scenario, pss)))
+    params = five_machine_case(scenario).with_cpss(**cpss_of(scenario, pss))
+    if fixed:
+        units = tuple(
+            replace(u, pss=fixed[u.name][0], pss_input=fixed[u.name][1]) if u.name in fixed else u
+            for u in params.units
+        )
+        params = replace(params, units=units)
+    return MultiMachinePlant(params)
 
 
 def five_machine_case(scenario: Scenario) -> MultiMachineParams:
@@ -154,8 +174,14 @@ class SmibAdapter:
 
     names: tuple[str, ...] = ("G1",)
 
-    def __init__(self, op: OperatingPoint, pss: str = "apss") -> None:
-        self.plant = SmibPlant(SmibParams(pss=THESIS_PSS1A if pss == "cpss" else None), op)
+    def __init__(
+        self, op: OperatingPoint, pss: str = "apss", fixed: FixedStabilisers | None = None
+    ) -> None:
+        if fixed and "G1" in fixed:
+            params = SmibParams(pss=fixed["G1"][0], pss_input=fixed["G1"][1])
+        else:
+            params = SmibParams(pss=THESIS_PSS1A if pss == "cpss" else None)
+        self.plant = SmibPlant(params, op)
         self._pe0 = self.plant.equilibrium.Pe
         self._last: SmibOutputs | None = None
         """The outputs :meth:`step` returned, until an event changes them (see _outputs)."""
@@ -201,8 +227,14 @@ class SmibAdapter:
 class MultiMachineAdapter:
     """The five machines; ``units`` are the stabilised ones, CPSS units as ``pss`` says."""
 
-    def __init__(self, scenario: Scenario, units: list[str], pss: str = "apss") -> None:
-        self.plant: MultiMachinePlant = multimachine_plant(scenario, pss)
+    def __init__(
+        self,
+        scenario: Scenario,
+        units: list[str],
+        pss: str = "apss",
+        fixed: FixedStabilisers | None = None,
+    ) -> None:
+        self.plant: MultiMachinePlant = multimachine_plant(scenario, pss, fixed)
         self._pe0 = {u.name: u.P for u in self.plant.equilibrium.units}
         self.units = units
         self._last: Mapping[str, MachineOutputs] | None = None

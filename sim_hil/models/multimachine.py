@@ -11,7 +11,8 @@ at ``t = 0``. G3 therefore starts at P = 0.8095 pu, not the tabulated (inconsist
 
 State vector: ``δ_1..δ_N, ω_1..ω_N, e'_q1..N, e''_q1..N, e''_d1..N`` and then, per unit,
 ``v_c, x_ll1, x_ll2, v_a, x_f`` (ST1A), ``x_g`` (governor) and, with a fixed stabiliser, the
-six PSS1A or the 19 PSS2B states (:mod:`~sim_hil.models.pss.pss2b`); names are ``"G3.omega"``, ``"G1.pss_xw"`` and so on (:attr:`MultiMachinePlant.state_names`).
+six PSS1A or the 19 PSS2B states (:mod:`~sim_hil.models.pss.pss2b`); names are
+``"G3.omega"``, ``"G1.pss_xw"`` and so on (:attr:`MultiMachinePlant.state_names`).
 
 Network solution (every derivative evaluation): the network with the loads is Kron-reduced
 to the machines' internal nodes behind ``r_a + j(x''_d + x''_q)/2`` (one matrix per
@@ -443,9 +444,7 @@ class MultiMachinePlant:
     def _run_compiled(self, x: FloatArray, steps: int, h: float) -> int:
         """:func:`mm_rk4` compiled, on ``x`` in place."""
         d, c = self._data_c
-        return int(
-            self._kernel(*d, self._offs_a, self._inputs(True), *c, x, steps, h, *self._work)
-        )
+        return int(self._kernel(*d, self._offs_a, self._inputs(True), *c, x, steps, h, *self._work))
 
     @property
     def compiled(self) -> bool:

@@ -15,23 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
+from sim_hil.studies.results import SYNC_LIMIT_DEG as SYNC_LIMIT_DEG
 from sim_hil.studies.results import RunResult
+from sim_hil.studies.results import loss_of_synchronism as loss_of_synchronism
 
 __all__ = ["SYNC_LIMIT_DEG", "loss_of_synchronism", "plot_multimachine"]
-
-SYNC_LIMIT_DEG = 180.0
-"""A rotor angle this far from the centre of inertia (degrees) is a lost machine: beyond
-180° the machine's electrical torque reverses against the rest of the system."""
-
-
-def loss_of_synchronism(run: RunResult) -> dict[str, float]:
-    """Machines of ``run`` that lost synchronism, with the first time (s) they did."""
-    out = {}
-    for name, d in run.all_delta.items():
-        over = np.nonzero(np.abs(np.degrees(d)) > SYNC_LIMIT_DEG)[0]
-        if over.size:
-            out[name] = float(run.t[over[0]])
-    return out
 
 
 def plot_multimachine(

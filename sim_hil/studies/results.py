@@ -75,16 +75,41 @@ class RunResult:
     """Vs at the AVR summing junction of each unit under study (``pss_units``), pu."""
     seed: int = 0
     """The scenario's (commissioning) seed of this run."""
+    tunings: list[dict[str, Any]] = field(default_factory=list)
+    """A tuned fixed stabiliser's settings per unit (:meth:`sim_hil.studies.tuning.Tuning.
+    as_json`); empty for the other stabilisers."""
 
     def as_json(self) -> dict[str, Any]:
         """The JSON record of ``pss study run``."""
-        return {
+        out = {
             "scenario": self.scenario,
             "pss": self.pss,
             "seed": self.seed,
             "metrics": dict(self.metrics),
             "chatter_d2_units": unit_chatter(self.unit_vs),
+            "lost_sync": loss_of_synchronism(self),
         }
+        if self.tunings:
+            out["tunings"] = self.tunings
+        return out
+
+
+SYNC_LIMIT_DEG = 180.0
+"""A rotor angle this far from the centre of inertia (five machines), or from its initial
+value (the single machine against the infinite bus), in degrees, is a lost machine: beyond
+180° its electrical torque reverses (a pole slip)."""
+
+
+def loss_of_synchronism(run: RunResult) -> dict[str, float]:
+    """Machines of ``run`` that lost synchronism, with the first time (s) they did."""
+    out: dict[str, float] = {}
+    # the single machine has no all_delta: its angle is against the infinite bus
+    angles = dict(run.all_delta) if run.all_delta else {run.unit: run.delta - run.delta[0]}
+    for name, d in angles.items():
+        over = np.nonzero(~(np.abs(np.degrees(d)) <= SYNC_LIMIT_DEG))[0]
+        if over.size:
+            out[name] = float(run.t[over[0]])
+    return out
 
 
 def unit_chatter(unit_vs: Mapping[str, FloatArray]) -> dict[str, float]:

@@ -16,12 +16,25 @@ from rich.table import Table
 
 from sim_hil.studies.modal_fit import FittedMode
 from sim_hil.studies.report import make_console
-from sim_hil.studies.runner import RunResult
+from sim_hil.studies.results import loss_of_synchronism
+from sim_hil.studies.runner import PSS_KINDS, RunResult
 from sim_hil.studies.runner_mm import ModalRunResult
 from sim_hil.studies.smib_modal import SmibRunResult
 
-COLOURS = {"none": "0.55", "cpss": "tab:blue", "apss": "tab:red"}
-LABELS = {"none": "no PSS", "cpss": "CPSS (PSS1A)", "apss": "APSS (FLN + pole shift)"}
+COLOURS = {
+    "none": "0.55",
+    "cpss": "tab:blue",
+    "pss1a-tuned": "tab:green",
+    "pss2b": "tab:purple",
+    "apss": "tab:red",
+}
+LABELS = {
+    "none": "no PSS",
+    "cpss": "CPSS (thesis PSS1A)",
+    "pss1a-tuned": "PSS1A, tuned",
+    "pss2b": "PSS2B, tuned",
+    "apss": "APSS (FLN + pole shift)",
+}
 
 
 def _fmt(v: float, spec: str) -> str:
@@ -52,6 +65,7 @@ def print_run_table(results: Sequence[RunResult], console: Console | None = None
         ("overshoot", "right"),
         ("ζ (log dec.)", "right"),
         ("max |Vs|", "right"),
+        ("lost sync", "left"),
         ("wall (s)", "right"),
     ):
         table.add_column(col, justify=just)  # type: ignore[arg-type]
@@ -73,9 +87,48 @@ def print_run_table(results: Sequence[RunResult], console: Console | None = None
             _fmt(m["overshoot_pct"], ".0f") + " %",
             _fmt(m["damping_ratio"], ".3f"),
             f"{m['max_abs_u']:.3f}",
+            ", ".join(f"{u} at {t:.2f} s" for u, t in loss_of_synchronism(r).items()) or "—",
             f"{r.wall_s:.2f}",
         )
     con.print(table)
+
+
+def print_tunings(results: Sequence[RunResult], console: Console | None = None) -> None:
+    """The settings of every tuned fixed stabiliser in ``results``, one line per unit and
+    operating point (the same tuning printed once)."""
+    seen: set[str] = set()
+    lines = []
+    for r in results:
+        for t in r.tunings:
+            p = t["params"]
+            key = repr((t["kind"], t["unit"], t["tuned_at"]))
+            if key in seen:
+                continue
+            seen.add(key)
+            ll = "  ".join(
+                f"{a}/{b} {p[a]:.3f}/{p[b]:.3f}"
+                for a, b in (("T1", "T2"), ("T3", "T4"), ("T10", "T11"))
+                if a in p and p[b] > 0
+            )
+            gain = f"KS1 {p['KS1']:.4g}" if t["kind"] == "pss2b" else f"KS {p['KS']:.4g}"
+            inst = t["instability_gain"]
+            lm = t.get("local_mode") or {}
+            lines.append(
+                f"  {t['kind']} on {t['unit']} ({t['pss_input']}) tuned at {t['tuned_at']}:"
+                f" {gain} [{t['gain_rule']}; {t['gain_pu_per_pu']:.3g} pu/pu at the local mode;"
+                f" K_inst {'—' if inst is None else f'{inst:.4g}'}]  {ll}"
+                f"  phase error ≤ {t['max_phase_error_deg']:.1f}°"
+                + (
+                    f"  local mode {lm['freq_hz']:.2f} Hz ζ {lm['damping_ratio']:.3f}"
+                    if lm
+                    else ""
+                )
+            )
+    if lines:
+        con = console or make_console()
+        con.print("tuned fixed stabilisers (docs/studies.md, \"Fixed stabilisers\"):")
+        for line in lines:
+            con.print(line, markup=False, highlight=False)
 
 
 def plot_scenario(results: Sequence[RunResult], out_dir: str | Path) -> Path:
@@ -320,7 +373,7 @@ def print_mode_table(results: Sequence[RunResult], console: Console | None = Non
     if not summary:
         return
     con = console or make_console()
-    kinds = [k for k in ("none", "cpss", "apss") if any(r.pss == k for r in results)]
+    kinds = [k for k in PSS_KINDS if any(r.pss == k for r in results)]
     for system, printer in (("five-machine", _print_mm_modes), ("smib", _print_smib_modes)):
         rows = [s for s in summary if s["system"] == system and s["mode"] is not None]
         if rows:

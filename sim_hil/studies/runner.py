@@ -16,6 +16,11 @@ Stabilisers compared (``pss``):
 ``cpss``
     The thesis's conventional PSS1A (Appendix B.5 data), continuous, inside the plant, on
     the speed input (see :class:`sim_hil.models.smib.PssInput` for why).
+``pss1a-tuned``, ``pss2b``
+    Fixed stabilisers tuned the way practitioners tune them (phase compensation of GEP,
+    gain from the gain margin), at the scenario's own operating point, continuous, inside
+    the plant: :mod:`sim_hil.studies.stabilisers`. The result's ``tunings`` hold the
+    settings.
 ``apss``
     The FLN + pole-shift controller with the study configuration (:func:`apss_config`, one
     for both systems). Its input is ``input_signal``: ``speed`` (default, ω0·Δω in rad/s) or
@@ -72,7 +77,7 @@ import numpy as np
 from firmware_py.config import ControllerConfig, InputSignal, OutputMode, PoleShiftConfig
 from firmware_py.controller import Controller, StepResult
 from firmware_py.errors import ConfigError, SimulationError
-from sim_hil.hil.plant_adapter import PlantAdapter, SmibAdapter
+from sim_hil.hil.plant_adapter import FixedStabilisers, PlantAdapter, SmibAdapter
 from sim_hil.hil.plant_adapter import operating_point as operating_point  # the studies' name
 from sim_hil.models.operating_point import OperatingPoint
 from sim_hil.scenarios import Event, Scenario
@@ -80,7 +85,7 @@ from sim_hil.studies.results import FloatArray as FloatArray
 from sim_hil.studies.results import RunResult as RunResult
 from sim_hil.studies.results import unit_chatter as unit_chatter
 
-PSS_KINDS = ("none", "cpss", "apss")
+PSS_KINDS = ("none", "cpss", "pss1a-tuned", "pss2b", "apss")
 INPUT_SIGNALS = ("speed", "dp")
 OMEGA0 = 2.0 * math.pi * 60.0
 COMMISSION_NOISE_PU = 0.002
@@ -256,11 +261,12 @@ def run_smib(
     input_signal: str = "speed",
     commission_s: float = COMMISSION_S,
 ) -> RunResult:
-    """Run one single-machine scenario with stabiliser ``pss`` (none, cpss, apss)."""
+    """Run one single-machine scenario with stabiliser ``pss`` (one of :data:`PSS_KINDS`)."""
     check_run_args(pss, input_signal)
     cfg = config or apss_config(input_signal)
     op = operating_point(scenario)
-    plant = SmibAdapter(op, pss)
+    fixed, tunings = fixed_of(scenario, pss)
+    plant = SmibAdapter(op, pss, fixed)
     controllers: dict[str, Controller] = {}
     if pss == "apss":
         ctl = Controller(cfg)
@@ -292,7 +298,18 @@ def run_smib(
     res.unit_vs = {"G1": logs["vs"]}
     res.seed = scenario.seed
     res.metrics["chatter_d2"] = max(unit_chatter(res.unit_vs).values())
+    res.tunings = tunings
     return add_modes(res, scenario)
+
+
+def fixed_of(scenario: Scenario, pss: str) -> tuple[FixedStabilisers | None, list[dict[str, Any]]]:
+    """The tuned fixed stabilisers of choice ``pss`` for ``scenario`` (None unless ``pss``
+    is ``pss1a-tuned`` or ``pss2b``) and their tunings as JSON."""
+    from sim_hil.studies.stabilisers import FIXED_KINDS, fixed_stabilisers, tunings_of
+
+    if pss not in FIXED_KINDS:
+        return None, []
+    return fixed_stabilisers(scenario, pss), [t.as_json() for t in tunings_of(scenario, pss)]
 
 
 def _extrema(x: FloatArray) -> list[int]:

@@ -64,6 +64,7 @@ from sim_hil.studies.runner import (
     check_run_args,
     commission_lockstep,
     compute_metrics,
+    fixed_of,
     run_lockstep,
     swing_iae,
     unit_chatter,
@@ -154,10 +155,11 @@ def run_multimachine(
     input_signal: str = "speed",
     commission_s: float = COMMISSION_S,
 ) -> MultiMachineRunResult:
-    """Run one five-machine scenario with stabiliser ``pss`` (none, cpss, apss)."""
+    """Run one five-machine scenario with stabiliser ``pss`` (one of ``PSS_KINDS``)."""
     check_run_args(pss, input_signal)
     cfg = config or mm_apss_config(input_signal)
-    plant = MultiMachineAdapter(scenario, list(scenario.pss_units), pss)
+    fixed, tunings = fixed_of(scenario, pss)
+    plant = MultiMachineAdapter(scenario, list(scenario.pss_units), pss, fixed)
     H = np.array([u.machine.H for u in plant.plant.params.units])
     ctls: dict[str, Controller] = {}
     if pss == "apss":
@@ -196,6 +198,7 @@ def run_multimachine(
     result.unit_vs = {u: logs["vs"][:, names.index(u)] for u in scenario.pss_units}
     result.seed = scenario.seed
     result.metrics["chatter_d2"] = max(unit_chatter(result.unit_vs).values())
+    result.tunings = tunings
     result.references = reference_modes(scenario)
     result.modal = modal_analysis(t_log, rel, names, scenario)
     return result

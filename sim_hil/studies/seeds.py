@@ -18,8 +18,16 @@ seeds:
     divided by the CPSS's on the same unit in the CPSS run (``inf`` if the CPSS's is 0).
 ``apss_max_abs_u``
     max |Vs| of the APSS run, pu.
+``apss_vs_<fixed>``, ``<fixed>_vs_none``
+    for each tuned fixed stabiliser run beside it (``pss1a-tuned``, ``pss2b``): the APSS's
+    speed IAE divided by the fixed stabiliser's, and the fixed stabiliser's own ratio to no
+    PSS (one run, a number).
+``apss_lost_sync``
+    how many of the APSS seeds lost synchronism (any machine past 180°:
+    :func:`sim_hil.studies.results.loss_of_synchronism`), and ``lost_sync`` per stabiliser
+    run once (``{"none": 0, "cpss": 1, …}``).
 
-Each as ``{"median", "min", "max", "values"}``.
+Each ratio as ``{"median", "min", "max", "values"}``.
 """
 
 from __future__ import annotations
@@ -33,7 +41,9 @@ from rich.console import Console
 from rich.table import Table
 
 from sim_hil.studies.report import make_console
+from sim_hil.studies.results import loss_of_synchronism
 from sim_hil.studies.runner import RunResult, unit_chatter
+from sim_hil.studies.stabilisers import FIXED_KINDS
 
 
 def spread(values: Sequence[float]) -> dict[str, Any]:
@@ -97,6 +107,16 @@ def seed_summary(results: Sequence[RunResult]) -> list[dict[str, Any]]:
                 a_d2 = unit_chatter(r.unit_vs)
                 ratios.append(max(_ratio(a_d2[u], c_d2.get(u, 0.0)) for u in a_d2))
             entry["chatter_vs_cpss"] = spread(ratios)
+        for kind in FIXED_KINDS:
+            fixed = next((r for r in runs if r.pss == kind), None)
+            if fixed is None:
+                continue
+            ref = fixed.metrics["iae_domega"]
+            entry[f"{kind}_vs_none"] = _ratio(ref, none.metrics["iae_domega"])
+            entry[f"apss_vs_{kind}"] = spread([_ratio(r.metrics["iae_domega"], ref) for r in apss])
+        entry["apss_lost_sync"] = sum(1 for r in apss if loss_of_synchronism(r))
+        once = {r.pss: r for r in runs if r.pss != "apss"}
+        entry["lost_sync"] = {k: int(bool(loss_of_synchronism(r))) for k, r in once.items()}
         out.append(entry)
     return out
 
@@ -117,25 +137,34 @@ def print_seed_table(summary: Sequence[dict[str, Any]], console: Console | None 
     table = Table(
         title=f"APSS over {n} commissioning seed(s): median \\[min, max]", header_style="bold"
     )
-    for col in (
+    fixed = [k for k in FIXED_KINDS if any(f"apss_vs_{k}" in e for e in summary)]
+    cols = [
         "scenario",
         "CPSS / none",
+        *[f"{k} / none" for k in fixed],
         "APSS / none (IAE Δω)",
         "APSS / CPSS",
+        *[f"APSS / {k}" for k in fixed],
         "swing IAE APSS / none (CPSS)",
         "chatter APSS / CPSS",
         "max |Vs| APSS",
-    ):
+        "lost sync (APSS seeds; others)",
+    ]
+    for col in cols:
         table.add_column(col, justify="left" if col == "scenario" else "right")
     for e in summary:
+        others = ", ".join(k for k, v in e.get("lost_sync", {}).items() if v) or "—"
         table.add_row(
             e["scenario"],
             f"{e['cpss_vs_none']:.3f}" if "cpss_vs_none" in e else "—",
+            *[f"{e[f'{k}_vs_none']:.3f}" if f"{k}_vs_none" in e else "—" for k in fixed],
             fmt_spread(e["apss_vs_none"]),
             fmt_spread(e["apss_vs_cpss"]) if "apss_vs_cpss" in e else "—",
+            *[fmt_spread(e[f"apss_vs_{k}"]) if f"apss_vs_{k}" in e else "—" for k in fixed],
             _swing_cell(e),
             fmt_spread(e["chatter_vs_cpss"], ".1f") if "chatter_vs_cpss" in e else "—",
             fmt_spread(e["apss_max_abs_u"]),
+            f"{e.get('apss_lost_sync', 0)}/{len(e['seeds'])}; {others}",
         )
     con.print(table)
 

@@ -249,6 +249,7 @@ def run_scenarios(args: argparse.Namespace) -> int:
         plot_scenario,
         print_mode_table,
         print_run_table,
+        print_tunings,
         study_json,
     )
     from sim_hil.studies.seeds import print_seed_table, seed_summary
@@ -321,6 +322,7 @@ def run_scenarios(args: argparse.Namespace) -> int:
         if args.plot:
             plot_scenario(per, args.plot)
     print_run_table(results)
+    print_tunings(results)
     print_mode_table(results)
     summary = seed_summary(seed_runs) if seeds > 1 else []
     print_seed_table(summary)

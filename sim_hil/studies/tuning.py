@@ -21,8 +21,9 @@ Pourbeik and Vowles for a multi-machine system):
 3. **Gain.** The closed loop (plant + stabiliser, both linearised) is scanned over the gain
    from small to large; the *instability gain* K_inst is where the stable range that the
    stabiliser opens ends (usually an exciter or field mode going unstable). The gain is
-   ``gain_fraction`` (1/3, the convention) of K_inst, capped at an equivalent speed gain
-   of :data:`GAIN_CAP_PU_PER_PU` at the local mode (``gain_rule`` says which bound set it).
+   ``gain_fraction`` (1/3, the convention) of K_inst, or the smaller gain at which the
+   unit's local mode reaches ζ = :data:`ZETA_TARGET` (or, where its damping peaks below
+   that, the gain of the peak; ``gain_rule`` says which set it).
 
 Every number of the tuning is kept (:class:`Tuning`): the lead-lags, the gain, the GEP phase
 it compensated and the compensation's phase at each frequency, the worst phase error, K_inst
@@ -85,15 +86,17 @@ RATIO_MAX = 20.0
 """Largest lead/lag ratio of one stage (its high-frequency gain; 10-20 in practice: with 10
 a two-stage PSS1A misses the single machine's GEP lag, 42° at 0.1 Hz to 95° at 3 Hz, by
 12.7° at 3 Hz; with 20, by 5.6°)."""
-GAIN_CAP_PU_PER_PU = 20.0
-"""Largest equivalent speed gain at the local mode, pu V_s per pu speed: the other half of
-the practitioner's gain rule. 1/3 of the instability gain is an upper bound; where the
-exciter mode goes unstable only at a very high gain (here at 14-33 Hz, 500-3000 pu/pu at the
-local mode) the gain is set by the damping it buys instead, and 20 pu/pu is the gain of
-Kundur's worked example (Example 12.4, ζ ≈ 0.2) and the middle of the 10-50 pu/pu that
-manufacturers commission. Measured on the thesis single machine (normal and light load), the
-1/3·K_inst gain was worse than no PSS at light load (1.66 × its speed IAE) and a gain of
-16.6 pu/pu gave 0.60-0.65 ×."""
+ZETA_TARGET = 0.3
+"""Damping ratio of the unit's local mode that sets the gain when 1/3 of the instability gain
+would give more: the other half of the practitioner's gain rule. The linearised local mode's
+damping keeps rising with the gain up to near K_inst (on the thesis single machine ζ = 0.9 at
+1/8 K_inst), but that gain is 300-2000 pu/pu of equivalent speed: the output sits on its
+limits after any disturbance and the light-load run was worse than no PSS (1.66 × its speed
+IAE, measured with the 1/3 K_inst gain). ζ = 0.3 is the upper end of what utilities specify
+for a local mode (0.1-0.3) and needs 20-35 pu/pu there, the middle of the 10-50 pu/pu that
+manufacturers commission (Kundur's Example 12.4: 20 pu/pu, ζ ≈ 0.2). The gain is found by
+bisection on the linearised closed loop to 0.1 %; the local mode is the electromechanical
+mode in which the unit's rotor (δ and ω) participates most."""
 
 
 # ---------------------------------------------------------------------------------- plant
@@ -381,28 +384,41 @@ class Tuning:
     stable_from_gain: float = 0.0
     gain_fraction: float = GAIN_FRACTION
     gain_rule: str = "fraction"
-    """``fraction`` (``gain_fraction`` × K_inst), ``cap`` (:data:`GAIN_CAP_PU_PER_PU`) or
-    ``stable-range`` (neither lies in the stable range: its geometric mean)."""
+    """``fraction`` (``gain_fraction`` × K_inst), ``damping`` (the local mode's ζ reaches
+    :data:`ZETA_TARGET` at a smaller gain), ``max-damping`` (the local mode's ζ peaks below
+    the target, at a smaller gain: that gain, on the scan's 41 log-spaced gains) or
+    ``stable-range`` (the rule's gain is below the stable range: its geometric mean)."""
+    local_mode: dict[str, float] = field(default_factory=dict)
+    """The unit's local mode with the chosen gain (``freq_hz``, ``damping_ratio``)."""
     modes_before: list[dict[str, float]] = field(default_factory=list)
     modes_after: list[dict[str, float]] = field(default_factory=list)
     note: str = ""
 
     def as_json(self) -> dict[str, Any]:
+        """Every field; ``params`` with its ``type``; non-finite numbers as None."""
         out = asdict(self)
         out["params"] = {"type": self.kind, **asdict(self.params)}
-        return _finite(out)
+        clean: dict[str, Any] = _finite(out)
+        return clean
 
     def summary(self) -> str:
         """One line: what was tuned, and how."""
         p = self.params
         if isinstance(p, PSS2BParams):
-            ll = f"T1/T2 {p.T1:.3f}/{p.T2:.3f}, T3/T4 {p.T3:.3f}/{p.T4:.3f}, T10/T11 {p.T10:.3f}/{p.T11:.3f}"
+            ll = (
+                f"T1/T2 {p.T1:.3f}/{p.T2:.3f}, T3/T4 {p.T3:.3f}/{p.T4:.3f},"
+                f" T10/T11 {p.T10:.3f}/{p.T11:.3f}"
+            )
             k = f"KS1 {p.KS1:.3g}"
         else:
             ll = f"T1/T2 {p.T1:.3f}/{p.T2:.3f}, T3/T4 {p.T3:.3f}/{p.T4:.3f}"
             k = f"KS {p.KS:.4g}"
         local = min(self.modes_after, key=lambda m: m["damping_ratio"], default=None)
-        z = f", least-damped EM mode {local['freq_hz']:.2f} Hz ζ {local['damping_ratio']:.3f}" if local else ""
+        z = (
+            f", least-damped EM mode {local['freq_hz']:.2f} Hz ζ {local['damping_ratio']:.3f}"
+            if local
+            else ""
+        )
         inst = (
             f"K_inst {self.instability_gain:.4g} ({self.instability_mode_hz:.2f} Hz mode)"
             if math.isfinite(self.instability_gain)
@@ -410,7 +426,12 @@ class Tuning:
         )
         rule = {
             "fraction": f" = {self.gain_fraction:.2g} × {inst}",
-            "cap": f" ({self.gain_pu_per_pu:.3g} pu/pu at the local mode, the cap; {inst})",
+            "damping": (
+                f" (local mode ζ = {ZETA_TARGET:g}, {self.gain_pu_per_pu:.3g} pu/pu; {inst})"
+            ),
+            "max-damping": (
+                f" (the local mode's most damping, {self.gain_pu_per_pu:.3g} pu/pu; {inst})"
+            ),
             "stable-range": f" (the stable range's geometric mean; {inst})",
         }[self.gain_rule]
         return (
@@ -494,7 +515,12 @@ def _fit_lead_lags(
     for t_lag in (0.02, 0.05, 0.15, 0.4):
         for ratio in (0.5, 2.0, 5.0, 12.0):
             v0 = np.array([math.log(t_lag), math.log(ratio)] * n_stages)
-            r = minimize(cost, v0, method="Nelder-Mead", options={"maxiter": 4000, "xatol": 1e-5, "fatol": 1e-6})
+            r = minimize(
+                cost,
+                v0,
+                method="Nelder-Mead",
+                options={"maxiter": 4000, "xatol": 1e-5, "fatol": 1e-6},
+            )
             if best is None or r.fun < best[0]:
                 best = (float(r.fun), r.x)
     assert best is not None
@@ -517,6 +543,21 @@ def _em_modes(lin: LinearPlant, A: FloatArray) -> list[dict[str, float]]:
         {"freq_hz": md.freq_hz, "damping_ratio": md.damping_ratio}
         for md in electromechanical_modes(A, names, lin.units)
     ]
+
+
+def _local_mode(lin: LinearPlant, A: FloatArray, unit: str) -> dict[str, float] | None:
+    """The electromechanical mode (0.1-5 Hz) of the closed-loop matrix ``A`` in which
+    ``unit``'s rotor (δ and ω) participates most; None if no such mode oscillates."""
+    m = A.shape[0]
+    names = list(lin.names) + [f"pss{i}" for i in range(m - len(lin.names))]
+    pre = "" if len(lin.units) == 1 else f"{unit}."
+    best: tuple[float, dict[str, float]] | None = None
+    for md in all_modes(A, names):
+        if EM_BAND_HZ[0] <= md.freq_hz <= EM_BAND_HZ[1]:
+            p = md.participation.get(pre + "delta", 0.0) + md.participation.get(pre + "omega", 0.0)
+            if best is None or p > best[0]:
+                best = (p, {"freq_hz": md.freq_hz, "damping_ratio": md.damping_ratio})
+    return best[1] if best else None
 
 
 def tune(
@@ -544,7 +585,7 @@ def tune(
     freqs = np.geomspace(band_hz[0], band_hz[1], N_FREQ)
     g = gep(lin, unit, list(freqs))
     gep_deg = np.degrees(np.angle(g))
-    stages, worst = _fit_lead_lags(base, pss_input, H, freqs, -gep_deg, sign)
+    stages, _ = _fit_lead_lags(base, pss_input, H, freqs, -gep_deg, sign)
     shaped = _with_lead_lags(base, stages, sign)
     comp = compensation_phase(shaped, pss_input, H, list(freqs))
     others = dict(others or {})
@@ -566,9 +607,6 @@ def tune(
     note = ""
     A0 = closed_loop(lin, others) if others else lin.A
     before = _em_modes(lin, A0)
-    local_hz = min(before, key=lambda m: m["damping_ratio"])["freq_hz"] if before else 1.0
-    unit_geq = abs(stabiliser_ss(shaped, pss_input).equivalent_speed([local_hz], H)[0])
-    k_cap = GAIN_CAP_PU_PER_PU / unit_geq
     rule = "fraction"
     if i1 is None:
         k_inst = math.inf
@@ -583,8 +621,32 @@ def tune(
         lam = lam[np.abs(lam) > ZERO_EIG]
         top = lam[np.argmax(lam.real)]
         inst_hz = abs(top.imag) / (2 * math.pi)
-    if k_cap < chosen:
-        chosen, rule = k_cap, "cap"
+
+    def local_zeta(gain: float) -> float:
+        ss = stabiliser_ss(_with_lead_lags(base, stages, sign * gain), pss_input)
+        lm = _local_mode(lin, closed_loop(lin, {**others, unit: ss}), unit)
+        return lm["damping_ratio"] if lm else math.inf
+
+    # from small gains up, the first gain where the local mode reaches the target (scanned,
+    # then bisected: at gains near K_inst the unit's largest participation can move to an
+    # exciter mode, so the mode is followed up from below, not judged at the top)
+    scan = np.geomspace(max(k_stable * 1.001, chosen * 1e-4), chosen, 41)
+    prev = float(scan[0])
+    best = (local_zeta(prev), prev)
+    if best[0] < ZETA_TARGET:
+        for kg in scan[1:]:
+            z = local_zeta(float(kg))
+            if z >= ZETA_TARGET:
+                chosen = _bisect(
+                    lambda g_: local_zeta(g_) - ZETA_TARGET, prev, float(kg), rising=True
+                )
+                rule = "damping"
+                break
+            best = max(best, (z, float(kg)))
+            prev = float(kg)
+        else:
+            if best[1] < chosen:  # the local mode's damping peaks below the target
+                chosen, rule = best[1], "max-damping"
     if chosen <= k_stable:
         chosen = math.sqrt(k_stable * min(k_inst, 10.0 * k_stable))
         rule = "stable-range"
@@ -595,6 +657,8 @@ def tune(
     params = _with_lead_lags(base, stages, sign * chosen)
     A1 = closed_loop(lin, {**others, unit: stabiliser_ss(params, pss_input)})
     after = _em_modes(lin, A1)
+    local = _local_mode(lin, A1, unit) or {}
+    local_hz = local.get("freq_hz", 1.0)
     geq = stabiliser_ss(params, pss_input).equivalent_speed([local_hz], H)[0]
     return Tuning(
         kind=kind,
@@ -614,6 +678,7 @@ def tune(
         stable_from_gain=sign * k_stable,
         gain_fraction=gain_fraction,
         gain_rule=rule,
+        local_mode=local,
         modes_before=before,
         modes_after=after,
         note=note,

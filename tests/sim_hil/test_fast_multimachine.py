@@ -193,9 +193,7 @@ def test_a_singular_network_matrix_is_a_simulation_error(monkeypatch: pytest.Mon
 
 
 def test_the_cache_key_covers_every_model_file() -> None:
-    names = {
-        Path(f).relative_to(Path(__file__).parents[2]).as_posix() for f in jit.sources(mm_rk4)
-    }
+    names = {Path(f).relative_to(Path(__file__).parents[2]).as_posix() for f in jit.sources(mm_rk4)}
     for f in (
         "sim_hil/blocks.py",
         "sim_hil/models/multimachine.py",

@@ -99,11 +99,19 @@ def _model(p: PSS2BParams, branch: str, amplitude: float, t: np.ndarray) -> np.n
     def rhs(_t: float, x: np.ndarray) -> list[float]:
         return pss.evaluate([float(v) for v in x], u1, u2)[1]
 
-    sol = solve_ivp(rhs, (0.0, float(t[-1])), pss.steady_state(), t_eval=t, rtol=1e-11,
-                    atol=1e-14, method="Radau")
+    sol = solve_ivp(
+        rhs,
+        (0.0, float(t[-1])),
+        pss.steady_state(),
+        t_eval=t,
+        rtol=1e-11,
+        atol=1e-14,
+        method="Radau",
+    )
     assert sol.success, sol.message
-    return np.array([pss.evaluate([float(v) for v in sol.y[:, k]], u1, u2)[0]
-                     for k in range(t.size)])
+    return np.array(
+        [pss.evaluate([float(v) for v in sol.y[:, k]], u1, u2)[0] for k in range(t.size)]
+    )
 
 
 WIDE = {"VSTMAX": 10.0, "VSTMIN": -10.0, "VSI1MAX": 10.0, "VSI1MIN": -10.0}
@@ -111,8 +119,18 @@ WIDE = {"VSTMAX": 10.0, "VSTMIN": -10.0, "VSI1MAX": 10.0, "VSI1MIN": -10.0}
 PARAMS = {
     "typical (M = 5, N = 1)": PSS2BParams(**WIDE, KS1=4.0, T1=0.2, T2=0.04, T3=0.1, T4=0.05),
     "T6, TW4, third lead-lag, M = 2, N = 2": PSS2BParams(
-        **WIDE, KS1=2.0, T6=0.03, TW4=3.0, T8=0.3, T9=0.15, M=2, N=2, T10=0.3, T11=0.1,
-        TW2=0.0, KS3=0.8,
+        **WIDE,
+        KS1=2.0,
+        T6=0.03,
+        TW4=3.0,
+        T8=0.3,
+        T9=0.15,
+        M=2,
+        N=2,
+        T10=0.3,
+        T11=0.1,
+        TW2=0.0,
+        KS3=0.8,
     ),
     "ramp filter bypassed, KS3 = 0.7": PSS2BParams(**WIDE, M=0, KS1=3.0, KS3=0.7),
 }

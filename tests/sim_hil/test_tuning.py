@@ -38,8 +38,14 @@ def _base(kind: str) -> PSS1AParams | PSS2BParams:
 @pytest.fixture(scope="module", params=["pss1a", "pss2b"])
 def tuned(request: pytest.FixtureRequest, lin: T.LinearPlant) -> T.Tuning:
     kind = request.param
-    return T.tune(lin, "G1", _base(kind), "speed" if kind == "pss1a" else "dual",
-                  "normal-load", T.BAND_SMIB_HZ)
+    return T.tune(
+        lin,
+        "G1",
+        _base(kind),
+        "speed" if kind == "pss1a" else "dual",
+        "normal-load",
+        T.BAND_SMIB_HZ,
+    )
 
 
 def test_phase_compensation_within_10_degrees_over_the_band(
@@ -53,19 +59,26 @@ def test_phase_compensation_within_10_degrees_over_the_band(
     assert np.max(np.abs(err)) <= 10.0, err
     assert tuned.max_phase_error_deg == pytest.approx(float(np.max(np.abs(err))))
     # and it is the stored stabiliser's own phase, not a copy of the target
-    again = T.compensation_phase(tuned.params, "speed" if tuned.kind == "pss1a" else "dual",
-                                 H, tuned.freqs_hz)
+    again = T.compensation_phase(
+        tuned.params, "speed" if tuned.kind == "pss1a" else "dual", H, tuned.freqs_hz
+    )
     np.testing.assert_allclose(again, comp, atol=1e-9)
 
 
 def test_tuned_gain_damps_the_local_mode(tuned: T.Tuning) -> None:
-    zeta = min(m["damping_ratio"] for m in tuned.modes_after)
+    """ζ ≥ 0.10 at the tuning point (the issue's acceptance). The PSS1A's gain rule stops at
+    ζ = 0.3 (1/3 K_inst would give more), to the bisection's 0.1 % of the gain; the PSS2B's
+    local-mode damping peaks at 0.29 (measured), so it takes the gain of the peak."""
     before = min(m["damping_ratio"] for m in tuned.modes_before)
-    assert zeta >= 0.10
-    assert zeta > before
-    # the gain is below 1/3 of the instability gain and at most the cap
+    if tuned.kind == "pss1a":
+        assert tuned.gain_rule == "damping"
+        assert tuned.local_mode["damping_ratio"] == pytest.approx(T.ZETA_TARGET, abs=0.002)
+    else:
+        assert tuned.gain_rule == "max-damping"
+        assert 0.2 < tuned.local_mode["damping_ratio"] < T.ZETA_TARGET
+    assert tuned.local_mode["damping_ratio"] > before
+    assert min(m["damping_ratio"] for m in tuned.modes_after) >= 0.10
     assert abs(tuned.gain) <= abs(tuned.instability_gain) * T.GAIN_FRACTION * (1 + 1e-9)
-    assert tuned.gain_pu_per_pu <= T.GAIN_CAP_PU_PER_PU * (1 + 1e-9)
 
 
 def test_gep_lags_and_falls_with_frequency(lin: T.LinearPlant) -> None:
@@ -88,7 +101,8 @@ def test_closed_loop_equals_the_plant_with_the_stabiliser_inside(
 ) -> None:
     if kind == "pss2b":
         params: PSS1AParams | PSS2BParams = for_machine(
-            PSS2BParams(KS1=2.0, T1=0.3, T2=0.05, T3=0.2, T4=0.04), lin.H[0])
+            PSS2BParams(KS1=2.0, T1=0.3, T2=0.05, T3=0.2, T4=0.04), lin.H[0]
+        )
         pss_input, plant_input = "dual", PssInput.SPEED
     elif kind == "pss1a":
         params = PSS1AParams(T5=10.0, KS=0.01, T1=0.5, T2=0.05, T3=0.1, T4=0.02)
@@ -97,8 +111,10 @@ def test_closed_loop_equals_the_plant_with_the_stabiliser_inside(
         params = PSS1AParams(T5=3.0, KS=-0.5, T1=0.2, T2=0.05, T3=0.1, T4=0.02)
         pss_input, plant_input = "power", PssInput.POWER
     A_cl = T.closed_loop(lin, {"G1": T.stabiliser_ss(params, pss_input)})
-    inside = SmibPlant(dataclasses.replace(SmibParams(pss=params), pss_input=plant_input),
-                       THESIS_OPERATING_POINTS["normal-load"])
+    inside = SmibPlant(
+        dataclasses.replace(SmibParams(pss=params), pss_input=plant_input),
+        THESIS_OPERATING_POINTS["normal-load"],
+    )
     A_in = T.linearise(inside).A
     a, b = _em(A_cl), _em(A_in)
     assert len(a) == len(b) >= 1

@@ -219,9 +219,7 @@ class PSS2B:
             off[f"r{k + 1}"] = k >= p.ramp_blocks
         return tuple(n for n in STATE_NAMES if off.get(n, False))
 
-    def evaluate(
-        self, x: Sequence[float], vsi1: float, vsi2: float
-    ) -> tuple[float, list[float]]:
+    def evaluate(self, x: Sequence[float], vsi1: float, vsi2: float) -> tuple[float, list[float]]:
         """Output V_ST (pu) and the 19 state derivatives (pu/s) for inputs Δω, ΔP_e (pu)."""
         dx = [0.0] * N_STATES
         vs = pss2b_output(self.params, x, 0, vsi1, dx)
