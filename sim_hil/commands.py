@@ -19,11 +19,19 @@ __all__ = ["register", "scenario_help"]
 def scenario_help() -> str:
     """The named scenarios, one per line, for ``--help`` (argparse keeps the lines with
     :class:`argparse.RawDescriptionHelpFormatter`)."""
-    from sim_hil.scenarios import NAMED
+    from sim_hil.scenarios import FAMILIES, LIBRARY_LAYOUTS, NAMED, library_disturbances
 
     width = max(len(n) for n in NAMED)
     lines = [f"  {name:<{width}}  {sc.description}" for name, sc in NAMED.items()]
-    return "named scenarios ('all' runs each):\n" + "\n".join(lines)
+    layouts = ", ".join(LIBRARY_LAYOUTS)
+    fam = ", ".join(FAMILIES)
+    return (
+        "named scenarios ('all' runs each):\n"
+        + "\n".join(lines)
+        + "\n\nfive-machine library (not in 'all'): mm-lib-<disturbance>-on-<layout>, layouts"
+        f" {layouts};\n  disturbances: {', '.join(library_disturbances())}\n"
+        f"  families (one word runs them): {fam}"
+    )
 
 
 def _triple(text: str) -> tuple[float, float, float]:

@@ -243,8 +243,7 @@ def check_arma_operating_point(op: Mapping[str, Any], where: str) -> None:
         or not 0 <= noise <= ARMA_NOISE_MAX_PU
     ):
         raise ScenarioError(
-            f"{where}.load_noise_pu: must be a number in [0, {ARMA_NOISE_MAX_PU}] pu, "
-            f"got {noise!r}"
+            f"{where}.load_noise_pu: must be a number in [0, {ARMA_NOISE_MAX_PU}] pu, got {noise!r}"
         )
 
 
@@ -299,9 +298,7 @@ def scenario_from_mapping(data: Mapping[str, Any], source: str = "scenario") -> 
     if not isinstance(raw_events, list):
         raise ScenarioError(f"{source}: events: must be a list")
     if len(raw_events) > MAX_EVENTS:
-        raise ScenarioError(
-            f"{source}: events: at most {MAX_EVENTS} events, got {len(raw_events)}"
-        )
+        raise ScenarioError(f"{source}: events: at most {MAX_EVENTS} events, got {len(raw_events)}")
     events: list[Event] = []
     for i, ev in enumerate(raw_events):
         where = f"{source}: events[{i}]"
@@ -593,6 +590,121 @@ for _s in (
     NAMED[_s.name] = _s
 
 
+UNITS = ("G1", "G2", "G3", "G4", "G5")
+
+LIBRARY_LAYOUTS: dict[str, tuple[list[str], list[str]]] = {
+    "g3": (["G3"], []),
+    "g3-fixed": (["G3"], ["G1", "G2", "G4", "G5"]),
+    "g1-g3": (["G1", "G2", "G3"], []),
+    "all": (list(UNITS), []),
+}
+"""Where the five-machine library puts the stabiliser under study (``pss_units``) and the
+thesis CPSS (``fixed_cpss_units``): on G3 alone; on G3 with the thesis CPSS on the other
+four; on G1-G3; on all five."""
+
+FAULT_CASES: tuple[tuple[str, float, float, bool], ...] = (
+    ("near3", 0.05, 0.150, False),
+    ("near3", 0.05, 0.100, True),
+    ("mid", 0.5, 0.150, False),
+    ("mid", 0.5, 0.100, True),
+    ("near6", 0.95, 0.150, False),
+    ("near6", 0.95, 0.050, True),
+)
+"""The library's three-phase faults: (location name, fraction of the 3-6 circuit from bus 3,
+clearing time s, reclosed at 11 s). The 3-6 double circuit is the only line of thesis C.5
+whose loss leaves every machine connected (the others are radial), so the faults are along it."""
+
+
+def library_disturbances() -> dict[str, tuple[list[dict[str, Any]], dict[str, Any], str]]:
+    """Disturbance name → (events, operating point, description) of the library."""
+    out: dict[str, tuple[list[dict[str, Any]], dict[str, Any], str]] = {}
+    case1: dict[str, Any] = {"case": 1}
+    for u in UNITS:
+        out[f"torque-{u.lower()}"] = (
+            [
+                {"t": 1.0, "kind": "torque_step", "unit": u, "delta": -0.10},
+                {"t": 10.0, "kind": "torque_step", "unit": u, "delta": 0.10},
+            ],
+            case1,
+            f"−0.10 pu torque on {u} at 1 s, back at 10 s",
+        )
+        out[f"vref-{u.lower()}"] = (
+            [
+                {"t": 1.0, "kind": "vref_step", "unit": u, "delta": 0.03},
+                {"t": 10.0, "kind": "vref_step", "unit": u, "delta": -0.03},
+            ],
+            case1,
+            f"+0.03 pu V_ref on {u} at 1 s, back at 10 s",
+        )
+    for loc, frac, tc, reclose in FAULT_CASES:
+        events: list[dict[str, Any]] = [
+            {"t": 1.0, "kind": "fault", "location": frac},
+            {"t": round(1.0 + tc, 6), "kind": "open_line"},
+        ]
+        if reclose:
+            events.append({"t": 11.0, "kind": "reclose_line"})
+        name = f"fault-{loc}-{round(tc * 1000)}ms" + ("-reclose" if reclose else "")
+        out[name] = (
+            events,
+            case1,
+            f"three-phase fault on a 3-6 circuit {frac:g} of its length from bus 3 at 1 s,"
+            f" cleared after {round(tc * 1000)} ms by opening it"
+            + (", reclosed at 11 s" if reclose else ", left open"),
+        )
+    out["n1-torque-g3"] = (
+        [
+            {"t": 1.0, "kind": "torque_step", "unit": "G3", "delta": -0.10},
+            {"t": 10.0, "kind": "torque_step", "unit": "G3", "delta": 0.10},
+        ],
+        {"case": 1, "line_out": "3-6"},
+        "N-1 (one 3-6 circuit out from the start): −0.10 pu torque on G3 at 1 s, back at 10 s",
+    )
+    out["n1-vref-g1"] = (
+        [
+            {"t": 1.0, "kind": "vref_step", "unit": "G1", "delta": 0.03},
+            {"t": 10.0, "kind": "vref_step", "unit": "G1", "delta": -0.03},
+        ],
+        {"case": 1, "line_out": "3-6"},
+        "N-1 (one 3-6 circuit out from the start): +0.03 pu V_ref on G1 at 1 s, back at 10 s",
+    )
+    return out
+
+
+def _library() -> dict[str, Scenario]:
+    out: dict[str, Scenario] = {}
+    for dist, (events, op, text) in library_disturbances().items():
+        for layout, (units, fixed) in LIBRARY_LAYOUTS.items():
+            where = f"stabiliser under study on {', '.join(units)}" + (
+                f", thesis CPSS on {', '.join(fixed)}" if fixed else ""
+            )
+            sc = _mm(
+                f"mm-lib-{dist}-on-{layout}",
+                events,
+                units,
+                f"{text}; {where}",
+                fixed,
+                operating_point=op,
+            )
+            out[sc.name] = sc
+    return out
+
+
+LIBRARY: dict[str, Scenario] = _library()
+"""The five-machine disturbance library (docs/studies.md, "Five-machine library"): every
+disturbance of :func:`library_disturbances` with every layout of :data:`LIBRARY_LAYOUTS`,
+named ``mm-lib-<disturbance>-on-<layout>``. Not in ``all``; families by one word
+(:data:`FAMILIES`)."""
+
+FAMILIES: dict[str, list[str]] = {
+    "mm-library": list(LIBRARY),
+    **{
+        f"mm-library-{layout}": [f"mm-lib-{d}-on-{layout}" for d in library_disturbances()]
+        for layout in LIBRARY_LAYOUTS
+    },
+}
+"""Scenario families: ``mm-library`` (every library case) and ``mm-library-<layout>``."""
+
+
 LIGHT_NAMED: dict[str, Scenario] = {
     s.name: s
     for s in (
@@ -618,17 +730,22 @@ keep real time; by name only, not in ``all``."""
 
 
 def resolve(name_or_path: str) -> list[Scenario]:
-    """A named scenario, ``all`` (the thesis's studies), or a YAML file path."""
+    """A named scenario, ``all`` (the thesis's studies), a library case or family
+    (:data:`LIBRARY`, :data:`FAMILIES`), or a YAML file path."""
     if name_or_path == "all":
         return list(NAMED.values())
     if name_or_path in NAMED:
         return [NAMED[name_or_path]]
     if name_or_path in LIGHT_NAMED:
         return [LIGHT_NAMED[name_or_path]]
+    if name_or_path in LIBRARY:
+        return [LIBRARY[name_or_path]]
+    if name_or_path in FAMILIES:
+        return [LIBRARY[n] for n in FAMILIES[name_or_path]]
     p = Path(name_or_path)
     if p.suffix in (".yaml", ".yml") or p.exists():
         return [load_scenario_file(p)]
     raise ScenarioError(
         f"unknown scenario {name_or_path!r} (named: {', '.join([*NAMED, *LIGHT_NAMED])}, "
-        "'all', or a YAML file)"
+        f"'all', the families {', '.join(FAMILIES)} (their cases mm-lib-…), or a YAML file)"
     )

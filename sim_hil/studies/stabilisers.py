@@ -122,9 +122,9 @@ def _tune_mm(scenario: Scenario, kind: str) -> list[Tuning]:
     base_fixed = {u: (p, PssInput.POWER) for u, p in cpss_of(scenario, "apss").items() if p}
     lin = linearise(MultiMachinePlant(with_fixed(params, base_fixed)))
     H = {u.name: u.machine.H for u in params.units}
-    others: dict[str, StabiliserSS] = {
-        u: stabiliser_ss(p, "power") for u, (p, _) in base_fixed.items()
-    }
+    # the thesis CPSS of fixed_cpss_units is inside the linearised plant; ``others`` holds
+    # only the units tuned before this one
+    others: dict[str, StabiliserSS] = {}
     out: list[Tuning] = []
     for unit in scenario.pss_units:
         base: PSS1AParams | PSS2BParams = (

@@ -387,7 +387,9 @@ class Tuning:
     """``fraction`` (``gain_fraction`` × K_inst), ``damping`` (the local mode's ζ reaches
     :data:`ZETA_TARGET` at a smaller gain), ``max-damping`` (the local mode's ζ peaks below
     the target, at a smaller gain: that gain, on the scan's 41 log-spaced gains) or
-    ``stable-range`` (the rule's gain is below the stable range: its geometric mean)."""
+    ``stable-range`` (the rule's gain is below the stable range: its geometric mean) or
+    ``least-unstable`` (no gain makes the closed loop stable: the gain of the least
+    unstable one, on the scan's grid; ``note`` says which mode)."""
     local_mode: dict[str, float] = field(default_factory=dict)
     """The unit's local mode with the chosen gain (``freq_hz``, ``damping_ratio``)."""
     modes_before: list[dict[str, float]] = field(default_factory=list)
@@ -429,6 +431,7 @@ class Tuning:
             "damping": (
                 f" (local mode ζ = {ZETA_TARGET:g}, {self.gain_pu_per_pu:.3g} pu/pu; {inst})"
             ),
+            "least-unstable": f" (no stable gain: the least unstable loop; {self.note})",
             "max-damping": (
                 f" (the local mode's most damping, {self.gain_pu_per_pu:.3g} pu/pu; {inst})"
             ),
@@ -574,7 +577,8 @@ def tune(
 
     ``pss_input``: ``speed`` or ``power`` for a PSS1A (``dual`` for a PSS2B); ``others``:
     stabilisers of other units already in place (closed around the plant for the gain scan).
-    Raises ConfigError when no gain makes the closed loop stable.
+    When no gain makes the closed loop stable the result's ``gain_rule`` is
+    ``least-unstable``.
     """
     if not 0.0 < gain_fraction < 1.0:
         raise ConfigError("tuning.gain_fraction", f"must be in (0, 1), got {gain_fraction}")
@@ -597,8 +601,24 @@ def tune(
     grid = np.geomspace(1e-3, 1e3, 61) * _gain_scale(kind, pss_input)
     stable = [max_real(float(kg)) < 0.0 for kg in grid]
     if not any(stable):
-        raise ConfigError(
-            "tuning", f"{kind} on {unit}: no gain in [{grid[0]:.3g}, {grid[-1]:.3g}] is stable"
+        return _least_unstable(
+            lin,
+            unit,
+            base,
+            stages,
+            sign,
+            pss_input,
+            tuned_at,
+            band_hz,
+            freqs,
+            gep_deg,
+            comp,
+            others,
+            grid,
+            max_real,
+            gain_fraction,
+            H,
+            kind,
         )
     i0 = stable.index(True)
     lo = float(grid[i0 - 1]) if i0 > 0 else 0.0
@@ -682,6 +702,69 @@ def tune(
         modes_before=before,
         modes_after=after,
         note=note,
+    )
+
+
+def _least_unstable(
+    lin: LinearPlant,
+    unit: str,
+    base: PSS1AParams | PSS2BParams,
+    stages: list[tuple[float, float]],
+    sign: float,
+    pss_input: str,
+    tuned_at: str,
+    band_hz: tuple[float, float],
+    freqs: np.ndarray,
+    gep_deg: np.ndarray,
+    comp: np.ndarray,
+    others: dict[str, StabiliserSS],
+    grid: np.ndarray,
+    max_real: Callable[[float], float],
+    gain_fraction: float,
+    H: float,
+    kind: str,
+) -> Tuning:
+    """The tuning when no gain of ``grid`` makes the closed loop stable (a mode this unit
+    cannot reach, e.g. one the other units' stabilisers destabilise): the gain of the least
+    unstable closed loop, with a note saying so."""
+    reals = [max_real(float(kg)) for kg in grid]
+    k = int(np.argmin(reals))
+    chosen = float(grid[k])
+    params = _with_lead_lags(base, stages, sign * chosen)
+    A0 = closed_loop(lin, others) if others else lin.A
+    A1 = closed_loop(lin, {**others, unit: stabiliser_ss(params, pss_input)})
+    lam = np.linalg.eigvals(A1)
+    lam = lam[np.abs(lam) > ZERO_EIG]
+    top = lam[np.argmax(lam.real)]
+    local = _local_mode(lin, A1, unit) or {}
+    geq = stabiliser_ss(params, pss_input).equivalent_speed([local.get("freq_hz", 1.0)], H)[0]
+    return Tuning(
+        kind=kind,
+        unit=unit,
+        pss_input="dual" if kind == "pss2b" else pss_input,
+        tuned_at=tuned_at,
+        params=params,
+        band_hz=band_hz,
+        freqs_hz=[float(f) for f in freqs],
+        gep_phase_deg=[float(v) for v in gep_deg],
+        compensation_deg=[float(v) for v in comp],
+        max_phase_error_deg=float(np.max(np.abs(_wrap(comp + gep_deg)))),
+        gain=sign * chosen,
+        gain_pu_per_pu=float(abs(geq)),
+        instability_gain=math.nan,
+        instability_mode_hz=math.nan,
+        stable_from_gain=math.nan,
+        gain_fraction=gain_fraction,
+        gain_rule="least-unstable",
+        local_mode=local,
+        modes_before=_em_modes(lin, A0),
+        modes_after=_em_modes(lin, A1),
+        note=(
+            f"no gain in [{grid[0]:.3g}, {grid[-1]:.3g}] makes the linearised closed loop"
+            f" stable: at best its largest real part is {top.real:.4g} 1/s, a"
+            f" {abs(top.imag) / (2 * math.pi):.2f} Hz mode; the gain of that least unstable"
+            " loop"
+        ),
     )
 
 
