@@ -170,6 +170,33 @@ def _add_study_parsers(sub: Any) -> None:
         help="write each run as COMTRADE (IEEE C37.111-2013 .cfg + .dat) and CSV into DIR",
     )
 
+    tune = ssub.add_parser(
+        "tune",
+        help="the oracle: the best fixed gain of a tuned PSS1A or PSS2B for each scenario",
+        formatter_class=raw,
+        description=(
+            "Tune a PSS1A (speed input) or a PSS2B (dual input) at each scenario's operating\n"
+            "point by phase compensation and gain margin (as 'pss study run --pss pss1a-tuned'\n"
+            "does), then search the gain that minimises the scenario's speed IAE by running it:\n"
+            "the tuned gain × 1/16 … 16 (steps of 2), then a golden-section search between the\n"
+            "best point's neighbours. Prints each scenario's tuned settings, every gain tried\n"
+            "and the best; a run that loses synchronism counts as infinite IAE.\n"
+            "Method: docs/studies.md, 'Fixed stabilisers'.\n\n" + scenario_help()
+        ),
+    )
+    tune.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="name, family or YAML file")
+    tune.add_argument(
+        "--pss", default="pss1a", choices=("pss1a", "pss2b"), help="stabiliser (default pss1a)"
+    )
+    tune.add_argument(
+        "--refine",
+        type=int,
+        default=10,
+        metavar="N",
+        help="golden-section steps after the grid (default 10; 0: the grid only)",
+    )
+    tune.add_argument("--json", metavar="PATH", help="write the searches as JSON")
+
     modes = ssub.add_parser(
         "modes",
         help="operating point and electromechanical modes of a scenario's plant",
@@ -304,6 +331,10 @@ def _run_study(args: argparse.Namespace) -> int:
         return _run_scenarios(args)
     if args.study == "modes":
         return _scenario_modes(args)
+    if args.study == "tune":
+        from sim_hil.studies.oracle import run_tune
+
+        return run_tune(args)
     if args.study == "envelope":
         from sim_hil.studies.envelope_cli import run_envelope
 

@@ -21,6 +21,9 @@ Stabilisers compared (``pss``):
     gain from the gain margin), at the scenario's own operating point, continuous, inside
     the plant: :mod:`sim_hil.studies.stabilisers`. The result's ``tunings`` hold the
     settings.
+``oracle-pss1a``, ``oracle-pss2b``
+    The same with the gain that minimises this scenario's speed IAE, found by running it
+    (:mod:`sim_hil.studies.oracle`): the retuned-for-every-case bound no fixed PSS reaches.
 ``apss``
     The FLN + pole-shift controller with the study configuration (:func:`apss_config`, one
     for both systems). Its input is ``input_signal``: ``speed`` (default, ω0·Δω in rad/s) or
@@ -65,6 +68,7 @@ electromechanical mode fitted to Δω after each disturbance (:mod:`.smib_modal`
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 import time
@@ -80,12 +84,14 @@ from firmware_py.errors import ConfigError, SimulationError
 from sim_hil.hil.plant_adapter import FixedStabilisers, PlantAdapter, SmibAdapter
 from sim_hil.hil.plant_adapter import operating_point as operating_point  # the studies' name
 from sim_hil.models.operating_point import OperatingPoint
+from sim_hil.models.pss.pss1a import PSS1AParams
+from sim_hil.models.pss.pss2b import PSS2BParams
 from sim_hil.scenarios import Event, Scenario
 from sim_hil.studies.results import FloatArray as FloatArray
 from sim_hil.studies.results import RunResult as RunResult
 from sim_hil.studies.results import unit_chatter as unit_chatter
 
-PSS_KINDS = ("none", "cpss", "pss1a-tuned", "pss2b", "apss")
+PSS_KINDS = ("none", "cpss", "pss1a-tuned", "pss2b", "oracle-pss1a", "oracle-pss2b", "apss")
 INPUT_SIGNALS = ("speed", "dp")
 OMEGA0 = 2.0 * math.pi * 60.0
 COMMISSION_NOISE_PU = 0.002
@@ -260,12 +266,14 @@ def run_smib(
     config: ControllerConfig | None = None,
     input_signal: str = "speed",
     commission_s: float = COMMISSION_S,
+    gain_scale: float = 1.0,
 ) -> RunResult:
-    """Run one single-machine scenario with stabiliser ``pss`` (one of :data:`PSS_KINDS`)."""
+    """Run one single-machine scenario with stabiliser ``pss`` (one of :data:`PSS_KINDS`);
+    ``gain_scale`` multiplies a tuned fixed stabiliser's gain (the oracle's search)."""
     check_run_args(pss, input_signal)
     cfg = config or apss_config(input_signal)
     op = operating_point(scenario)
-    fixed, tunings = fixed_of(scenario, pss)
+    fixed, tunings = fixed_of(scenario, pss, gain_scale)
     plant = SmibAdapter(op, pss, fixed)
     controllers: dict[str, Controller] = {}
     if pss == "apss":
@@ -302,14 +310,40 @@ def run_smib(
     return add_modes(res, scenario)
 
 
-def fixed_of(scenario: Scenario, pss: str) -> tuple[FixedStabilisers | None, list[dict[str, Any]]]:
+def fixed_of(
+    scenario: Scenario, pss: str, gain_scale: float = 1.0
+) -> tuple[FixedStabilisers | None, list[dict[str, Any]]]:
     """The tuned fixed stabilisers of choice ``pss`` for ``scenario`` (None unless ``pss``
-    is ``pss1a-tuned`` or ``pss2b``) and their tunings as JSON."""
+    is ``pss1a-tuned``, ``pss2b`` or an oracle), each gain times ``gain_scale`` (an oracle:
+    times its best multiple), and their tunings as JSON (with ``gain_scale``)."""
+    from sim_hil.studies.oracle import ORACLE_KINDS, oracle_scale
     from sim_hil.studies.stabilisers import FIXED_KINDS, fixed_stabilisers, tunings_of
 
+    if pss in ORACLE_KINDS:
+        pss, best = oracle_scale(scenario, pss)
+        gain_scale *= best
     if pss not in FIXED_KINDS:
         return None, []
-    return fixed_stabilisers(scenario, pss), [t.as_json() for t in tunings_of(scenario, pss)]
+    if not (math.isfinite(gain_scale) and gain_scale > 0.0):
+        raise ConfigError("gain_scale", f"must be finite and > 0, got {gain_scale}")
+    fixed = {
+        u: (scale_gain(p, gain_scale), inp)
+        for u, (p, inp) in fixed_stabilisers(scenario, pss).items()
+    }
+    tunings = []
+    for t in tunings_of(scenario, pss):
+        j = t.as_json()
+        j["gain_scale"] = gain_scale
+        j["params"] = {"type": t.kind, **dataclasses.asdict(scale_gain(t.params, gain_scale))}
+        tunings.append(j)
+    return fixed, tunings
+
+
+def scale_gain(params: PSS1AParams | PSS2BParams, scale: float) -> PSS1AParams | PSS2BParams:
+    """``params`` with its gain (PSS1A K_S, PSS2B K_S1) times ``scale``."""
+    if isinstance(params, PSS2BParams):
+        return dataclasses.replace(params, KS1=params.KS1 * scale)
+    return dataclasses.replace(params, KS=params.KS * scale)
 
 
 def _extrema(x: FloatArray) -> list[int]:

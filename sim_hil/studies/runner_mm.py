@@ -154,11 +154,13 @@ def run_multimachine(
     config: ControllerConfig | None = None,
     input_signal: str = "speed",
     commission_s: float = COMMISSION_S,
+    gain_scale: float = 1.0,
 ) -> MultiMachineRunResult:
-    """Run one five-machine scenario with stabiliser ``pss`` (one of ``PSS_KINDS``)."""
+    """Run one five-machine scenario with stabiliser ``pss`` (one of ``PSS_KINDS``);
+    ``gain_scale`` multiplies a tuned fixed stabiliser's gain (the oracle's search)."""
     check_run_args(pss, input_signal)
     cfg = config or mm_apss_config(input_signal)
-    fixed, tunings = fixed_of(scenario, pss)
+    fixed, tunings = fixed_of(scenario, pss, gain_scale)
     plant = MultiMachineAdapter(scenario, list(scenario.pss_units), pss, fixed)
     H = np.array([u.machine.H for u in plant.plant.params.units])
     ctls: dict[str, Controller] = {}

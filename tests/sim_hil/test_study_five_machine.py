@@ -107,8 +107,10 @@ def test_run_reports_the_modes_it_excites() -> None:
     assert g3.damping_ratio == pytest.approx(0.080, abs=0.005)
     data = r.as_json()
     assert set(data) == {
-        "scenario", "pss", "seed", "metrics", "chatter_d2_units", "modal_fit", "modes"
+        "scenario", "pss", "seed", "metrics", "chatter_d2_units", "modal_fit", "modes",
+        "lost_sync",
     }  # fmt: skip
+    assert data["lost_sync"] == {}
     assert data["modal_fit"][0]["window_s"] == pytest.approx([0.6, 6.0])
     (row,) = [m for m in data["modes"] if m["mode"] == "1.38 Hz local G3"]
     assert row["window"] == 0 and row["damping_ratio"] == pytest.approx(g3.damping_ratio)
