@@ -332,7 +332,7 @@ def _run_study(args: argparse.Namespace) -> int:
     if args.study == "modes":
         return _scenario_modes(args)
     if args.study == "tune":
-        from sim_hil.studies.oracle import run_tune
+        from sim_hil.studies.study_cli import run_tune
 
         return run_tune(args)
     if args.study == "envelope":

@@ -31,7 +31,15 @@ from typing import Any
 from firmware_py.errors import ConfigError, SimulationError
 from sim_hil.scenarios import Scenario
 
-__all__ = ["GRID", "ORACLE_KINDS", "REFINE_STEPS", "OracleResult", "oracle"]
+__all__ = [
+    "GRID",
+    "ORACLE_KINDS",
+    "REFINE_STEPS",
+    "OracleResult",
+    "iae_runner",
+    "oracle",
+    "oracle_scale",
+]
 
 GRID: tuple[float, ...] = tuple(2.0**k for k in range(-4, 5))
 """Multiples of the tuned gain tried first (1/16 … 16)."""
@@ -75,29 +83,33 @@ class OracleResult:
         }
 
 
-def _default_runner(scenario: Scenario, kind: str, scale: float) -> float:
-    from sim_hil.studies.dispatch import runner_for
+def iae_runner(runner: Callable[..., Any]) -> Callable[[Scenario, str, float], float]:
+    """The oracle's ``run`` from a study runner (``run_smib``, ``run_multimachine``): the
+    speed IAE of one run, infinite if it lost synchronism or diverged."""
     from sim_hil.studies.results import loss_of_synchronism
 
-    try:
-        r = runner_for(scenario)(scenario, kind, gain_scale=scale)
-    except SimulationError:
-        return math.inf
-    return math.inf if loss_of_synchronism(r) else float(r.metrics["iae_domega"])
+    def run(scenario: Scenario, kind: str, scale: float) -> float:
+        try:
+            r = runner(scenario, kind, gain_scale=scale)
+        except SimulationError:
+            return math.inf
+        return math.inf if loss_of_synchronism(r) else float(r.metrics["iae_domega"])
+
+    return run
 
 
 def oracle(
     scenario: Scenario,
     kind: str,
+    run: Callable[[Scenario, str, float], float],
     grid: Sequence[float] = GRID,
     refine: int = REFINE_STEPS,
-    run: Callable[[Scenario, str, float], float] | None = None,
     progress: Callable[[float, float], None] | None = None,
 ) -> OracleResult:
     """Search the gain multiple of stabiliser ``kind`` (``pss1a-tuned``, ``pss2b``) that
     minimises ``scenario``'s speed IAE (module docstring). ``run(scenario, kind, scale)``
-    returns the IAE of one run (default: the study runner); ``progress(scale, iae)`` is
-    called after each.
+    returns the IAE of one run (:func:`iae_runner` of the scenario's study runner);
+    ``progress(scale, iae)`` is called after each.
 
     Raises
     ------
@@ -111,7 +123,7 @@ def oracle(
         raise ConfigError("oracle.grid", f"needs positive finite multiples, got {list(grid)}")
     if refine < 0:
         raise ConfigError("oracle.refine", f"must be >= 0, got {refine}")
-    evaluate = run or _default_runner
+    evaluate = run
     seen: dict[float, float] = {}
 
     def f(scale: float) -> float:
@@ -155,9 +167,11 @@ _cache: dict[str, OracleResult] = {}
 _lock = threading.Lock()
 
 
-def oracle_scale(scenario: Scenario, oracle_kind: str) -> tuple[str, float]:
+def oracle_scale(
+    scenario: Scenario, oracle_kind: str, run: Callable[[Scenario, str, float], float]
+) -> tuple[str, float]:
     """(tuned kind, best gain multiple) of ``oracle-pss1a``/``oracle-pss2b`` for
-    ``scenario``, searched once per scenario and process."""
+    ``scenario``, searched with ``run`` once per scenario and process."""
     kind = ORACLE_KINDS[oracle_kind]
     from sim_hil.scenarios import scenario_to_mapping
 
@@ -165,59 +179,7 @@ def oracle_scale(scenario: Scenario, oracle_kind: str) -> tuple[str, float]:
     with _lock:
         hit = _cache.get(key)
     if hit is None:
-        hit = oracle(scenario, kind)
+        hit = oracle(scenario, kind, run)
         with _lock:
             _cache[key] = hit
     return kind, hit.scale
-
-
-def run_tune(args: Any) -> int:
-    """Entry of ``pss study tune``: the oracle for each scenario, a table, optional JSON."""
-    import sys
-
-    from rich.table import Table
-
-    from firmware_py import fileio
-    from sim_hil.scenarios import resolve
-    from sim_hil.studies.dispatch import runner_for
-    from sim_hil.studies.report import make_console
-
-    kind = "pss1a-tuned" if args.pss == "pss1a" else "pss2b"
-    scenarios = [s for name in args.scenarios for s in resolve(name)]
-    for sc in scenarios:
-        runner_for(sc)  # an unsupported system fails before anything runs
-    results = []
-    con = make_console()
-    for k, sc in enumerate(scenarios, 1):
-        print(f"[{k}/{len(scenarios)}] {sc.name}: tuning {kind}", file=sys.stderr, flush=True)
-
-        def shout(scale: float, iae: float, name: str = sc.name) -> None:
-            print(f"    {name}: gain × {scale:.4g}: IAE {iae:.4e}", file=sys.stderr, flush=True)
-
-        res = oracle(sc, kind, refine=args.refine, progress=shout)
-        results.append(res)
-        for t in res.tunings:
-            print(
-                f"  tuned: {t['kind']} on {t['unit']} ({t['pss_input']}), rule {t['gain_rule']},"
-                f" gain {t['gain']:.4g}, phase error ≤ {t['max_phase_error_deg']:.1f}°"
-            )
-    table = Table(
-        title=f"pss study tune --pss {args.pss}: the best fixed gain", header_style="bold"
-    )
-    for col in (
-        "scenario",
-        "IAE at the tuned gain",
-        "best × tuned gain",
-        "best IAE",
-        "best / tuned",
-    ):
-        table.add_column(col, justify="left" if col == "scenario" else "right")
-    for r in results:
-        ratio = r.iae / r.tuned_iae if math.isfinite(r.tuned_iae) and r.tuned_iae > 0 else math.nan
-        table.add_row(
-            r.scenario, f"{r.tuned_iae:.4e}", f"{r.scale:.4g}", f"{r.iae:.4e}", f"{ratio:.3f}"
-        )
-    con.print(table)
-    if args.json:
-        fileio.write_json(args.json, {"oracle": [r.as_json() for r in results]})
-    return 0

@@ -314,14 +314,15 @@ def fixed_of(
     scenario: Scenario, pss: str, gain_scale: float = 1.0
 ) -> tuple[FixedStabilisers | None, list[dict[str, Any]]]:
     """The tuned fixed stabilisers of choice ``pss`` for ``scenario`` (None unless ``pss``
-    is ``pss1a-tuned``, ``pss2b`` or an oracle), each gain times ``gain_scale`` (an oracle:
-    times its best multiple), and their tunings as JSON (with ``gain_scale``)."""
-    from sim_hil.studies.oracle import ORACLE_KINDS, oracle_scale
+    is ``pss1a-tuned`` or ``pss2b``), each gain times ``gain_scale``, and their tunings as
+    JSON (with ``gain_scale``). The oracles are resolved to one of them with its best
+    multiple before (:func:`sim_hil.studies.dispatch.runner_for`)."""
     from sim_hil.studies.stabilisers import FIXED_KINDS, fixed_stabilisers, tunings_of
 
-    if pss in ORACLE_KINDS:
-        pss, best = oracle_scale(scenario, pss)
-        gain_scale *= best
+    if pss.startswith("oracle-"):
+        raise ConfigError(
+            "pss", f"{pss} runs through sim_hil.studies.dispatch.runner_for (it searches first)"
+        )
     if pss not in FIXED_KINDS:
         return None, []
     if not (math.isfinite(gain_scale) and gain_scale > 0.0):

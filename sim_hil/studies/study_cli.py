@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import math
 import os
 import sys
 import tempfile
@@ -77,9 +78,7 @@ def one_blas_thread() -> contextlib.AbstractContextManager[object]:
         from threadpoolctl import threadpool_limits
     except ImportError:  # pragma: no cover - threadpoolctl is in the studies extra
         return contextlib.nullcontext()
-    limits: contextlib.AbstractContextManager[object] = threadpool_limits(
-        limits=1, user_api="blas"
-    )
+    limits: contextlib.AbstractContextManager[object] = threadpool_limits(limits=1, user_api="blas")
     return limits
 
 
@@ -336,4 +335,52 @@ def run_scenarios(args: argparse.Namespace) -> int:
         print(f"wrote {len(scenarios)} figure(s) to {args.plot}")
     if exported:
         print(f"wrote {exported} COMTRADE (.cfg + .dat) and CSV recording(s) to {args.export}")
+    return 0
+
+
+def run_tune(args: argparse.Namespace) -> int:
+    """Entry of ``pss study tune``: the oracle for each scenario, a table, optional JSON."""
+    from rich.table import Table
+
+    from sim_hil.studies.oracle import iae_runner, oracle
+    from sim_hil.studies.report import make_console
+
+    kind = "pss1a-tuned" if args.pss == "pss1a" else "pss2b"
+    scenarios = [s for name in args.scenarios for s in resolve(name)]
+    for sc in scenarios:
+        runner_for(sc)  # an unsupported system fails before anything runs
+    results = []
+    con = make_console()
+    for k, sc in enumerate(scenarios, 1):
+        print(f"[{k}/{len(scenarios)}] {sc.name}: tuning {kind}", file=sys.stderr, flush=True)
+
+        def shout(scale: float, iae: float, name: str = sc.name) -> None:
+            print(f"    {name}: gain × {scale:.4g}: IAE {iae:.4e}", file=sys.stderr, flush=True)
+
+        res = oracle(sc, kind, iae_runner(runner_for(sc)), refine=args.refine, progress=shout)
+        results.append(res)
+        for t in res.tunings:
+            print(
+                f"  tuned: {t['kind']} on {t['unit']} ({t['pss_input']}), rule {t['gain_rule']},"
+                f" gain {t['gain']:.4g}, phase error ≤ {t['max_phase_error_deg']:.1f}°"
+            )
+    table = Table(
+        title=f"pss study tune --pss {args.pss}: the best fixed gain", header_style="bold"
+    )
+    for col in (
+        "scenario",
+        "IAE at the tuned gain",
+        "best × tuned gain",
+        "best IAE",
+        "best / tuned",
+    ):
+        table.add_column(col, justify="left" if col == "scenario" else "right")
+    for r in results:
+        ratio = r.iae / r.tuned_iae if math.isfinite(r.tuned_iae) and r.tuned_iae > 0 else math.nan
+        table.add_row(
+            r.scenario, f"{r.tuned_iae:.4e}", f"{r.scale:.4g}", f"{r.iae:.4e}", f"{ratio:.3f}"
+        )
+    con.print(table)
+    if args.json:
+        write_json(args.json, {"oracle": [r.as_json() for r in results]})
     return 0
