@@ -19,7 +19,8 @@ seeds:
 ``apss_max_abs_u``
     max |Vs| of the APSS run, pu.
 ``apss_vs_<fixed>``, ``<fixed>_vs_none``
-    for each tuned fixed stabiliser run beside it (``pss1a-tuned``, ``pss2b``): the APSS's
+    for each tuned fixed stabiliser run beside it (``pss1a-tuned``, ``pss2b``, the oracles
+    ``oracle-pss1a``, ``oracle-pss2b``): the APSS's
     speed IAE divided by the fixed stabiliser's, and the fixed stabiliser's own ratio to no
     PSS (one run, a number).
 ``apss_lost_sync``
@@ -40,6 +41,7 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
+from sim_hil.studies.oracle import ORACLE_KINDS
 from sim_hil.studies.report import make_console
 from sim_hil.studies.results import loss_of_synchronism
 from sim_hil.studies.runner import RunResult, unit_chatter
@@ -107,7 +109,7 @@ def seed_summary(results: Sequence[RunResult]) -> list[dict[str, Any]]:
                 a_d2 = unit_chatter(r.unit_vs)
                 ratios.append(max(_ratio(a_d2[u], c_d2.get(u, 0.0)) for u in a_d2))
             entry["chatter_vs_cpss"] = spread(ratios)
-        for kind in FIXED_KINDS:
+        for kind in (*FIXED_KINDS, *ORACLE_KINDS):
             fixed = next((r for r in runs if r.pss == kind), None)
             if fixed is None:
                 continue
@@ -137,7 +139,7 @@ def print_seed_table(summary: Sequence[dict[str, Any]], console: Console | None 
     table = Table(
         title=f"APSS over {n} commissioning seed(s): median \\[min, max]", header_style="bold"
     )
-    fixed = [k for k in FIXED_KINDS if any(f"apss_vs_{k}" in e for e in summary)]
+    fixed = [k for k in (*FIXED_KINDS, *ORACLE_KINDS) if any(f"apss_vs_{k}" in e for e in summary)]
     cols = [
         "scenario",
         "CPSS / none",
