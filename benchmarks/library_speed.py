@@ -55,7 +55,9 @@ def main() -> None:
         pss = [sys.executable, "-m", "firmware_py.cli"]
         cmd = [*pss, "study", "run", args.family, "--pss", args.pss, "--seeds", str(args.seeds)]
         t0 = time.perf_counter()
-        subprocess.run([*cmd, "--json", str(out)], check=True, stdout=subprocess.DEVNULL)
+        proc = subprocess.run([*cmd, "--json", str(out)], capture_output=True, text=True)
+        if proc.returncode != 0:
+            sys.exit(f"the study failed (exit {proc.returncode}):\n{proc.stderr[-3000:]}")
         wall = time.perf_counter() - t0
         doc = json.loads(out.read_text())
     a1 = best_anchor()
