@@ -386,6 +386,47 @@ class CommissioningConfig:
 
 
 @dataclass(frozen=True)
+class SupervisorConfig:
+    """Hands the APSS over to the CPSS or to zero output (``fallback``; DEGRADED,
+    Status.SUPERVISOR) when its own output
+    says it is not damping its unit, and back when that has passed (docs/apss.md,
+    "Supervisor"). Counted in sampling periods; off unless ``enabled`` (the studies turn it
+    on: :func:`sim_hil.studies.runner.apss_config`).
+
+    Triggers: the APSS output at a limit for more than ``limit_periods`` consecutive
+    periods; no electromechanical mode to shift (``Status.NO_MODE``, the output then 0) for
+    more than ``no_mode_periods``; the running mean of its output (first-order, time
+    constant ``bias_periods``) beyond ``bias_fraction`` of the output limit on its side. A
+    damping signal averages out within a few swings; one that stays on one side moves the
+    unit's field and so its operating point (in the five-machine studies the APSS that reads
+    the system's frequency change as its own swing holds V_s near −0.05 pu for seconds and
+    its machine drifts out of step). While handed over the pole shift still runs in shadow
+    (its output is not sent); the APSS returns after at least ``hold_periods`` once its
+    shadow output has been inside the limits, with a mode found and its running mean below
+    half the bias threshold, for ``return_periods`` in a row. The rate limiter makes both
+    transfers bumpless.
+    """
+
+    enabled: bool = _f(False, "hand over on the triggers below")
+    fallback: WarmupOutput = _f(
+        WarmupOutput.CPSS, "output while handed over: cpss (the CPSS) or zero (no PSS)"
+    )
+    limit_periods: int = _f(20, "APSS output at a limit for more than this: hand over", 1, 10**5)
+    bias_periods: int = _f(
+        40, "time constant of the running mean of the APSS output, periods", 1, 10**5
+    )
+    bias_fraction: float = _f(
+        0.25, "|running mean| above this fraction of the output limit: hand over", 0, 1, True
+    )
+    no_mode_periods: int = _f(20, "no mode to shift for more than this: hand over", 1, 10**5)
+    hold_periods: int = _f(100, "least periods handed over before a return", 1, 10**6)
+    return_periods: int = _f(40, "clean shadow periods in a row to return", 1, 10**5)
+
+    def __post_init__(self) -> None:
+        _check_ranges(self, "supervisor.")
+
+
+@dataclass(frozen=True)
 class ControllerConfig:
     """The whole controller: rates, limits, state machine and the three algorithms."""
 
@@ -422,6 +463,7 @@ class ControllerConfig:
     pole_shift: PoleShiftConfig = field(default_factory=PoleShiftConfig)
     cpss: CpssConfig = field(default_factory=CpssConfig)
     commissioning: CommissioningConfig = field(default_factory=CommissioningConfig)
+    supervisor: SupervisorConfig = field(default_factory=SupervisorConfig)
 
     def __post_init__(self) -> None:
         _check_ranges(self, "")

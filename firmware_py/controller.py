@@ -98,6 +98,9 @@ class Status(enum.IntFlag):
     PS_F_UNGUARDED = 1 << 22
     """No admissible α gave a stable F and ``pole_shift.no_stable_f`` is 'unguarded': the
     unguarded optimum was used (its F has a root beyond ``f_root_max``)."""
+    SUPERVISOR = 1 << 23
+    """DEGRADED reason: the supervisor handed the APSS over to the CPSS (its output sat at a
+    limit, or it found no mode to shift, for too long: ``supervisor``)."""
 
 
 # Plain ints for the hot path: IntFlag arithmetic costs about a microsecond per operation.
@@ -128,6 +131,7 @@ _NO_STABLE_F: Final = int(Status.PS_NO_STABLE_F)
 _NO_MODE: Final = int(Status.PS_NO_MODE)
 _IDENT_GATED: Final = int(Status.IDENT_GATED)
 _F_UNGUARDED: Final = int(Status.PS_F_UNGUARDED)
+_SUPERVISOR: Final = int(Status.SUPERVISOR)
 # States and modes, as constants (a compiled step reads an Enum member as two lookups):
 _WARMUP: Final = ControllerState.WARMUP
 _ACTIVE: Final = ControllerState.ACTIVE
@@ -299,6 +303,22 @@ class Controller:
         self._dither_bit_periods = config.commissioning.dither_bit_periods
         self._u_min = config.u_min
         self._u_max = config.u_max
+        sv = config.supervisor
+        self._sv_enabled = sv.enabled
+        self._sv_limit = sv.limit_periods
+        self._sv_no_mode = sv.no_mode_periods
+        self._sv_hold_periods = sv.hold_periods
+        self._sv_return = sv.return_periods
+        self._sv_cpss = sv.fallback is WarmupOutput.CPSS
+        self._sv_gain = 1.0 / sv.bias_periods
+        self._sv_bias_hi = sv.bias_fraction * config.u_max
+        self._sv_bias_lo = sv.bias_fraction * config.u_min
+        self._sv_mean = 0.0  # running mean of the APSS's (shadow) output, limited
+        self._sv_handed = False  # handed over to the CPSS by the supervisor
+        self._sv_lim_run = 0  # consecutive APSS periods with the output at a limit
+        self._sv_nm_run = 0  # consecutive APSS periods with no mode to shift
+        self._sv_hold = 0  # periods left before a return is allowed
+        self._sv_clean = 0  # consecutive clean shadow periods while handed over
         self.mode = config.mode
         self.cycle = 0
         self._primed = False
@@ -321,6 +341,7 @@ class Controller:
             "ps_unusable": 0,
             "failsafe_entries": 0,
             "output_nonfinite": 0,
+            "supervisor_handovers": 0,
         }
 
     # -- operator and supervisor hooks -------------------------------------------------------
@@ -481,6 +502,7 @@ class Controller:
 
         # Output law.
         alpha = math.nan
+        sv_seen = False
         warm = updates >= self._warmup_samples
         if self._failsafe:
             state, target = _FAILSAFE, 0.0
@@ -540,6 +562,18 @@ class Controller:
                     target = uh[0]  # the sample is an outlier to the model: hold u(t−1)
                 else:
                     target = ps_u
+                if self._sv_enabled:
+                    sv_seen = True
+                    if self._supervise(ps_u, pf, pf & _PSF_UNUSABLE != 0):
+                        state, flags = _DEGRADED, flags | _SUPERVISOR
+                        if self._sv_cpss:
+                            target, flags = u_cpss, flags | _FALLBACK_CPSS
+                        else:
+                            target = 0.0
+        if not sv_seen and (
+            self._sv_handed or self._sv_lim_run or self._sv_nm_run or self._sv_mean != 0.0
+        ):
+            self._sv_reset()  # not in APSS operation: the supervisor starts afresh
 
         if self._commissioning and not self._failsafe:
             if self._dither_left <= 0:
@@ -577,6 +611,51 @@ class Controller:
         return StepResult(
             self.cycle, u, state, self.mode, status, y, alpha, lam, error, arma, u_cpss
         )
+
+    # -- supervisor --------------------------------------------------------------------------
+    def _supervise(self, ps_u: float, pf: int, unusable: bool) -> bool:
+        """One APSS period of the supervisor (``config.supervisor``); True while the output
+        is handed over to the CPSS. ``ps_u`` is the pole shift's output before the limits
+        (its shadow output while handed over), ``pf`` its flags."""
+        limited = not unusable and (ps_u >= self._u_max or ps_u <= self._u_min)
+        no_mode = pf & _PSF_NO_MODE != 0
+        if not unusable:  # a NaN ps_u must not poison the mean
+            clipped = min(self._u_max, max(self._u_min, ps_u))
+            self._sv_mean += self._sv_gain * (clipped - self._sv_mean)
+        mean = self._sv_mean
+        biased = mean > self._sv_bias_hi or mean < self._sv_bias_lo
+        self._sv_lim_run = self._sv_lim_run + 1 if limited else 0
+        self._sv_nm_run = self._sv_nm_run + 1 if no_mode else 0
+        if not self._sv_handed:
+            if (
+                self._sv_lim_run > self._sv_limit
+                or self._sv_nm_run > self._sv_no_mode
+                or biased
+            ):
+                self._sv_handed = True
+                self._sv_hold = self._sv_hold_periods
+                self._sv_clean = 0
+                self.counters["supervisor_handovers"] += 1
+            return self._sv_handed
+        if self._sv_hold > 0:
+            self._sv_hold -= 1
+        settled = 2.0 * mean <= self._sv_bias_hi and 2.0 * mean >= self._sv_bias_lo
+        clean = settled and not (limited or no_mode or unusable)
+        self._sv_clean = self._sv_clean + 1 if clean else 0
+        if self._sv_hold == 0 and self._sv_clean >= self._sv_return:
+            self._sv_handed = False
+            self._sv_lim_run = self._sv_nm_run = self._sv_clean = 0
+        return self._sv_handed
+
+    def _sv_reset(self) -> None:
+        self._sv_handed = False
+        self._sv_lim_run = self._sv_nm_run = self._sv_hold = self._sv_clean = 0
+        self._sv_mean = 0.0
+
+    @property
+    def supervisor_handed_over(self) -> bool:
+        """True while the supervisor has the output on the CPSS (docs/apss.md, "Supervisor")."""
+        return self._sv_handed
 
     # -- snapshot ----------------------------------------------------------------------------
     def snapshot(self) -> dict[str, Any]:

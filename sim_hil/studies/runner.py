@@ -78,7 +78,13 @@ from typing import Any
 
 import numpy as np
 
-from firmware_py.config import ControllerConfig, InputSignal, OutputMode, PoleShiftConfig
+from firmware_py.config import (
+    ControllerConfig,
+    InputSignal,
+    OutputMode,
+    PoleShiftConfig,
+    SupervisorConfig,
+)
 from firmware_py.controller import Controller, StepResult
 from firmware_py.errors import ConfigError, SimulationError
 from sim_hil.hil.plant_adapter import FixedStabilisers, PlantAdapter, SmibAdapter
@@ -247,8 +253,11 @@ def apss_config(input_signal: str) -> ControllerConfig:
     "Study configuration"): the controller defaults with the input's washout
     (:data:`STUDY_WASHOUT_S`); on ΔP also α ≥ :data:`DP_ALPHA_MIN_RATIO`·α_s and
     ``pole_shift.hold_on_gate`` (the output held on samples the innovation gate refuses:
-    smib-fault 1.022 → 0.953 × none)."""
+    smib-fault 1.022 → 0.953 × none). Both with the supervisor on (docs/apss.md,
+    "Supervisor"): in the five-machine library it takes the APSS's losses of synchronism
+    from 39 of 360 runs to 2, and leaves the thesis scenarios as they were."""
     check_run_args("apss", input_signal)
+    supervisor = SupervisorConfig(enabled=True)
     if input_signal == "dp":
         # α ≥ 0.95 α_s on ΔP: 3 of the 5 single-machine scenarios ≤ none against 2 with the
         # 0.85 (docs/apss.md, "ΔP input")
@@ -256,8 +265,11 @@ def apss_config(input_signal: str) -> ControllerConfig:
             input_signal=InputSignal.DP,
             washout_s=STUDY_WASHOUT_S["dp"],
             pole_shift=PoleShiftConfig(alpha_min_ratio=DP_ALPHA_MIN_RATIO, hold_on_gate=True),
+            supervisor=supervisor,
         )
-    return ControllerConfig(input_signal=InputSignal.SPEED, washout_s=STUDY_WASHOUT_S["speed"])
+    return ControllerConfig(
+        input_signal=InputSignal.SPEED, washout_s=STUDY_WASHOUT_S["speed"], supervisor=supervisor
+    )
 
 
 def run_smib(
