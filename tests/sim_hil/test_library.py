@@ -86,3 +86,17 @@ def test_a_library_fault_runs_with_the_tuned_stabilisers() -> None:
         assert [t["unit"] for t in data["tunings"]] == ["G1", "G2", "G3"]
         # three tuned units damp the fault's swings (measured 0.33 and 0.55 x no PSS)
         assert r.metrics["iae_domega"] < 0.8 * none.metrics["iae_domega"]
+
+
+def test_the_fixed_cpss_of_the_other_units_is_counted_once_in_the_tuning() -> None:
+    """With the thesis CPSS on G1, G2, G4, G5 (layout g3-fixed) the linearised plant has an
+    unstable 0.27 Hz mode (σ ≈ +0.006 1/s) that the tuned PSS1A on G3 stabilises. Before the
+    fix the tuning closed those CPSS a second time around a plant that already held them,
+    found no stable gain and fell back to the least unstable one."""
+    from sim_hil.studies.stabilisers import tunings_of
+
+    (t,) = tunings_of(LIBRARY["mm-lib-torque-g1-on-g3-fixed"], "pss1a-tuned")
+    assert t.gain_rule != "least-unstable"
+    slow = [m for m in t.modes_before if 0.2 < m["freq_hz"] < 0.35]
+    assert slow and min(m["damping_ratio"] for m in slow) < 0.0
+    assert all(m["damping_ratio"] > 0.0 for m in t.modes_after)
