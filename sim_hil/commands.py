@@ -104,12 +104,13 @@ def _add_study_parsers(sub: Any) -> None:
 
     run = ssub.add_parser(
         "run",
-        help="power-system scenarios: no PSS vs CPSS vs APSS",
+        help="power-system scenarios: no PSS vs fixed stabilisers vs APSS",
         formatter_class=raw,
         description=(
-            "Run each scenario (a name, 'all', or a YAML file) with each stabiliser, lock-step\n"
-            "and faster than real time, with the firmware Controller sampled at 20 Hz. Prints\n"
-            "a table per run as it finishes, then the metrics and modes; --json writes\n"
+            "Run each scenario (a name, 'all', a family such as mm-library, or a YAML file)\n"
+            "with each stabiliser, lock-step and faster than real time, with the firmware\n"
+            "Controller sampled at 20 Hz. Prints a table per run as it finishes, then the\n"
+            "metrics, the tuned stabilisers' settings and the modes; --json writes\n"
             "{'runs': [{'scenario', 'pss', 'metrics', ...}]}; --plot one PNG per scenario;\n"
             "--export COMTRADE and CSV files per run. Metrics: docs/studies.md.\n\n"
             + scenario_help()
