@@ -1,7 +1,7 @@
 """Per-step time of Controller.step() in APSS mode (ACTIVE), p50/p99/p99.9/max.
 
 Usage: python benchmarks/step_time.py [--steps N] [--optimizer exact|newton] [--order 3..6]
-       [--gc-freeze] [--no-c]
+       [--gc-freeze] [--no-c] [--supervisor]
 
 The controller runs in closed loop on the PSS-like ARMA plant of sim_hil/studies/quiet.py
 with noise 1e-3 and an output kick every 5 s, so the identifier and the pole shift do real
@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 from machine import cpu_model  # benchmarks/machine.py
 
-from firmware_py.config import ControllerConfig
+from firmware_py.config import ControllerConfig, SupervisorConfig
 from firmware_py.controller import Controller, ControllerState
 from sim_hil.models.arma import ArmaPlant
 from sim_hil.studies.quiet import PSS_A, PSS_B, quiet_controller_config
@@ -108,8 +108,16 @@ def main() -> None:
         action="store_true",
         help="do not build and time the C anchor (benchmarks/anchors/controller_step.c)",
     )
+    ap.add_argument(
+        "--supervisor",
+        action="store_true",
+        help="with config.supervisor on, as in the studies (off by default on the board; "
+        "the C port has none: it costs the Python step only)",
+    )
     args = ap.parse_args()
     cfg = quiet_controller_config()
+    if args.supervisor:
+        cfg = dataclasses.replace(cfg, supervisor=SupervisorConfig(enabled=True))
     cfg = dataclasses.replace(
         cfg,
         pole_shift=dataclasses.replace(cfg.pole_shift, optimizer=args.optimizer),

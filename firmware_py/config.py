@@ -400,11 +400,17 @@ class SupervisorConfig:
     damping signal averages out within a few swings; one that stays on one side moves the
     unit's field and so its operating point (in the five-machine studies the APSS that reads
     the system's frequency change as its own swing holds V_s near −0.05 pu for seconds and
-    its machine drifts out of step). While handed over the pole shift still runs in shadow
-    (its output is not sent); the APSS returns after at least ``hold_periods`` once its
-    shadow output has been inside the limits, with a mode found and its running mean below
-    half the bias threshold, for ``return_periods`` in a row. The rate limiter makes both
-    transfers bumpless.
+    its machine drifts out of step); ``growth_half_cycles`` half-cycles of the input in a row
+    each peaking more than ``growth_ratio`` × the one before (which lasted at least half as
+    long: not the partial first half-cycle of a disturbance) while the APSS output reached
+    ``growth_output_fraction`` of its limit (an APSS that pumps the oscillation up at its
+    limits, changing side every half-cycle, which the at-limit trigger never sees for 1 s in
+    a row). While handed over the pole shift still runs in shadow (its output is not sent);
+    the APSS returns after at least the hold once its shadow output has been inside the
+    limits, with a mode found, not growing and its running mean below half the bias
+    threshold, for ``return_periods`` in a row. The hold is ``hold_periods`` and doubles at
+    each hand-over that follows a run shorter than four times the next hold, up to
+    ``hold_max_periods``. The rate limiter makes both transfers bumpless.
     """
 
     enabled: bool = _f(False, "hand over on the triggers below")
@@ -419,7 +425,19 @@ class SupervisorConfig:
         0.25, "|running mean| above this fraction of the output limit: hand over", 0, 1, True
     )
     no_mode_periods: int = _f(20, "no mode to shift for more than this: hand over", 1, 10**5)
+    growth_ratio: float = _f(
+        1.2, "an input half-cycle peaking this much above the one before grows", 1, None, True
+    )
+    growth_half_cycles: int = _f(
+        2, "growing half-cycles in a row while the APSS acts: hand over", 1, 1000
+    )
+    growth_output_fraction: float = _f(
+        0.5, "the APSS acts when its output reaches this fraction of the limit", 0, 1
+    )
     hold_periods: int = _f(100, "least periods handed over before a return", 1, 10**6)
+    hold_max_periods: int = _f(
+        1600, "bound of the hold, which doubles at each hand-over after a short run", 1, 10**7
+    )
     return_periods: int = _f(40, "clean shadow periods in a row to return", 1, 10**5)
 
     def __post_init__(self) -> None:

@@ -99,8 +99,9 @@ class Status(enum.IntFlag):
     """No admissible α gave a stable F and ``pole_shift.no_stable_f`` is 'unguarded': the
     unguarded optimum was used (its F has a root beyond ``f_root_max``)."""
     SUPERVISOR = 1 << 23
-    """DEGRADED reason: the supervisor handed the APSS over to the CPSS (its output sat at a
-    limit, or it found no mode to shift, for too long: ``supervisor``)."""
+    """DEGRADED reason: the supervisor handed the APSS over to its fallback (its output sat
+    at a limit or found no mode for too long, held a bias, or grew the oscillation:
+    ``supervisor``; :attr:`Controller.supervisor_reason` says which)."""
 
 
 # Plain ints for the hot path: IntFlag arithmetic costs about a microsecond per operation.
@@ -319,6 +320,23 @@ class Controller:
         self._sv_nm_run = 0  # consecutive APSS periods with no mode to shift
         self._sv_hold = 0  # periods left before a return is allowed
         self._sv_clean = 0  # consecutive clean shadow periods while handed over
+        # growth trigger: the input's half-cycle peaks and the APSS output's (docs/apss.md)
+        self._sv_growth = sv.growth_ratio
+        self._sv_growth_half = sv.growth_half_cycles
+        self._sv_act = sv.growth_output_fraction * min(config.u_max, -config.u_min)
+        self._sv_hold_max = sv.hold_max_periods
+        self._sv_hold_next = sv.hold_periods  # the next hand-over's hold (doubles, bounded)
+        self._sv_run = 0  # APSS periods since the last return
+        self._sv_sign = 0  # sign of the input in the current half-cycle (0: none yet)
+        self._sv_peak = 0.0  # max |y| in the current half-cycle
+        self._sv_p1 = math.inf  # peak of the last completed half-cycle
+        self._sv_upk = 0.0  # max |APSS output| in the current half-cycle
+        self._sv_upk1 = 0.0  # … in the last completed one
+        self._sv_grow = 0  # completed half-cycles in a row that grew while the APSS acted
+        self._sv_len = 0  # periods of the current half-cycle
+        self._sv_len1 = 0  # … of the last completed one
+        self.supervisor_reason = ""
+        """Why the supervisor last handed over: limit, no_mode, bias or growth ('' never)."""
         self.mode = config.mode
         self.cycle = 0
         self._primed = False
@@ -342,6 +360,10 @@ class Controller:
             "failsafe_entries": 0,
             "output_nonfinite": 0,
             "supervisor_handovers": 0,
+            "supervisor_limit": 0,
+            "supervisor_no_mode": 0,
+            "supervisor_bias": 0,
+            "supervisor_growth": 0,
         }
 
     # -- operator and supervisor hooks -------------------------------------------------------
@@ -564,14 +586,18 @@ class Controller:
                     target = ps_u
                 if self._sv_enabled:
                     sv_seen = True
-                    if self._supervise(ps_u, pf, pf & _PSF_UNUSABLE != 0):
+                    if self._supervise(ps_u, pf, pf & _PSF_UNUSABLE != 0, y):
                         state, flags = _DEGRADED, flags | _SUPERVISOR
                         if self._sv_cpss:
                             target, flags = u_cpss, flags | _FALLBACK_CPSS
                         else:
                             target = 0.0
         if not sv_seen and (
-            self._sv_handed or self._sv_lim_run or self._sv_nm_run or self._sv_mean != 0.0
+            self._sv_handed
+            or self._sv_lim_run
+            or self._sv_nm_run
+            or self._sv_sign != 0
+            or self._sv_mean != 0.0
         ):
             self._sv_reset()  # not in APSS operation: the supervisor starts afresh
 
@@ -613,12 +639,13 @@ class Controller:
         )
 
     # -- supervisor --------------------------------------------------------------------------
-    def _supervise(self, ps_u: float, pf: int, unusable: bool) -> bool:
+    def _supervise(self, ps_u: float, pf: int, unusable: bool, y: float) -> bool:
         """One APSS period of the supervisor (``config.supervisor``); True while the output
         is handed over to the CPSS. ``ps_u`` is the pole shift's output before the limits
-        (its shadow output while handed over), ``pf`` its flags."""
+        (its shadow output while handed over), ``pf`` its flags, ``y`` the input sample."""
         limited = not unusable and (ps_u >= self._u_max or ps_u <= self._u_min)
         no_mode = pf & _PSF_NO_MODE != 0
+        clipped = 0.0
         if not unusable:  # a NaN ps_u must not poison the mean
             clipped = min(self._u_max, max(self._u_min, ps_u))
             self._sv_mean += self._sv_gain * (clipped - self._sv_mean)
@@ -626,31 +653,78 @@ class Controller:
         biased = mean > self._sv_bias_hi or mean < self._sv_bias_lo
         self._sv_lim_run = self._sv_lim_run + 1 if limited else 0
         self._sv_nm_run = self._sv_nm_run + 1 if no_mode else 0
+        # Growth: a half-cycle of the input (between sign changes) that peaks more than
+        # growth_ratio × the one before while the APSS output reached growth_output_fraction
+        # of its limit in it or in the one before; growth_half_cycles in a row hand over.
+        sign = 1 if y > 0.0 else (-1 if y < 0.0 else self._sv_sign)
+        if sign != self._sv_sign:
+            if self._sv_sign != 0:
+                peak = self._sv_peak
+                acted = self._sv_upk >= self._sv_act or self._sv_upk1 >= self._sv_act
+                # a reference half-cycle shorter than half this one is the partial first
+                # half-cycle after a disturbance, not a swing that grew
+                swing = 2 * self._sv_len1 >= self._sv_len
+                if acted and swing and peak > self._sv_growth * self._sv_p1:
+                    self._sv_grow += 1
+                else:
+                    self._sv_grow = 0
+                self._sv_p1 = peak
+                self._sv_upk1 = self._sv_upk
+                self._sv_len1 = self._sv_len
+            self._sv_sign = sign
+            self._sv_peak = 0.0
+            self._sv_upk = 0.0
+            self._sv_len = 0
+        self._sv_len += 1
+        ay = abs(y)
+        if ay > self._sv_peak:
+            self._sv_peak = ay
+        au = abs(clipped)
+        if au > self._sv_upk:
+            self._sv_upk = au
+        growing = self._sv_grow >= self._sv_growth_half
         if not self._sv_handed:
-            if (
-                self._sv_lim_run > self._sv_limit
-                or self._sv_nm_run > self._sv_no_mode
-                or biased
-            ):
+            reason = ""
+            if self._sv_lim_run > self._sv_limit:
+                reason = "limit"
+            elif self._sv_nm_run > self._sv_no_mode:
+                reason = "no_mode"
+            elif biased:
+                reason = "bias"
+            elif growing:
+                reason = "growth"
+            if reason:
                 self._sv_handed = True
-                self._sv_hold = self._sv_hold_periods
+                if self._sv_run > 4 * self._sv_hold_next:  # a long good run: forget the past
+                    self._sv_hold_next = self._sv_hold_periods
+                self._sv_hold = self._sv_hold_next
+                self._sv_hold_next = min(2 * self._sv_hold_next, self._sv_hold_max)
                 self._sv_clean = 0
+                self._sv_grow = 0
+                self.supervisor_reason = reason
                 self.counters["supervisor_handovers"] += 1
+                self.counters["supervisor_" + reason] += 1
+            else:
+                self._sv_run += 1
             return self._sv_handed
         if self._sv_hold > 0:
             self._sv_hold -= 1
         settled = 2.0 * mean <= self._sv_bias_hi and 2.0 * mean >= self._sv_bias_lo
-        clean = settled and not (limited or no_mode or unusable)
+        clean = settled and not (limited or no_mode or unusable or self._sv_grow > 0)
         self._sv_clean = self._sv_clean + 1 if clean else 0
         if self._sv_hold == 0 and self._sv_clean >= self._sv_return:
             self._sv_handed = False
-            self._sv_lim_run = self._sv_nm_run = self._sv_clean = 0
+            self._sv_lim_run = self._sv_nm_run = self._sv_clean = self._sv_run = 0
         return self._sv_handed
 
     def _sv_reset(self) -> None:
         self._sv_handed = False
         self._sv_lim_run = self._sv_nm_run = self._sv_hold = self._sv_clean = 0
         self._sv_mean = 0.0
+        self._sv_hold_next = self._sv_hold_periods
+        self._sv_run = self._sv_sign = self._sv_grow = self._sv_len = self._sv_len1 = 0
+        self._sv_peak = self._sv_upk = self._sv_upk1 = 0.0
+        self._sv_p1 = math.inf
 
     @property
     def supervisor_handed_over(self) -> bool:

@@ -91,6 +91,7 @@ _IDENT_FROZEN = int(Status.IDENT_SKIPPED | Status.IDENT_LOW_EXCITATION)
 _IDENT_DIVERGED = int(Status.IDENT_DIVERGED)
 _LIMITED = int(Status.OUTPUT_LIMITED)
 _RATE_LIMITED = int(Status.RATE_LIMITED)
+_SUPERVISOR = int(Status.SUPERVISOR)
 _FALLBACK_CPSS = int(Status.FALLBACK_CPSS)
 
 
@@ -234,6 +235,7 @@ class ControllerService:
         self._e2e_failsafe = False
         self._external_failsafe = False
         self._external_degrade = False
+        self._supervised = False  # the last result carried Status.SUPERVISOR
         self._fault_hold = 0
         self._envelope = 0.0
         self._last_vs = 0.0
@@ -507,6 +509,8 @@ class ControllerService:
             c.held_samples += 1
         result = self.controller.step(x, valid)
         self.last_result = result
+        if (int(result.flags) & _SUPERVISOR != 0) is not self._supervised:
+            self._supervisor_event(result)
 
         vs = result.u
         if self._fault_hold > 0:  # never above the ramp that started with the exception
@@ -554,6 +558,22 @@ class ControllerService:
             self.notifier.watchdog(now)
 
     # -- events ------------------------------------------------------------------------------
+    def _supervisor_event(self, result: StepResult) -> None:
+        """Event ``supervisor`` when the controller's supervisor hands the APSS over (with
+        the trigger: limit, no_mode, bias or growth, and the fallback) and when it gives the
+        output back (docs/apss.md, "Supervisor")."""
+        self._supervised = not self._supervised
+        ctl = self.controller
+        if self._supervised:
+            fallback = ctl.config.supervisor.fallback.value
+            _LOG.warning("supervisor: APSS handed over to %s (%s)", fallback, ctl.supervisor_reason)
+            self._event(
+                "supervisor", handed_over=True, reason=ctl.supervisor_reason, fallback=fallback
+            )
+        else:
+            _LOG.info("supervisor: hand-over ended (state %s)", result.state.value)
+            self._event("supervisor", handed_over=False, state=result.state.value)
+
     def _event(self, event: str, **fields: object) -> None:
         """Record an event; published on ``events`` when telemetry is on."""
         rec: dict[str, Any] = {

@@ -5,12 +5,18 @@ to its fallback when its own output says it is not damping, and comes back.
 - No mode to shift: on a plant without an oscillatory pole the controller is never ACTIVE
   with ``PS_NO_MODE`` (output 0) for more than ``no_mode_periods`` in a row; without the
   supervisor it is (24 periods measured, seed 3).
-- The five-machine case that made this necessary (tests/sim_hil/test_supervisor_grid.py).
+- Growth and the doubling hold: with the identifier held at its model with b's sign
+  flipped, on a lightly damped plant, the APSS drives the oscillation up every time it is
+  back; each time the growth trigger hands over, and each hold is twice the one before, up to
+  ``hold_max_periods``.
+- The five-machine case that made this necessary (tests/sim_hil/test_supervisor_grid.py), and
+  wrong models forced on the plants of the studies (tests/sim_hil/test_supervisor_wrong_model.py).
 """
 
 from __future__ import annotations
 
 import itertools
+import math
 
 import numpy as np
 import pytest
@@ -18,6 +24,7 @@ import pytest
 from firmware_py.config import ControllerConfig, SupervisorConfig, WarmupOutput, from_mapping
 from firmware_py.controller import Controller, ControllerState, Status
 from firmware_py.errors import ConfigError
+from firmware_py.identifier import weights_from_arma
 from sim_hil.models.arma import ArmaPlant
 
 
@@ -29,6 +36,10 @@ from sim_hil.models.arma import ArmaPlant
         ({"bias_fraction": 1.5}, "supervisor.bias_fraction"),
         ({"bias_periods": 0}, "supervisor.bias_periods"),
         ({"return_periods": 0}, "supervisor.return_periods"),
+        ({"growth_ratio": 1.0}, "supervisor.growth_ratio"),
+        ({"growth_half_cycles": 0}, "supervisor.growth_half_cycles"),
+        ({"growth_output_fraction": 1.5}, "supervisor.growth_output_fraction"),
+        ({"hold_max_periods": 0}, "supervisor.hold_max_periods"),
     ],
 )
 def test_bad_settings_name_the_field(changes: dict[str, float], field: str) -> None:
@@ -84,3 +95,37 @@ def test_never_active_without_a_mode_for_longer_than_the_bound() -> None:
     no_mode0, states0, handed0, _ = _real_poles_run(enabled=False)
     assert _longest_active_no_mode(no_mode0, states0) > bound
     assert not any(handed0)
+
+
+def test_a_model_with_b_flipped_is_handed_over_each_time_and_the_hold_doubles() -> None:
+    r, th = 0.97, 2.0 * math.pi / 20.0  # a 1 Hz pair of radius 0.97 at 20 Hz, and 0.5
+    c = np.real(np.poly([r * np.exp(1j * th), r * np.exp(-1j * th), 0.5]))
+    plant = ArmaPlant((float(c[1]), float(c[2]), float(c[3])), (0.3, 0.1, 0.05), 0.02, seed=3)
+    sv = SupervisorConfig(enabled=True)
+    ctl = Controller(ControllerConfig(supervisor=sv))
+    handed: list[bool] = []
+    model = None
+    for i in range(6000):
+        if i >= 400:  # from 20 s on the identifier holds its model with b's sign flipped
+            ident = ctl.identifier
+            if model is None:
+                a = ident.arma()
+                model = ((a[0], a[1], a[2]), (-a[3], -a[4], -a[5]))
+            snap = ident.snapshot()
+            snap["theta"] = [float(v) for v in weights_from_arma(*model)]
+            snap["P"] = (np.asarray(snap["P"]) * 1e-9).tolist()
+            ident.restore(snap)
+        res = ctl.step(plant.output)
+        assert math.isfinite(res.u)
+        handed.append(bool(res.flags & Status.SUPERVISOR))
+        plant.step(res.u)
+    assert not any(handed[:400])  # the right model is never handed over
+    stretches = [len(list(g)) for key, g in itertools.groupby(handed) if key]
+    assert ctl.counters["supervisor_growth"] == len(stretches) >= 4
+    assert ctl.supervisor_reason == "growth"
+    for k, n in enumerate(stretches[:-1]):  # the last may be cut by the end of the run
+        assert n >= min(sv.hold_periods * 2**k, sv.hold_max_periods)
+    assert max(stretches[:-1]) <= sv.hold_max_periods + 400  # bounded: hold + a clean 2 s wait
+    # back ACTIVE, the APSS drives the oscillation up again within 2 s each time
+    active = [len(list(g)) for key, g in itertools.groupby(handed[400:]) if not key]
+    assert max(active) <= 40
