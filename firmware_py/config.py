@@ -419,10 +419,10 @@ class SupervisorConfig:
     )
     limit_periods: int = _f(20, "APSS output at a limit for more than this: hand over", 1, 10**5)
     bias_periods: int = _f(
-        40, "time constant of the running mean of the APSS output, periods", 1, 10**5
+        200, "time constant of the running mean of the APSS output, periods", 1, 10**5
     )
     bias_fraction: float = _f(
-        0.25, "|running mean| above this fraction of the output limit: hand over", 0, 1, True
+        0.1, "|running mean| above this fraction of the output limit: hand over", 0, 1, True
     )
     no_mode_periods: int = _f(20, "no mode to shift for more than this: hand over", 1, 10**5)
     growth_ratio: float = _f(

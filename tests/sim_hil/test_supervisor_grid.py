@@ -39,3 +39,24 @@ def test_the_supervisor_keeps_g3_in_step_after_a_remote_vref_step() -> None:
     none = run(sc, "none")
     assert on.metrics["iae_domega"] < off.metrics["iae_domega"]
     assert on.metrics["iae_domega"] < 3.0 * none.metrics["iae_domega"]
+
+
+def test_a_small_lasting_bias_is_handed_over_before_g3_drifts_out() -> None:
+    """mm-lib-vref-g2-on-g1-g3, seed 1: after a V_ref step at G2 the five machines'
+    frequency falls for seconds and G3's APSS answers with V_s ≈ −0.02 pu, held. Through
+    ST1A's high gain that lowers G3's field until G3 drifts out of step at 12.4 s, without
+    a swing: its angle from the centre of inertia creeps from 11° to 155° in 10 s. With the
+    running mean over 2 s at a quarter of the limit (the settings before) the bias trigger
+    fires at 12 s, too late; over 10 s at a tenth (the defaults) it hands over in time."""
+    sc = dataclasses.replace(LIBRARY["mm-lib-vref-g2-on-g1-g3"], seed=1)
+    run = runner_for(sc)
+    base = apss_config("speed")
+    before = dataclasses.replace(
+        base, supervisor=dataclasses.replace(base.supervisor, bias_periods=40, bias_fraction=0.25)
+    )
+    assert set(loss_of_synchronism(run(sc, "apss", config=before))) == {"G3"}
+    on = run(sc, "apss", config=base)
+    assert loss_of_synchronism(on) == {}
+    du = np.abs(np.diff(on.unit_vs["G3"]))
+    assert float(np.max(du)) <= base.rate_limit * base.period_s + 1e-12
+    assert not loss_of_synchronism(run(sc, "none"))
