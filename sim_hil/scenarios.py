@@ -119,6 +119,9 @@ class Scenario:
     description: str = ""
     pss_units: tuple[str, ...] = ("G1",)
     fixed_cpss_units: tuple[str, ...] = ()
+    tune_at: Mapping[str, Any] | None = None
+    """The operating point the tuned fixed stabilisers (``pss1a-tuned``, ``pss2b``) are
+    tuned at; None: this scenario's own. The oracles always search at the scenario's own."""
 
     @property
     def plant_events(self) -> tuple[Event, ...]:
@@ -259,6 +262,7 @@ def scenario_from_mapping(data: Mapping[str, Any], source: str = "scenario") -> 
         "description",
         "pss_units",
         "fixed_cpss_units",
+        "tune_at",
     }
     for key in data:
         if key not in known:
@@ -278,14 +282,12 @@ def scenario_from_mapping(data: Mapping[str, Any], source: str = "scenario") -> 
     if system not in SYSTEMS:
         raise ScenarioError(f"{source}: system: must be one of {list(SYSTEMS)}, got {system!r}")
     op = data["operating_point"]
-    if not isinstance(op, Mapping):
-        raise ScenarioError(f"{source}: operating_point: must be a mapping")
-    if system == "smib":
-        smib_operating_point(op, f"{source}: operating_point")
-    elif system == "arma":
-        check_arma_operating_point(op, f"{source}: operating_point")
-    else:
-        check_five_machine_operating_point(op, f"{source}: operating_point")
+    _check_operating_point(op, system, f"{source}: operating_point")
+    tune_at = data.get("tune_at")
+    if tune_at is not None:
+        if system == "arma":
+            raise ScenarioError(f"{source}: tune_at: the arma system has no fixed stabilisers")
+        _check_operating_point(tune_at, system, f"{source}: tune_at")
     duration = _num(data["duration_s"], f"{source}: duration_s")
     if not 0.0 < duration <= MAX_DURATION_S:
         raise ScenarioError(
@@ -372,7 +374,19 @@ def scenario_from_mapping(data: Mapping[str, Any], source: str = "scenario") -> 
         description,
         unit_lists["pss_units"],
         unit_lists["fixed_cpss_units"],
+        None if tune_at is None else dict(tune_at),
     )
+
+
+def _check_operating_point(op: Any, system: str, where: str) -> None:
+    if not isinstance(op, Mapping):
+        raise ScenarioError(f"{where}: must be a mapping")
+    if system == "smib":
+        smib_operating_point(op, where)
+    elif system == "arma":
+        check_arma_operating_point(op, where)
+    else:
+        check_five_machine_operating_point(op, where)
 
 
 def scenario_to_mapping(scenario: Scenario) -> dict[str, Any]:
@@ -387,7 +401,7 @@ def scenario_to_mapping(scenario: Scenario) -> dict[str, Any]:
         "description": scenario.description,
         "pss_units": list(scenario.pss_units),
         "fixed_cpss_units": list(scenario.fixed_cpss_units),
-    }
+    } | ({} if scenario.tune_at is None else {"tune_at": dict(scenario.tune_at)})
 
 
 def load_scenario_file(path: str | Path) -> Scenario:

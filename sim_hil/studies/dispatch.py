@@ -7,6 +7,7 @@ them has to import the other back.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from typing import Any
 
@@ -45,6 +46,8 @@ def _with_oracles(base: Runner) -> Runner:
     def run(scenario: Scenario, pss: str, *args: Any, **kwargs: Any) -> RunResult:
         if pss not in ORACLE_KINDS:
             return base(scenario, pss, *args, **kwargs)
+        # the oracle is the best fixed stabiliser of this operating point: tuned at it
+        scenario = dataclasses.replace(scenario, tune_at=None)
         kind, scale = oracle_scale(scenario, pss, iae_runner(base))
         res = base(
             scenario, kind, *args, gain_scale=scale * kwargs.pop("gain_scale", 1.0), **kwargs

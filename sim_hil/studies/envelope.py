@@ -266,8 +266,12 @@ class SweepSpec:
             raise ConfigError("envelope.points", "no operating points")
         if len(self.points) > MAX_POINTS:
             raise ConfigError("envelope.points", f"at most {MAX_POINTS}, got {len(self.points)}")
-        if not self.pss or any(p not in ("none", "cpss", "apss") for p in self.pss):
-            raise ConfigError("--pss", f"a non-empty subset of none, cpss, apss; got {self.pss}")
+        from sim_hil.studies.runner import PSS_KINDS
+
+        if not self.pss or any(p not in PSS_KINDS for p in self.pss):
+            raise ConfigError(
+                "--pss", f"a non-empty subset of {', '.join(PSS_KINDS)}; got {self.pss}"
+            )
         if len(set(self.pss)) != len(self.pss):
             raise ConfigError("--pss", f"a stabiliser is given twice: {self.pss}")
         if not 1 <= self.seeds <= MAX_SEEDS:

@@ -9,6 +9,7 @@ extra) are imported only when a sweep runs.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import shlex
 from pathlib import Path
 from typing import Any
@@ -62,7 +63,20 @@ def add_envelope_parser(ssub: argparse._SubParsersAction[argparse.ArgumentParser
     env.add_argument(
         "--points", metavar="FILE", help="a YAML/JSON list of points instead of --grid"
     )
-    env.add_argument("--pss", default="none,cpss,apss", help="subset of none,cpss,apss")
+    env.add_argument(
+        "--pss",
+        default="none,cpss,apss",
+        help="subset of none,cpss,pss1a-tuned,pss2b,oracle-pss1a,oracle-pss2b,apss (the tuned "
+        "fixed stabilisers as in pss study run; an oracle searches its gain at every point)",
+    )
+    env.add_argument(
+        "--tune-at",
+        choices=("point", "base"),
+        default="point",
+        help="where pss1a-tuned and pss2b are tuned: at every point (default) or once at the "
+        "base scenario's operating point, then kept fixed over the envelope as a fixed "
+        "stabiliser is in service (the oracles always search at the point)",
+    )
     env.add_argument(
         "--seeds", type=_positive_int, default=1, help="APSS commissioning seeds (default 1)"
     )
@@ -117,6 +131,8 @@ def _spec_from_args(args: argparse.Namespace) -> tuple[Any, list[str]]:
     if len(scenarios) != 1:
         raise PssError("pss study envelope takes one scenario (not 'all')")
     base = scenarios[0]
+    if args.tune_at == "base" and base.tune_at is None:
+        base = dataclasses.replace(base, tune_at=dict(base.operating_point))
     if args.points and args.grid:
         raise PssError("--points and --grid: give one of them")
     grid = list(args.grid) or ([] if args.points else list(DEFAULT_GRIDS[base.system]))
@@ -137,6 +153,8 @@ def _command(args: argparse.Namespace, grid: list[str], out: Path) -> str:
     if args.points:
         parts += ["--points", args.points]
     parts += ["--pss", args.pss, "--seeds", str(args.seeds)]
+    if args.tune_at != "point":
+        parts += ["--tune-at", args.tune_at]
     if args.commission != 30.0:
         parts += ["--commission", f"{args.commission:g}"]
     parts += ["--out", str(out)]
@@ -245,6 +263,21 @@ def _print_summary(console: Any, summary: dict[str, Any]) -> None:
             f"{w['label']}: ζ {w['zeta_text']}" if w else "—",
         )
     console.print(table)
+    versus = summary.get("apss_vs") or {}
+    if versus:
+        vt = Table(title="envelope: APSS against the others (speed IAE)", header_style="bold")
+        for col in ("against", "points", "APSS ≤", "APSS ≤ 1.10 ×", "median ratio", "largest"):
+            vt.add_column(col)
+        for p, v in versus.items():
+            vt.add_row(
+                p,
+                str(v["points"]),
+                str(v["le"]),
+                str(v["near"]),
+                f"{v['median_ratio']:.2f}",
+                f"{v['max_ratio']:.2f}",
+            )
+        console.print(vt)
     if summary["point_status"].get("no_solution"):
         console.print(
             f"{summary['point_status']['no_solution']} point(s) without a power-flow solution"

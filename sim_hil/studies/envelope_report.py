@@ -264,7 +264,42 @@ def summarise(
             for i, e in ranked[:worst]
         ]
         out["stabilisers"][p] = entry
+    if "apss" in pss:
+        out["apss_vs"] = {p: apss_versus(rows, p, axes) for p in pss if p != "apss"}
     return out
+
+
+RATIO_BOUND = 1.10
+"""The APSS within this multiple of a stabiliser's IAE counts as near it (issue 23's bound
+against the per-point oracle)."""
+
+
+def apss_versus(
+    rows: Sequence[dict[str, Any]], other: str, axes: Sequence[str] = ()
+) -> dict[str, Any]:
+    """The APSS's median speed IAE over its seeds against ``other``'s at each point where
+    both ran: how many points it is ≤ (``le``) and ≤ :data:`RATIO_BOUND` × (``near``), the
+    median and largest ratio, and the points beyond the bound (worst first)."""
+    a, o = point_metric(rows, "apss", "iae_domega"), point_metric(rows, other, "iae_domega")
+    ratios = {
+        i: a[i]["median"] / o[i]["median"]
+        for i in a
+        if i in o and math.isfinite(a[i]["median"]) and o[i]["median"] > 0.0
+    }
+    v = np.array(list(ratios.values()))
+    beyond = sorted((i for i, r in ratios.items() if r > RATIO_BOUND), key=lambda i: -ratios[i])
+    first = {r["index"]: r for r in rows}
+    return {
+        "points": len(ratios),
+        "le": int(np.sum(v <= 1.0)),
+        "near": int(np.sum(v <= RATIO_BOUND)),
+        "median_ratio": float(np.median(v)) if v.size else math.nan,
+        "max_ratio": float(v.max()) if v.size else math.nan,
+        "beyond": [
+            {"index": i, "ratio": ratios[i], "point": {a: first[i].get(a) for a in axes}}
+            for i in beyond
+        ],
+    }
 
 
 def _region(rows: Sequence[dict[str, Any]], idx: list[int], axes: Sequence[str]) -> list[str]:
@@ -330,12 +365,36 @@ def summary_markdown(
             for w in e["worst"]
         ]
         lines.append("")
+    versus = summary.get("apss_vs") or {}
+    if versus:
+        lines += [
+            "## APSS against the others (speed IAE, APSS median over its seeds)",
+            "",
+            f"| against | points | APSS ≤ | APSS ≤ {RATIO_BOUND:.2f} × | median ratio | largest |",
+            "|---|---|---|---|---|---|",
+        ]
+        for p, v in versus.items():
+            n = max(v["points"], 1)
+            lines.append(
+                f"| {p} | {v['points']} | {v['le']} ({100 * v['le'] / n:.0f} %) "
+                f"| {v['near']} ({100 * v['near'] / n:.0f} %) | {v['median_ratio']:.2f} "
+                f"| {v['max_ratio']:.2f} |"
+            )
+        lines.append("")
+        for p, v in versus.items():
+            if v["beyond"]:
+                worst = ", ".join(
+                    f"{_label(b['point'], axes)} ({b['ratio']:.2f})" for b in v["beyond"][:5]
+                )
+                lines += [f"Beyond {RATIO_BOUND:.2f} × {p}: {worst}.", ""]
     return "\n".join(lines)
 
 
 __all__ = [
+    "RATIO_BOUND",
     "THRESHOLDS",
     "TIMING_COLUMNS",
+    "apss_versus",
     "columns",
     "point_metric",
     "read_table",

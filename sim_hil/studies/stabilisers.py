@@ -96,6 +96,10 @@ def tunings_of(scenario: Scenario, kind: str) -> list[Tuning]:
     """
     if kind not in FIXED_KINDS:
         raise ConfigError("pss", f"{kind!r} is not a tuned fixed stabiliser {list(FIXED_KINDS)}")
+    if scenario.tune_at is not None:  # tuned at another operating point (Scenario.tune_at)
+        op = dict(scenario.tune_at)
+        where = "tune_at " + ", ".join(f"{k}={v}" for k, v in sorted(op.items()))
+        scenario = dataclasses.replace(scenario, name=where, operating_point=op, tune_at=None)
     key = _key(scenario, kind)
     with _lock:
         hit = _cache.get(key)
