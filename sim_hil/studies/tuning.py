@@ -499,8 +499,11 @@ def _fit_lead_lags(
     def unpack(v: np.ndarray) -> list[tuple[float, float]]:
         out = []
         for k in range(n_stages):
-            t_lag = float(np.clip(math.exp(v[2 * k]), T_LAG_MIN, 2.0))
-            ratio = float(np.clip(math.exp(v[2 * k + 1]), 1.0 / RATIO_MAX, RATIO_MAX))
+            # clipped in the log domain: the optimiser may wander to |v| where exp overflows
+            t_lag = math.exp(float(np.clip(v[2 * k], math.log(T_LAG_MIN), math.log(2.0))))
+            ratio = math.exp(
+                float(np.clip(v[2 * k + 1], -math.log(RATIO_MAX), math.log(RATIO_MAX)))
+            )
             out.append((min(T_LEAD_MAX, t_lag * ratio), t_lag))
         return out
 

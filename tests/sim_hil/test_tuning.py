@@ -121,3 +121,17 @@ def test_closed_loop_equals_the_plant_with_the_stabiliser_inside(
     np.testing.assert_allclose(a, b, rtol=1e-5)
     # the stabiliser moved the mode: the check is not of the plant against itself
     assert not np.allclose(a, _em(lin.A), rtol=1e-3)
+
+
+def test_the_lead_lag_fit_survives_an_optimiser_that_wanders_off() -> None:
+    """PSS2B at smib-weak-tie's P 0.9, x_E 0.05 (a point of the weak-tie envelope): the
+    fit's optimiser tried a log time constant whose exp overflows; the stage values are now
+    clipped before the exp (this raised OverflowError before the fix)."""
+    from sim_hil.scenarios import NAMED
+    from sim_hil.studies.envelope import point_scenario
+    from sim_hil.studies.stabilisers import tunings_of
+
+    sc = point_scenario(NAMED["smib-weak-tie"], {"P": 0.9, "x_E": 0.05}, 0)
+    (t,) = tunings_of(sc, "pss2b")
+    assert t.max_phase_error_deg <= 10.0
+    assert t.local_mode["damping_ratio"] >= 0.10
