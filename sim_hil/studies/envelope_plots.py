@@ -1,7 +1,10 @@
-"""Heatmaps of an envelope sweep: ζ per stabiliser over two axes, and APSS − CPSS.
+"""Heatmaps of an envelope sweep: ζ per stabiliser over two axes, APSS − CPSS, and the
+APSS's speed IAE against each other stabiliser.
 
 One PNG per map in the output directory: ``zeta_<pss>.png`` (the fitted ζ of the least
-damped mode the runs show; APSS: the median over its seeds), ``zeta_apss_minus_cpss.png``
+damped mode the runs show; APSS: the median over its seeds), ``iae_apss_over_<pss>.png``
+(the APSS's median speed IAE over the other's, coloured on a log scale: blue where the APSS
+is better; over other axes the cell holds the largest ratio), ``zeta_apss_minus_cpss.png``
 (with both in the sweep), and ``zeta_linear_none.png`` / ``zeta_linear_cpss.png`` (the
 least damped electromechanical mode of the linearised plant). Over axes other than the two
 shown, each cell holds the minimum (the worst case). Cells are annotated with their value;
@@ -45,6 +48,7 @@ def _grid(
     flags: dict[int, str],
     xa: str,
     ya: str,
+    keep_max: bool = False,
 ) -> tuple[list[Any], list[Any], np.ndarray, list[list[str]]]:
     xs, ys = _sorted_values(rows, xa), _sorted_values(rows, ya)
     Z = np.full((len(ys), len(xs)), math.nan)
@@ -53,7 +57,10 @@ def _grid(
     for idx, r in first.items():
         i, j = ys.index(r[ya]), xs.index(r[xa])
         v = per_point.get(idx, math.nan)
-        if math.isfinite(v) and not (math.isfinite(Z[i, j]) and Z[i, j] <= v):
+        held = Z[i, j]
+        if math.isfinite(v) and not (
+            math.isfinite(held) and (held >= v if keep_max else held <= v)
+        ):
             Z[i, j] = v
         flag = flags.get(idx, "")
         if flag and flag not in text[i][j]:
@@ -81,6 +88,7 @@ def _draw(
     title: str,
     path: Path,
     diverging: bool = False,
+    ratio_of: str = "",
 ) -> Path:
     import matplotlib
 
@@ -88,7 +96,12 @@ def _draw(
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(max(5.5, 1.6 + 0.8 * len(xs)), max(4.0, 1.4 + 0.55 * len(ys))))
-    if diverging:
+    if ratio_of:  # a ratio: coloured on log2, 1 white, below 1 (the APSS better) blue
+        L = np.log2(Z)
+        lim = max(float(np.nanmax(np.abs(L))) if np.isfinite(L).any() else 1.0, 0.1)
+        cmap = matplotlib.colormaps["RdBu_r"].with_extremes(bad="0.8")
+        im = ax.imshow(L, origin="lower", cmap=cmap, vmin=-lim, vmax=lim, aspect="auto")
+    elif diverging:
         lim = float(np.nanmax(np.abs(Z))) if np.isfinite(Z).any() else 1.0
         cmap = matplotlib.colormaps["RdBu"].with_extremes(bad="0.8")
         im = ax.imshow(Z, origin="lower", cmap=cmap, vmin=-lim, vmax=lim, aspect="auto")
@@ -108,7 +121,8 @@ def _draw(
     ax.set_xlabel(AXIS_LABELS.get(xa, xa))
     ax.set_ylabel(AXIS_LABELS.get(ya, ya))
     ax.set_title(title, fontsize=9)
-    fig.colorbar(im, ax=ax, label="ζ" if not diverging else "Δζ")
+    label = f"log2 IAE ratio APSS / {ratio_of}" if ratio_of else "Δζ" if diverging else "ζ"
+    fig.colorbar(im, ax=ax, label=label)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -170,6 +184,32 @@ def plot_heatmaps(
                 diverging=True,
             )
         )
+    if "apss" in pss:
+        apss_iae = point_metric(rows, "apss", "iae_domega")
+        for p in pss:
+            if p == "apss":
+                continue
+            other = point_metric(rows, p, "iae_domega")
+            ratio = {
+                i: e["median"] / other[i]["median"]
+                for i, e in apss_iae.items()
+                if i in other and other[i]["median"] > 0.0
+            }
+            flags = {**_flags(other), **_flags(apss_iae)}
+            xs, ys, Z, text = _grid(rows, ratio, flags, xa, ya, keep_max=True)
+            paths.append(
+                _draw(
+                    xs,
+                    ys,
+                    Z,
+                    text,
+                    xa,
+                    ya,
+                    f"{title}: speed IAE, APSS (median) / {LABELS.get(p, p)}",
+                    out / f"iae_apss_over_{p}.png",
+                    ratio_of=LABELS.get(p, p),
+                )
+            )
     first = {r["index"]: r for r in rows}
     for p in ("none", "cpss"):
         lin = {i: r[f"lin_{p}_zeta"] for i, r in first.items() if r[f"lin_{p}_zeta"] is not None}

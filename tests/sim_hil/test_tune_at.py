@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -120,3 +121,23 @@ def test_the_envelope_takes_every_study_stabiliser() -> None:
     with pytest.raises(Exception, match="--pss"):
         SweepSpec.build(BASE, [{"P": 0.5}], ["pss3z"], 1)
     SweepSpec.build(BASE, [{"P": 0.5}], ["pss2b", "oracle-pss2b"], 1)
+
+
+def test_the_iae_ratio_heatmaps(tmp_path: Path) -> None:
+    """One ``iae_apss_over_<pss>.png`` per other stabiliser; over an axis not shown a cell
+    holds the largest ratio (the worst for the APSS), where the ζ maps hold the smallest ζ."""
+    from sim_hil.studies.envelope_plots import _grid, plot_heatmaps
+
+    rows = []
+    for i, (p, x) in enumerate([(0.5, 0.2), (0.5, 0.2), (1.0, 0.2), (1.0, 0.6)]):
+        for pss, iae in (("apss", 1.0 + i), ("pss1a-tuned", 2.0)):
+            r = _row(i, pss, iae, 0 if pss == "apss" else None)
+            r.update(P=p, x_E=x, Q=0.1 * i, zeta=0.2, lin_none_zeta=0.1, lin_cpss_zeta=0.2)
+            rows.append(r)
+    paths = plot_heatmaps(rows, ("P", "x_E"), ["pss1a-tuned", "apss"], tmp_path, "t")
+    assert tmp_path / "iae_apss_over_pss1a-tuned.png" in paths
+    assert (tmp_path / "iae_apss_over_pss1a-tuned.png").stat().st_size > 1000
+    ratio = {0: 0.5, 1: 1.0, 2: 1.5, 3: 2.0}
+    _, _, z_max, _ = _grid(rows, ratio, {}, "P", "x_E", keep_max=True)
+    _, _, z_min, _ = _grid(rows, ratio, {}, "P", "x_E")
+    assert z_max[0, 0] == 1.0 and z_min[0, 0] == 0.5  # points 0 and 1 share a cell
