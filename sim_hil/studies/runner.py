@@ -72,7 +72,7 @@ import dataclasses
 import itertools
 import math
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -279,9 +279,12 @@ def run_smib(
     input_signal: str = "speed",
     commission_s: float = COMMISSION_S,
     gain_scale: float = 1.0,
+    make_controller: Callable[[ControllerConfig], Controller] = Controller,
 ) -> RunResult:
     """Run one single-machine scenario with stabiliser ``pss`` (one of :data:`PSS_KINDS`);
-    ``gain_scale`` multiplies a tuned fixed stabiliser's gain (the oracle's search)."""
+    ``gain_scale`` multiplies a tuned fixed stabiliser's gain (the oracle's search).
+    ``make_controller`` builds the run's APSS controllers (not the commissioning ones): the
+    firmware ``Controller`` unless a study wraps it (``sim_hil.studies.forced_model``)."""
     check_run_args(pss, input_signal)
     cfg = config or apss_config(input_signal)
     op = operating_point(scenario)
@@ -289,7 +292,7 @@ def run_smib(
     plant = SmibAdapter(op, pss, fixed)
     controllers: dict[str, Controller] = {}
     if pss == "apss":
-        ctl = Controller(cfg)
+        ctl = make_controller(cfg)
         if commission_s > 0.0:
             ctl.restore(commission(op, cfg, input_signal, commission_s, scenario.seed))
         controllers["G1"] = ctl

@@ -32,6 +32,7 @@ as new.
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -155,9 +156,12 @@ def run_multimachine(
     input_signal: str = "speed",
     commission_s: float = COMMISSION_S,
     gain_scale: float = 1.0,
+    make_controller: Callable[[ControllerConfig], Controller] = Controller,
 ) -> MultiMachineRunResult:
     """Run one five-machine scenario with stabiliser ``pss`` (one of ``PSS_KINDS``);
-    ``gain_scale`` multiplies a tuned fixed stabiliser's gain (the oracle's search)."""
+    ``gain_scale`` multiplies a tuned fixed stabiliser's gain (the oracle's search).
+    ``make_controller`` builds the run's APSS controllers (not the commissioning ones): the
+    firmware ``Controller`` unless a study wraps it (``sim_hil.studies.forced_model``)."""
     check_run_args(pss, input_signal)
     cfg = config or mm_apss_config(input_signal)
     fixed, tunings = fixed_of(scenario, pss, gain_scale)
@@ -167,7 +171,7 @@ def run_multimachine(
     if pss == "apss":
         snaps = commission_mm(scenario, cfg, input_signal, commission_s) if commission_s else {}
         for u in scenario.pss_units:
-            ctls[u] = Controller(cfg)
+            ctls[u] = make_controller(cfg)
             if u in snaps:
                 ctls[u].restore(snaps[u])
     h = cfg.period_s
