@@ -140,6 +140,16 @@ def _add_study_parsers(sub: Any) -> None:
         help="identifier commissioning before each APSS run (default 60 s; 0: none)",
     )
     run.add_argument(
+        "--apss-set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="change one setting of the studies' APSS configuration (dotted, as in the "
+        "board's YAML: identifier.order=6, supervisor.enabled=false, "
+        "pole_shift.alpha_min_ratio=0.85; the value is read as YAML); repeat for more; "
+        "the JSON records them",
+    )
+    run.add_argument(
         "--seeds",
         type=int,
         default=1,

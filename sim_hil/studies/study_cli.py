@@ -27,8 +27,10 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
-from firmware_py.errors import PssError
+from firmware_py.config import ControllerConfig
+from firmware_py.errors import ConfigError, PssError
 from firmware_py.fileio import write_json
 from sim_hil.scenarios import Scenario, resolve
 from sim_hil.studies.dispatch import PSS_KINDS, runner_for
@@ -55,14 +57,65 @@ class RunTask:
     pss: str
     input_signal: str
     commission_s: float
+    config: ControllerConfig | None = None
+    """The APSS configuration (None: the studies' own for the input, ``apss_config``)."""
 
 
 def run_one(task: RunTask) -> RunResult:
     """Run one task with its scenario's runner (in this process or in a Dask worker)."""
     run = runner_for(task.scenario)
     return run(
-        task.scenario, task.pss, input_signal=task.input_signal, commission_s=task.commission_s
+        task.scenario,
+        task.pss,
+        config=task.config,
+        input_signal=task.input_signal,
+        commission_s=task.commission_s,
     )
+
+
+def apss_overrides(items: list[str]) -> dict[str, Any]:
+    """``KEY=VALUE`` strings (dotted keys, YAML values) as a nested mapping; ConfigError
+    naming ``--apss-set`` for a malformed one."""
+    import yaml
+
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        parts = key.strip().split(".")
+        if not sep or not all(p.strip() for p in parts):
+            raise ConfigError("--apss-set", f"expected KEY=VALUE (dotted key), got {item!r}")
+        try:
+            value = yaml.safe_load(text) if text.strip() else ""
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"--apss-set {key}", f"value is not YAML: {exc}") from None
+        node = out
+        for p in parts[:-1]:
+            nxt = node.setdefault(p.strip(), {})
+            if not isinstance(nxt, dict):
+                raise ConfigError("--apss-set", f"{key}: {p} is set as a value and as a section")
+            node = nxt
+        node[parts[-1].strip()] = value
+    return out
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def study_apss_config(input_signal: str, items: list[str]) -> ControllerConfig | None:
+    """The studies' APSS configuration for ``input_signal`` with the ``--apss-set`` changes
+    (None when there are none: each runner takes its own). Bad keys and values raise
+    ConfigError naming the setting."""
+    if not items:
+        return None
+    from firmware_py.config import from_mapping, to_mapping
+    from sim_hil.studies.runner import apss_config
+
+    data = _merge(to_mapping(apss_config(input_signal)), apss_overrides(items))
+    return from_mapping(ControllerConfig, data)
 
 
 def one_blas_thread() -> contextlib.AbstractContextManager[object]:
@@ -244,6 +297,12 @@ def run_scenarios(args: argparse.Namespace) -> int:
     if not 1 <= seeds <= 1000:
         raise PssError(f"--seeds must be in 1 … 1000, got {seeds}")
     scenarios = [s for name in args.scenarios for s in resolve(name)]
+    apss_set = list(getattr(args, "apss_set", None) or [])
+    try:
+        config = study_apss_config(args.input, apss_set)
+    except ConfigError as exc:
+        where = "" if exc.field.startswith("--apss-set") else "--apss-set: "
+        raise PssError(f"{where}{exc}") from None
     from sim_hil.studies.run_report import (
         plot_scenario,
         print_mode_table,
@@ -262,7 +321,7 @@ def run_scenarios(args: argparse.Namespace) -> int:
         for k in kinds:
             for j in range(seeds if k == "apss" else 1):
                 sj = dataclasses.replace(sc, seed=sc.seed + j)
-                task = RunTask(len(tasks), sj, k, args.input, args.commission)
+                task = RunTask(len(tasks), sj, k, args.input, args.commission, config)
                 tasks.append(task)
                 if j == 0:
                     shown[-1].append(task)
@@ -270,7 +329,8 @@ def run_scenarios(args: argparse.Namespace) -> int:
     print(
         f"pss study run: {len(scenarios)} scenario(s) × {len(kinds)} stabiliser(s)"
         + (f", {seeds} APSS seeds" if seeds > 1 else "")
-        + f" = {total} runs",
+        + f" = {total} runs"
+        + (f"; APSS with {', '.join(apss_set)}" if apss_set else ""),
         file=sys.stderr,
         flush=True,
     )
@@ -327,6 +387,8 @@ def run_scenarios(args: argparse.Namespace) -> int:
     print_seed_table(summary)
     if args.json:
         doc = study_json(results)
+        if apss_set:
+            doc["apss_set"] = apss_set
         if summary:
             doc["seed_summary"] = summary
             doc["seed_runs"] = [r.as_json() for r in seed_runs if r.pss == "apss"]
