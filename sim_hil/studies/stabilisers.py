@@ -99,7 +99,9 @@ def tunings_of(scenario: Scenario, kind: str) -> list[Tuning]:
     if scenario.tune_at is not None:  # tuned at another operating point (Scenario.tune_at)
         op = dict(scenario.tune_at)
         where = "tune_at " + ", ".join(f"{k}={v}" for k, v in sorted(op.items()))
-        scenario = dataclasses.replace(scenario, name=where, operating_point=op, tune_at=None)
+        there = dataclasses.replace(scenario, name=where, operating_point=op, tune_at=None)
+        # the cache may hold it under the name of a scenario of that operating point
+        return [dataclasses.replace(t, tuned_at=where) for t in tunings_of(there, kind)]
     key = _key(scenario, kind)
     with _lock:
         hit = _cache.get(key)
