@@ -151,39 +151,26 @@ def plot_heatmaps(
     """Write the heatmaps of the module docstring; returns their paths."""
     xa, ya = axes
     paths: list[Path] = []
+
+    def heatmap(
+        per_point: dict[int, float],
+        flags: dict[int, str],
+        name: str,
+        label: str,
+        keep_max: bool = False,
+        **style: Any,
+    ) -> None:
+        xs, ys, Z, text = _grid(rows, per_point, flags, xa, ya, keep_max)
+        paths.append(_draw(xs, ys, Z, text, xa, ya, f"{title}: {label}", out / name, **style))
+
     medians: dict[str, dict[int, float]] = {}
     for p in pss:
         pm = point_metric(rows, p)
         medians[p] = {i: e["median"] for i, e in pm.items()}
-        xs, ys, Z, text = _grid(rows, medians[p], _flags(pm), xa, ya)
-        paths.append(
-            _draw(
-                xs,
-                ys,
-                Z,
-                text,
-                xa,
-                ya,
-                f"{title}: fitted ζ, {LABELS.get(p, p)}",
-                out / f"zeta_{p}.png",
-            )
-        )
+        heatmap(medians[p], _flags(pm), f"zeta_{p}.png", f"fitted ζ, {LABELS.get(p, p)}")
     if "apss" in medians and "cpss" in medians:
         diff = {i: medians["apss"][i] - medians["cpss"].get(i, math.nan) for i in medians["apss"]}
-        xs, ys, Z, text = _grid(rows, diff, {}, xa, ya)
-        paths.append(
-            _draw(
-                xs,
-                ys,
-                Z,
-                text,
-                xa,
-                ya,
-                f"{title}: ζ APSS − ζ CPSS",
-                out / "zeta_apss_minus_cpss.png",
-                diverging=True,
-            )
-        )
+        heatmap(diff, {}, "zeta_apss_minus_cpss.png", "ζ APSS − ζ CPSS", diverging=True)
     if "apss" in pss:
         apss_iae = point_metric(rows, "apss", "iae_domega")
         for p in pss:
@@ -195,37 +182,24 @@ def plot_heatmaps(
                 for i, e in apss_iae.items()
                 if i in other and other[i]["median"] > 0.0
             }
-            flags = {**_flags(other), **_flags(apss_iae)}
-            xs, ys, Z, text = _grid(rows, ratio, flags, xa, ya, keep_max=True)
-            paths.append(
-                _draw(
-                    xs,
-                    ys,
-                    Z,
-                    text,
-                    xa,
-                    ya,
-                    f"{title}: speed IAE, APSS (median) / {LABELS.get(p, p)}",
-                    out / f"iae_apss_over_{p}.png",
-                    ratio_of=LABELS.get(p, p),
-                )
+            label = LABELS.get(p, p)
+            heatmap(
+                ratio,
+                {**_flags(other), **_flags(apss_iae)},
+                f"iae_apss_over_{p}.png",
+                f"speed IAE, APSS (median) / {label}",
+                keep_max=True,
+                ratio_of=label,
             )
     first = {r["index"]: r for r in rows}
     for p in ("none", "cpss"):
         lin = {i: r[f"lin_{p}_zeta"] for i, r in first.items() if r[f"lin_{p}_zeta"] is not None}
         flags = {i: "n/s" for i, r in first.items() if r["point_status"] == "no_solution"}
-        xs, ys, Z, text = _grid(rows, lin, flags, xa, ya)
-        paths.append(
-            _draw(
-                xs,
-                ys,
-                Z,
-                text,
-                xa,
-                ya,
-                f"{title}: linearised ζ, {'no PSS' if p == 'none' else 'CPSS'}",
-                out / f"zeta_linear_{p}.png",
-            )
+        heatmap(
+            lin,
+            flags,
+            f"zeta_linear_{p}.png",
+            f"linearised ζ, {'no PSS' if p == 'none' else 'CPSS'}",
         )
     return paths
 
