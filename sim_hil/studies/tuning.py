@@ -347,10 +347,16 @@ def closed_loop(lin: LinearPlant, stabilisers: dict[str, StabiliserSS]) -> Float
     return np.asarray(np.vstack([top, bottom]), dtype=float)
 
 
-def _max_real(A: FloatArray) -> float:
+def _rightmost(A: FloatArray) -> complex | None:
+    """The eigenvalue of ``A`` with the largest real part, structural zeros left out."""
     lam = np.linalg.eigvals(A)
     lam = lam[np.abs(lam) > ZERO_EIG]
-    return float(np.max(lam.real)) if lam.size else -math.inf
+    return complex(lam[np.argmax(lam.real)]) if lam.size else None
+
+
+def _max_real(A: FloatArray) -> float:
+    top = _rightmost(A)
+    return top.real if top is not None else -math.inf
 
 
 # ------------------------------------------------------------------------------- tuning
@@ -597,39 +603,84 @@ def tune(
     comp = compensation_phase(shaped, pss_input, H, list(freqs))
     others = dict(others or {})
 
-    def max_real(gain: float) -> float:
+    def loop(gain: float) -> FloatArray:  # the closed loop with this unit's gain
         ss = stabiliser_ss(_with_lead_lags(base, stages, sign * gain), pss_input)
-        return _max_real(closed_loop(lin, {**others, unit: ss}))
+        return closed_loop(lin, {**others, unit: ss})
+
+    def max_real(gain: float) -> float:
+        return _max_real(loop(gain))
+
+    def local_zeta(gain: float) -> float:
+        lm = _local_mode(lin, loop(gain), unit)
+        return lm["damping_ratio"] if lm else math.inf
 
     grid = np.geomspace(1e-3, 1e3, 61) * _gain_scale(kind, pss_input)
     stable = [max_real(float(kg)) < 0.0 for kg in grid]
-    if not any(stable):
-        return _least_unstable(
-            lin,
-            unit,
-            base,
-            stages,
-            sign,
-            pss_input,
-            tuned_at,
-            band_hz,
-            freqs,
-            gep_deg,
-            comp,
-            others,
-            grid,
-            max_real,
-            gain_fraction,
-            H,
-            kind,
+    if any(stable):
+        chosen, rule, note, k_stable, k_inst, inst_hz = _rule_gain(
+            grid, stable, max_real, local_zeta, loop, gain_fraction
         )
+    else:
+        # no gain of the grid makes the closed loop stable (a mode this unit cannot reach,
+        # e.g. one the other units' stabilisers destabilise): the least unstable one's gain
+        chosen = float(grid[int(np.argmin([max_real(float(kg)) for kg in grid]))])
+        rule, note = "least-unstable", ""
+        k_stable = k_inst = inst_hz = math.nan
+    A0 = closed_loop(lin, others) if others else lin.A
+    params = _with_lead_lags(base, stages, sign * chosen)
+    A1 = closed_loop(lin, {**others, unit: stabiliser_ss(params, pss_input)})
+    if rule == "least-unstable":
+        top = _rightmost(A1)
+        assert top is not None  # an unstable loop has an eigenvalue
+        note = (
+            f"no gain in [{grid[0]:.3g}, {grid[-1]:.3g}] makes the linearised closed loop"
+            f" stable: at best its largest real part is {top.real:.4g} 1/s, a"
+            f" {abs(top.imag) / (2 * math.pi):.2f} Hz mode; the gain of that least unstable"
+            " loop"
+        )
+    local = _local_mode(lin, A1, unit) or {}
+    geq = stabiliser_ss(params, pss_input).equivalent_speed([local.get("freq_hz", 1.0)], H)[0]
+    return Tuning(
+        kind=kind,
+        unit=unit,
+        pss_input="dual" if kind == "pss2b" else pss_input,
+        tuned_at=tuned_at,
+        params=params,
+        band_hz=band_hz,
+        freqs_hz=[float(f) for f in freqs],
+        gep_phase_deg=[float(v) for v in gep_deg],
+        compensation_deg=[float(v) for v in comp],
+        max_phase_error_deg=float(np.max(np.abs(_wrap(comp + gep_deg)))),
+        gain=sign * chosen,
+        gain_pu_per_pu=float(abs(geq)),
+        instability_gain=sign * k_inst,
+        instability_mode_hz=inst_hz,
+        stable_from_gain=sign * k_stable,
+        gain_fraction=gain_fraction,
+        gain_rule=rule,
+        local_mode=local,
+        modes_before=_em_modes(lin, A0),
+        modes_after=_em_modes(lin, A1),
+        note=note,
+    )
+
+
+def _rule_gain(
+    grid: np.ndarray,
+    stable: list[bool],
+    max_real: Callable[[float], float],
+    local_zeta: Callable[[float], float],
+    loop: Callable[[float], FloatArray],
+    gain_fraction: float,
+) -> tuple[float, str, str, float, float, float]:
+    """The gain rule of the module docstring on a scan where some gain is stable:
+    (gain, rule, note, gain where the loop becomes stable, instability gain K_inst, the
+    frequency of the mode that goes unstable there)."""
     i0 = stable.index(True)
     lo = float(grid[i0 - 1]) if i0 > 0 else 0.0
     k_stable = float(grid[i0]) if i0 == 0 else _bisect(max_real, lo, float(grid[i0]), rising=False)
     i1 = next((i for i in range(i0, len(grid)) if not stable[i]), None)
     note = ""
-    A0 = closed_loop(lin, others) if others else lin.A
-    before = _em_modes(lin, A0)
     rule = "fraction"
     if i1 is None:
         k_inst = math.inf
@@ -639,16 +690,8 @@ def tune(
     else:
         k_inst = _bisect(max_real, float(grid[i1 - 1]), float(grid[i1]), rising=True)
         chosen = k_inst * gain_fraction
-        ss = stabiliser_ss(_with_lead_lags(base, stages, sign * k_inst * 1.001), pss_input)
-        lam = np.linalg.eigvals(closed_loop(lin, {**others, unit: ss}))
-        lam = lam[np.abs(lam) > ZERO_EIG]
-        top = lam[np.argmax(lam.real)]
-        inst_hz = abs(top.imag) / (2 * math.pi)
-
-    def local_zeta(gain: float) -> float:
-        ss = stabiliser_ss(_with_lead_lags(base, stages, sign * gain), pss_input)
-        lm = _local_mode(lin, closed_loop(lin, {**others, unit: ss}), unit)
-        return lm["damping_ratio"] if lm else math.inf
+        top = _rightmost(loop(k_inst * 1.001))
+        inst_hz = abs(top.imag) / (2 * math.pi) if top is not None else math.nan
 
     # from small gains up, the first gain where the local mode reaches the target (scanned,
     # then bisected: at gains near K_inst the unit's largest participation can move to an
@@ -677,98 +720,7 @@ def tune(
             f"the rule's gain is below the gain that stabilises the plant ({k_stable:.3g}):"
             " the geometric mean of the stable range instead"
         )
-    params = _with_lead_lags(base, stages, sign * chosen)
-    A1 = closed_loop(lin, {**others, unit: stabiliser_ss(params, pss_input)})
-    after = _em_modes(lin, A1)
-    local = _local_mode(lin, A1, unit) or {}
-    local_hz = local.get("freq_hz", 1.0)
-    geq = stabiliser_ss(params, pss_input).equivalent_speed([local_hz], H)[0]
-    return Tuning(
-        kind=kind,
-        unit=unit,
-        pss_input="dual" if kind == "pss2b" else pss_input,
-        tuned_at=tuned_at,
-        params=params,
-        band_hz=band_hz,
-        freqs_hz=[float(f) for f in freqs],
-        gep_phase_deg=[float(v) for v in gep_deg],
-        compensation_deg=[float(v) for v in comp],
-        max_phase_error_deg=float(np.max(np.abs(_wrap(comp + gep_deg)))),
-        gain=sign * chosen,
-        gain_pu_per_pu=float(abs(geq)),
-        instability_gain=sign * k_inst,
-        instability_mode_hz=inst_hz,
-        stable_from_gain=sign * k_stable,
-        gain_fraction=gain_fraction,
-        gain_rule=rule,
-        local_mode=local,
-        modes_before=before,
-        modes_after=after,
-        note=note,
-    )
-
-
-def _least_unstable(
-    lin: LinearPlant,
-    unit: str,
-    base: PSS1AParams | PSS2BParams,
-    stages: list[tuple[float, float]],
-    sign: float,
-    pss_input: str,
-    tuned_at: str,
-    band_hz: tuple[float, float],
-    freqs: np.ndarray,
-    gep_deg: np.ndarray,
-    comp: np.ndarray,
-    others: dict[str, StabiliserSS],
-    grid: np.ndarray,
-    max_real: Callable[[float], float],
-    gain_fraction: float,
-    H: float,
-    kind: str,
-) -> Tuning:
-    """The tuning when no gain of ``grid`` makes the closed loop stable (a mode this unit
-    cannot reach, e.g. one the other units' stabilisers destabilise): the gain of the least
-    unstable closed loop, with a note saying so."""
-    reals = [max_real(float(kg)) for kg in grid]
-    k = int(np.argmin(reals))
-    chosen = float(grid[k])
-    params = _with_lead_lags(base, stages, sign * chosen)
-    A0 = closed_loop(lin, others) if others else lin.A
-    A1 = closed_loop(lin, {**others, unit: stabiliser_ss(params, pss_input)})
-    lam = np.linalg.eigvals(A1)
-    lam = lam[np.abs(lam) > ZERO_EIG]
-    top = lam[np.argmax(lam.real)]
-    local = _local_mode(lin, A1, unit) or {}
-    geq = stabiliser_ss(params, pss_input).equivalent_speed([local.get("freq_hz", 1.0)], H)[0]
-    return Tuning(
-        kind=kind,
-        unit=unit,
-        pss_input="dual" if kind == "pss2b" else pss_input,
-        tuned_at=tuned_at,
-        params=params,
-        band_hz=band_hz,
-        freqs_hz=[float(f) for f in freqs],
-        gep_phase_deg=[float(v) for v in gep_deg],
-        compensation_deg=[float(v) for v in comp],
-        max_phase_error_deg=float(np.max(np.abs(_wrap(comp + gep_deg)))),
-        gain=sign * chosen,
-        gain_pu_per_pu=float(abs(geq)),
-        instability_gain=math.nan,
-        instability_mode_hz=math.nan,
-        stable_from_gain=math.nan,
-        gain_fraction=gain_fraction,
-        gain_rule="least-unstable",
-        local_mode=local,
-        modes_before=_em_modes(lin, A0),
-        modes_after=_em_modes(lin, A1),
-        note=(
-            f"no gain in [{grid[0]:.3g}, {grid[-1]:.3g}] makes the linearised closed loop"
-            f" stable: at best its largest real part is {top.real:.4g} 1/s, a"
-            f" {abs(top.imag) / (2 * math.pi):.2f} Hz mode; the gain of that least unstable"
-            " loop"
-        ),
-    )
+    return chosen, rule, note, k_stable, k_inst, inst_hz
 
 
 def _gain_scale(kind: str, pss_input: str) -> float:
