@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from firmware_py.errors import ConfigError
+from sim_hil.studies.seeds import fmt_spread
 
 FIXED = ("cpss", "pss1a-tuned", "pss2b", "oracle-pss1a", "oracle-pss2b")
 """The stabilisers that run once per case, in the tables' column order."""
@@ -61,10 +62,6 @@ def kinds_of(rows: Sequence[Mapping[str, Any]]) -> list[str]:
     return [k for k in FIXED if all(f"{k}_vs_none" in r for r in rows)]
 
 
-def _spread(d: Mapping[str, float]) -> str:
-    return f"{d['median']:.2f} [{d['min']:.2f}, {d['max']:.2f}]"
-
-
 def _lost(row: Mapping[str, Any]) -> str:
     n = len(row["seeds"])
     others = [k for k, v in row.get("lost_sync", {}).items() if v]
@@ -81,8 +78,8 @@ def case_table(rows: Sequence[Mapping[str, Any]], strip: str = "") -> str:
     out = ["| case | " + " | ".join(head) + " |", "|---" * (len(head) + 1) + "|"]
     for r in rows:
         name = r["scenario"].removeprefix(strip)
-        cells = [f"{r[f'{k}_vs_none']:.2f}" for k in kinds] + [_spread(r["apss_vs_none"])]
-        cells += [_spread(r[f"apss_vs_{k}"]) for k in kinds if k != "cpss"]
+        cells = [f"{r[f'{k}_vs_none']:.2f}" for k in kinds] + [fmt_spread(r["apss_vs_none"], ".2f")]
+        cells += [fmt_spread(r[f"apss_vs_{k}"], ".2f") for k in kinds if k != "cpss"]
         cells.append(_lost(r))
         out.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(out)

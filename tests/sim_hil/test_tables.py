@@ -10,21 +10,17 @@ from typing import Any
 import pytest
 
 from firmware_py.errors import ConfigError
+from sim_hil.studies.seeds import spread
 from sim_hil.studies.tables import layout_table, main, markdown
-
-
-def _spread(values: list[float]) -> dict[str, Any]:
-    s = sorted(values)
-    return {"median": s[len(s) // 2], "min": s[0], "max": s[-1], "values": values}
 
 
 def _row(name: str, apss: list[float], pss2b: float, apss_lost: int = 0) -> dict[str, Any]:
     return {
         "scenario": name,
         "seeds": list(range(len(apss))),
-        "apss_vs_none": _spread(apss),
+        "apss_vs_none": spread(apss),
         "pss2b_vs_none": pss2b,
-        "apss_vs_pss2b": _spread([a / pss2b for a in apss]),
+        "apss_vs_pss2b": spread([a / pss2b for a in apss]),
         "apss_lost_sync": apss_lost,
         "lost_sync": {"none": 0, "pss2b": 1 if pss2b > 2 else 0},
     }
