@@ -24,8 +24,8 @@ import pytest
 from firmware_py.config import ControllerConfig, SupervisorConfig, WarmupOutput, from_mapping
 from firmware_py.controller import Controller, ControllerState, Status
 from firmware_py.errors import ConfigError
-from firmware_py.identifier import weights_from_arma
 from sim_hil.models.arma import ArmaPlant
+from sim_hil.studies.forced_model import ForcedController
 
 
 @pytest.mark.parametrize(
@@ -102,19 +102,10 @@ def test_a_model_with_b_flipped_is_handed_over_each_time_and_the_hold_doubles() 
     c = np.real(np.poly([r * np.exp(1j * th), r * np.exp(-1j * th), 0.5]))
     plant = ArmaPlant((float(c[1]), float(c[2]), float(c[3])), (0.3, 0.1, 0.05), 0.02, seed=3)
     sv = SupervisorConfig(enabled=True)
-    ctl = Controller(ControllerConfig(supervisor=sv))
+    # from 20 s on the identifier holds its model with b's sign flipped
+    ctl = ForcedController(ControllerConfig(supervisor=sv), "b", from_s=20.0)
     handed: list[bool] = []
-    model = None
-    for i in range(6000):
-        if i >= 400:  # from 20 s on the identifier holds its model with b's sign flipped
-            ident = ctl.identifier
-            if model is None:
-                a = ident.arma()
-                model = ((a[0], a[1], a[2]), (-a[3], -a[4], -a[5]))
-            snap = ident.snapshot()
-            snap["theta"] = [float(v) for v in weights_from_arma(*model)]
-            snap["P"] = (np.asarray(snap["P"]) * 1e-9).tolist()
-            ident.restore(snap)
+    for _ in range(6000):
         res = ctl.step(plant.output)
         assert math.isfinite(res.u)
         handed.append(bool(res.flags & Status.SUPERVISOR))
